@@ -1,0 +1,154 @@
+"""``myometrium simulate`` and ``myometrium bench``."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ..errors import ParameterError
+from ..params import (
+    BurnInRamp,
+    CellParams,
+    Constant,
+    ControlParams,
+    IntegrationParams,
+    NoiseParams,
+    RampDownUp,
+    SimulationConfig,
+    TissueParams,
+)
+from .common import emit_json, write_dataset
+
+Opt = typer.Option
+
+
+def build_config(
+    config: Optional[Path],
+    overrides: dict[str, dict[str, object]],
+    seed: Optional[int],
+    members: Optional[int],
+) -> SimulationConfig:
+    """A config from an optional TOML file with CLI overrides applied section by section."""
+    cfg = SimulationConfig.from_toml(config) if config is not None else SimulationConfig()
+    d = cfg.to_dict()
+    for section, vals in overrides.items():
+        for k, v in vals.items():
+            if v is not None:
+                d.setdefault(section, {})[k] = v
+    if seed is not None:
+        d["seed"] = seed
+    if members is not None:
+        d["members"] = members
+    if overrides.get("control", {}).get("alpha") is not None and d["schedule"].get("kind") == "constant":
+        d["schedule"] = {"kind": "constant", "value": overrides["control"]["alpha"]}
+    return SimulationConfig.from_dict(d)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("simulate")
+    def simulate_cmd(
+        config: Annotated[Optional[Path], Opt("--config", help="TOML file with [cell], [tissue], [control], [noise], [integration], [schedule] tables")] = None,
+        L: Annotated[Optional[int], Opt("--L", help="lattice side")] = None,
+        D: Annotated[Optional[float], Opt("--D", help="diffusive coupling")] = None,
+        f: Annotated[Optional[float], Opt("--f", help="mean number of passive cells (Poisson)")] = None,
+        nc: Annotated[Optional[float], Opt("--nc", help="fraction of controlled cells n_c")] = None,
+        alpha: Annotated[Optional[float], Opt("--alpha", help="constant control gain")] = None,
+        gamma: Annotated[Optional[float], Opt("--gamma", help="control rate gamma")] = None,
+        tau: Annotated[Optional[float], Opt("--tau", help="feedback delay tau (0 or >= dt)")] = None,
+        VT: Annotated[Optional[float], Opt("--VT", help="target voltage V_T")] = None,
+        Cr: Annotated[Optional[float], Opt("--Cr", help="active-passive coupling C_r")] = None,
+        sigma: Annotated[Optional[float], Opt("--sigma", help="process noise on V")] = None,
+        sigma_obs: Annotated[Optional[float], Opt("--sigma-obs", help="observation noise on recorded V")] = None,
+        dt: Annotated[Optional[float], Opt("--dt", help="RK4 time step")] = None,
+        steps: Annotated[Optional[int], Opt("--steps", help="number of steps")] = None,
+        equilibration: Annotated[Optional[int], Opt("--equilibration", help="steps discarded before the analysis window (default steps/2)")] = None,
+        seed: Annotated[Optional[int], Opt("--seed", help="master seed")] = None,
+        members: Annotated[Optional[int], Opt("--members", help="independent members (realisations)")] = None,
+        ramp: Annotated[Optional[str], Opt("--ramp", help="'ALPHA_START:ALPHA_STOP:T_BURN:T_RAMP' burn-in then linear ramp")] = None,
+        downup: Annotated[Optional[str], Opt("--downup", help="'ALPHA0:RATE:ALPHA_MIN' ramp down then back up")] = None,
+        p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
+        out: Annotated[Optional[Path], Opt("--out", help="write the Dataset (.nc or .zarr)")] = None,
+        as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
+    ) -> None:
+        """Simulate the lattice of Eq. (1) and report f_o and the control effort."""
+        from ..engine import simulate
+
+        overrides = {
+            "tissue": {"L": L, "D": D, "f": f, "nc": nc},
+            "control": {"alpha": alpha, "gamma": gamma, "tau": tau, "VT": VT},
+            "cell": {"Cr": Cr},
+            "noise": {"sigma": sigma, "sigma_obs": sigma_obs},
+            "integration": {"dt": dt, "steps": steps, "equilibration": equilibration},
+        }
+        cfg = build_config(config, overrides, seed, members)
+        if ramp and downup:
+            raise ParameterError("--ramp/--downup", "given at most one of the two", "both")
+        if ramp:
+            parts = _floats("--ramp", ramp, 4)
+            cfg = cfg.replace(schedule=BurnInRamp(*parts))
+        if downup:
+            a0, r, amin = _floats("--downup", downup, 3)
+            cfg = cfg.replace(schedule=RampDownUp(alpha0=a0, rate=r, alpha_min=amin))
+        if out is not None and out.suffix not in (".nc", ".zarr"):
+            raise ParameterError("--out", "a path ending in .nc or .zarr", str(out))
+        ds = simulate(cfg, progress=not as_json and sys.stderr.isatty(), p_th=p_th)
+        wall = float(ds.attrs["wall_s"])
+        res = {
+            "f_o": _one_or_list(ds.f_o.values),
+            "mu_bar": _one_or_list(ds.mu_bar.values),
+            "steps": int(cfg.integration.steps),
+            "members": int(cfg.members),
+            "L": int(cfg.tissue.L),
+            "wall_s": wall,
+            "site_steps_per_s": float(ds.attrs["site_steps"]) / max(wall, 1e-12),
+        }
+        if out is not None:
+            write_dataset(ds, out)
+            res["out"] = str(out)
+        if as_json:
+            emit_json(res)
+        else:
+            for k, v in res.items():
+                typer.echo(f"{k}: {v}")
+
+    @app.command("bench")
+    def bench_cmd(
+        as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
+        quick: Annotated[bool, Opt("--quick", help="fewer steps per case (smoke test)")] = False,
+    ) -> None:
+        """Measure site-steps per second of the engine and of the NumPy reference, side by side."""
+        from ..bench import run_benchmarks
+
+        res = run_benchmarks(quick=quick)
+        if as_json:
+            emit_json(res)
+        else:
+            for c in res["cases"]:
+                typer.echo(
+                    f"{c['name']:<28} engine {c['engine_site_steps_per_s']:.3g}  "
+                    f"reference {c['reference_site_steps_per_s']:.3g}  ratio {c['ratio']:.1f}"
+                )
+            typer.echo(json.dumps(res["machine"]))
+
+
+def _floats(name: str, text: str, n: int) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(":")]
+    except ValueError:
+        raise ParameterError(name, f"{n} numbers separated by ':'", text) from None
+    if len(vals) != n:
+        raise ParameterError(name, f"{n} numbers separated by ':'", text)
+    return vals
+
+
+def _one_or_list(arr):
+    vals = [None if v != v else float(v) for v in arr]
+    return vals[0] if len(vals) == 1 else vals
+
+
+__all__ = ["register", "build_config", "CellParams", "Constant", "ControlParams", "IntegrationParams",
+           "NoiseParams", "TissueParams"]

@@ -1,0 +1,332 @@
+"""The one entry point for lattice runs: :func:`simulate`.
+
+It validates the inputs (including the RK4 step bound), lays out a batch of B members, runs the
+compiled kernels chunk by chunk, hands recorded fields to streaming observers, stops members early
+when a stop criterion says so, guards against NaN/Inf/runaway voltages and returns an
+``xarray.Dataset``.
+
+Memory does not grow with the number of steps: the state, work buffers, delay ring buffer and one
+chunk of recorded fields (only if an observer asks) are all that is held.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import xarray as xr
+
+from . import __version__
+from .errors import ParameterError, SimulationDiverged
+from .kernels import lattice as K
+from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
+from .model.equations import pack_params
+from .model.stability import check_dt
+from .observers import AbstractObserver, RunInfo
+from .params import AbstractSchedule, SimulationConfig
+from .tissue import Tissue, member_rng, noise_key, realise_tissue
+
+__all__ = ["simulate", "DEFAULT_P_TH", "fraction_oscillating", "tissues_for"]
+
+#: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
+#: which a site counts as oscillating (Eq. 3). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
+#: decay to p < 1e-12; the phase boundary does not move when p_th spans 1e-9 .. 1e-3 (tested in the
+#: phase-boundary analysis), as the paper's footnote states.
+DEFAULT_P_TH = 1.0e-5
+
+
+def tissues_for(config: SimulationConfig, member_ids: Sequence[int]) -> list[Tissue]:
+    """The tissue realisations of members ``member_ids`` of ``config`` (stream 0 of each member)."""
+    return [realise_tissue(config.tissue, member_rng(config.seed, k, 0)) for k in member_ids]
+
+
+def fraction_oscillating(power: np.ndarray, p_th: float = DEFAULT_P_TH) -> np.ndarray:
+    """f_o = (1/L^2) sum_i H(p_i - p_th) (Eq. 3) over the last two axes."""
+    return (np.asarray(power) > p_th).mean(axis=(-2, -1))
+
+
+@dataclass
+class _Batch:
+    V: np.ndarray
+    g: np.ndarray
+    Vp: np.ndarray
+    mu: np.ndarray
+
+
+def _as_list(x, n, name):
+    if isinstance(x, (list, tuple)):
+        if len(x) != n:
+            raise ParameterError(name, f"a single value or a list of {n} (one per member)", f"list of {len(x)}")
+        return list(x)
+    return [x] * n
+
+
+def simulate(
+    config: SimulationConfig | None = None,
+    *,
+    tissues: Tissue | Sequence[Tissue] | None = None,
+    schedules: AbstractSchedule | Sequence[AbstractSchedule] | None = None,
+    member_ids: Sequence[int] | None = None,
+    noise_keys: Sequence[int] | None = None,
+    observers: Sequence[AbstractObserver] = (),
+    until: AbstractObserver | None = None,
+    chunk: int = 1024,
+    progress: bool = False,
+    p_th: float = DEFAULT_P_TH,
+    backend: str = "auto",
+) -> xr.Dataset:
+    """Integrate Eq. (1) for a batch of members.
+
+    Parameters
+    ----------
+    config : SimulationConfig
+        Physics, integration and seeding. Defaults to the paper's parameters.
+    tissues : Tissue or list of Tissue, optional
+        Realisations to run (one shared by all members, or one per member). Default: member k's own
+        realisation drawn from ``(config.seed, k)``.
+    schedules : schedule or list, optional
+        alpha(t) per member. Default ``config.alpha_schedule``.
+    member_ids : list of int, optional
+        Global indices of the members of this batch (default ``range(config.members)``). Seeds and noise
+        are functions of the member index, so running members [0..7] as one batch or as [0..3] and
+        [4..7] gives identical bits.
+    noise_keys : list of int, optional
+        Override the 64-bit noise key of each member (default: derived from ``(config.seed, k)``).
+    observers : list of AbstractObserver
+        Streaming reductions; their results are merged into the returned Dataset.
+    until : AbstractObserver, optional
+        Stop criterion: after each chunk, members for which ``until.finished()`` is True stop.
+        It is also run as an observer and its result merged.
+    chunk : int
+        Steps per kernel call (observers see one chunk at a time).
+    progress : bool
+        Show a rich progress bar.
+    p_th : float
+        Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
+    backend : {"auto", "members", "rows"}
+        Parallel layout: one member per thread, or rows of each member split across threads.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``power``, ``V_mean``, ``mu2_mean`` (member, y, x) over the window (T_eq, T]; ``f_o`` and
+        ``mu_bar`` (Eq. 4) per member; final state ``V, g, Vp, mu``; ``controlled``, ``n_p``;
+        ``steps_done``; plus every observer's variables. Attributes hold the parameters (JSON), the
+        seed, member ids and the package version.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Eq. (1), Eqs. (3)-(4).
+    """
+    cfg = config if config is not None else SimulationConfig()
+    ip = cfg.integration
+    dt, steps, t_eq = ip.dt, ip.steps, ip.t_eq
+    if member_ids is None:
+        member_ids = list(range(cfg.members))
+    member_ids = [int(k) for k in member_ids]
+    B = len(member_ids)
+    if B == 0:
+        raise ParameterError("members", ">= 1", 0)
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ParameterError("chunk", "an integer >= 1", chunk)
+    if backend not in ("auto", "members", "rows"):
+        raise ParameterError("backend", "one of 'auto', 'members', 'rows'", backend)
+
+    if tissues is None:
+        tlist = tissues_for(cfg, member_ids)
+    else:
+        tlist = _as_list(tissues, B, "tissues")
+    L = tlist[0].L
+    if any(t.L != L for t in tlist):
+        raise ParameterError("tissues", "all of the same L", sorted({t.L for t in tlist}))
+    if L * L > 2 * MAX_PAIRS:
+        raise ParameterError("L", f"<= {int(math.isqrt(2 * MAX_PAIRS))}", L)
+    if steps >= MAX_STEPS:
+        raise ParameterError("steps", f"< {MAX_STEPS}", steps)
+    slist = _as_list(schedules if schedules is not None else cfg.alpha_schedule, B, "schedules")
+    for s in slist:
+        if not isinstance(s, AbstractSchedule):
+            raise ParameterError("schedules", "AbstractSchedule instances", type(s).__name__)
+    if noise_keys is None:
+        keys = np.array([noise_key(cfg.seed, k) for k in member_ids], dtype=np.uint64)
+    else:
+        keys = np.asarray(_as_list(list(noise_keys), B, "noise_keys"), dtype=np.uint64)
+
+    tau = cfg.control.tau
+    if 0.0 < tau < dt:
+        raise ParameterError("tau", f"0 or >= dt={dt:g} (the delay buffer interpolates between stored steps)", tau)
+
+    # alpha tabulated at half steps, chunk by chunk; the stability check needs its maximum
+    def alpha_tab(k0: int, n: int) -> np.ndarray:
+        t = (k0 + 0.5 * np.arange(2 * n + 1)) * dt
+        return np.ascontiguousarray(np.stack([s.alpha(t) for s in slist]))
+
+    alpha_max = 0.0
+    for s in slist:
+        probe = s.alpha(np.linspace(0.0, steps * dt, 2049))
+        alpha_max = max(alpha_max, float(np.max(probe)))
+    n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in tlist]))
+    check_dt(dt, cfg.cell, cfg.tissue.D, n_p_all, alpha_max, cfg.control.gamma)
+
+    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, ip.vmax)
+    st = _Batch(*(np.ascontiguousarray(np.stack([t.init[i] for t in tlist])) for i in range(4)))
+    npf = np.ascontiguousarray(np.stack([t.n_p for t in tlist]).astype(np.float64))
+    ctrl = np.ascontiguousarray(np.stack([t.ctrl for t in tlist]))
+
+    tau_steps = tau / dt
+    m = int(math.ceil(tau_steps)) + 5 if tau > 0 else 1
+    hist = np.empty((B, m, L, L)) if tau > 0 else np.zeros((B, 1, 1, 1))
+    if tau > 0:
+        hist[:] = st.V[:, None]
+    ws = np.zeros((B, K.N_WORK, L, L))
+    wd = np.zeros((B, 3, L, L)) if tau > 0 else np.zeros((B, 3, 1, 1))
+    noise = np.zeros((B, L * L))
+    vref = np.zeros((B, L, L))
+    s1 = np.zeros((B, L, L))
+    s2 = np.zeros((B, L, L))
+    smu2 = np.zeros((B, L, L))
+    acc_count = np.zeros(B, dtype=np.int64)
+    status = np.zeros(B, dtype=np.int64)
+    bad_step = np.zeros(B, dtype=np.int64)
+    bad_site = np.zeros(B, dtype=np.int64)
+    bad_val = np.zeros(B)
+    active = np.ones(B, dtype=np.bool_)
+    steps_done = np.zeros(B, dtype=np.int64)
+
+    obs = list(observers) + ([until] if until is not None else [])
+    info = RunInfo(
+        n_members=B, L=L, dt=dt, steps=steps, t_eq=t_eq,
+        controlled=np.stack([t.controlled for t in tlist]), n_p=np.stack([t.n_p for t in tlist]),
+    )
+    for o in obs:
+        o.setup(info)
+    need = {f for o in obs for f in o.fields}
+    rec_stride = math.gcd(*[int(o.stride) for o in obs]) if obs else 0
+    if obs:
+        chunk = max(rec_stride, (chunk // rec_stride) * rec_stride)
+    rec_mu_on = "mu" in need
+    nrec_max = chunk // rec_stride + 1 if obs else 1
+    recV = np.zeros((B, nrec_max, L, L)) if obs else np.zeros((B, 1, 1, 1))
+    recMu = np.zeros((B, nrec_max, L, L)) if rec_mu_on else np.zeros((B, 1, 1, 1))
+
+    nthreads = numba.get_num_threads()
+    use_rows = backend == "rows" or (backend == "auto" and B < nthreads and L >= 96)
+
+    # chunk boundaries: multiples of `chunk`, plus T_eq (the analysis window starts on a boundary)
+    bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
+    bar = None
+    if progress:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        bar = Progress(TextColumn("simulate"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                       TimeElapsedColumn(), TimeRemainingColumn(), transient=True)
+        bar.start()
+        task = bar.add_task("sim", total=steps)
+    t0 = time.perf_counter()
+    try:
+        for k0, k1 in zip(bounds[:-1], bounds[1:]):
+            n = k1 - k0
+            if n <= 0:
+                continue
+            acc_on = k0 >= t_eq
+            if k0 == t_eq:
+                vref[:] = st.V
+            args = (
+                st.V, st.g, st.Vp, st.mu, npf, ctrl, alpha_tab(k0, n), prm, keys, active, k0, n, hist,
+                tau_steps, acc_on, vref, s1, s2, smu2, rec_stride, recV, recMu, rec_mu_on, ws, wd, noise,
+                status, bad_step, bad_site, bad_val,
+            )
+            if use_rows:
+                K.advance_rows(*args, nthreads)
+            else:
+                K.advance_members(*args)
+            bad = np.flatnonzero(status != K.STATUS_OK)
+            if bad.size:
+                b = int(bad[0])
+                site = divmod(int(bad_site[b]), L)
+                raise SimulationDiverged(member_ids[b], int(bad_step[b]), site, float(bad_val[b]), ip.vmax)
+            steps_done[active] = k1
+            if acc_on:
+                acc_count[active] += n
+            if obs:
+                first_rec = (k0 // rec_stride + 1) * rec_stride
+                nrec = k1 // rec_stride - k0 // rec_stride
+                data = {}
+                if "V" in need or "V_obs" in need:
+                    data["V"] = recV[:, :nrec]
+                if "V_obs" in need:
+                    vobs = np.array(recV[:, :nrec], copy=True)
+                    if cfg.noise.sigma_obs > 0:
+                        add_normals(vobs, keys, np.uint64(STREAM_OBSERVATION), first_rec, rec_stride,
+                                    cfg.noise.sigma_obs)
+                    data["V_obs"] = vobs
+                if rec_mu_on:
+                    data["mu"] = recMu[:, :nrec]
+                if nrec > 0:
+                    for o in obs:
+                        r = int(o.stride) // rec_stride
+                        off = (-(first_rec // rec_stride)) % r
+                        sub = {f: data[f][:, off::r] for f in o.fields}
+                        if sub[o.fields[0]].shape[1]:
+                            o.update(first_rec + off * rec_stride, sub, active.copy())
+            if until is not None:
+                fin = until.finished()
+                if fin is not None:
+                    active &= ~np.asarray(fin, dtype=bool)
+            if bar is not None:
+                bar.update(task, completed=k1)
+            if not active.any():
+                break
+    finally:
+        if bar is not None:
+            bar.stop()
+    wall = time.perf_counter() - t0
+
+    cnt = np.maximum(acc_count, 1)[:, None, None]
+    with np.errstate(invalid="ignore"):
+        mean_dv = s1 / cnt
+        power = np.where(acc_count[:, None, None] > 0, np.maximum(s2 / cnt - mean_dv**2, 0.0), np.nan)
+        V_mean = np.where(acc_count[:, None, None] > 0, vref + mean_dv, np.nan)
+        mu2_mean = np.where(acc_count[:, None, None] > 0, smu2 / cnt, np.nan)
+    f_o = np.where(acc_count > 0, fraction_oscillating(power, p_th), np.nan)
+    mu_bar = mu2_mean.mean(axis=(1, 2))
+
+    dims3 = ("member", "y", "x")
+    ds = xr.Dataset(
+        {
+            "power": (dims3, power, {"long_name": "power of mean-removed V over (T_eq, T] (p_i)", "units": "V^2"}),
+            "V_mean": (dims3, V_mean, {"long_name": "mean of V over (T_eq, T]"}),
+            "mu2_mean": (dims3, mu2_mean, {"long_name": "mean of mu^2 over (T_eq, T]"}),
+            "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 3)", "p_th": p_th}),
+            "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 4)"}),
+            "V": (dims3, st.V, {"long_name": "final membrane potential"}),
+            "g": (dims3, st.g, {"long_name": "final conductance"}),
+            "Vp": (dims3, st.Vp, {"long_name": "final passive-cell potential"}),
+            "mu": (dims3, st.mu, {"long_name": "final control"}),
+            "controlled": (dims3, info.controlled),
+            "n_p": (dims3, info.n_p),
+            "steps_done": (("member",), steps_done),
+            "window_steps": (("member",), acc_count, {"long_name": "steps in the analysis window"}),
+        },
+        coords={"member": np.asarray(member_ids)},
+        attrs={
+            "config": json.dumps(cfg.to_dict()),
+            "schedules": json.dumps([s.to_dict() for s in slist]),
+            "seed": cfg.seed,
+            "package": "myometrium",
+            "version": __version__,
+            "wall_s": wall,
+            "site_steps": int(steps_done.sum()) * L * L,
+        },
+    )
+    for o in obs:
+        r = o.result()
+        if "member" in r.dims:
+            r = r.assign_coords(member=np.asarray(member_ids))
+        ds = ds.merge(r, compat="override")
+    return ds

@@ -1,0 +1,99 @@
+"""The RK4 time-step bound for the lattice of Eq. (1).
+
+RK4 applied to y' = lambda y multiplies y by R(h lambda), R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24. A
+step h is *numerically* stable when |R(h lambda)| <= 1 for every eigenvalue with Re lambda < 0 of the
+frozen-coefficient linearisation (eigenvalues with Re lambda >= 0 are physical instabilities, such as
+the Hopf mode, and say nothing about the step). The linearisation of one site with n_p passive cells,
+control weight c and gain alpha, coupled to a Fourier mode of the lattice Laplacian with eigenvalue
+-4 D sin^2(...) in [-8D, 0], is the 4x4 matrix
+
+    [[f_V(V) - n_p C_r + D lam_lap, -1,   n_p C_r,    -1      ],
+     [eps,                          -eps, 0,          0       ],
+     [C_r,                          0,    -(K + C_r), 0       ],
+     [c gamma alpha,                0,    0,          -gamma  ]]
+
+We take the worst case over V in [-0.25, 1.25] (the range the voltage visits), every n_p present,
+lam_lap on a grid of [-8, 0] and alpha in {0, alpha_max}, and return the largest h for which all
+stable eigenvalues lie in the RK4 region.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import UnstableTimeStepError
+from ..params import CellParams
+
+V_RANGE = (-0.25, 1.25)
+
+
+def _rk4_amp(z: np.ndarray) -> np.ndarray:
+    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+def _ray_limit(lam: complex) -> float:
+    """Largest h > 0 with |R(h lam)| <= 1 along the ray from 0 (first exit)."""
+    mag = abs(lam)
+    u = lam / mag
+    s = np.linspace(1e-6, 4.0, 4001)
+    out = _rk4_amp(s * u) > 1.0 + 1e-12
+    if not out.any():
+        return np.inf
+    i = int(np.argmax(out))
+    lo, hi = s[max(i - 1, 0)], s[i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _rk4_amp(np.array(mid * u)) > 1.0 + 1e-12:
+            hi = mid
+        else:
+            lo = mid
+    return lo / mag
+
+
+def max_stable_dt(
+    cell: CellParams, D: float, n_p_values, alpha_max: float = 0.0, gamma: float = 1.0, controlled: bool = True
+) -> float:
+    """Largest RK4 step that keeps every decaying linear mode of the lattice stable."""
+    n_p_values = np.unique(np.asarray(list(n_p_values), dtype=float))
+    Vs = np.linspace(*V_RANGE, 31)
+    fV = cell.A * (-3 * Vs**2 + 2 * (1 + cell.omega) * Vs - cell.omega)
+    lap = np.linspace(-8.0, 0.0, 9)
+    best = np.inf
+    cs = (0.0, 1.0) if controlled else (0.0,)
+    for n_p in n_p_values:
+        for a in {0.0, float(alpha_max)}:
+            for c in cs:
+                J = np.zeros((len(Vs), len(lap), 4, 4))
+                J[..., 0, 0] = fV[:, None] - n_p * cell.Cr + D * lap[None, :]
+                J[..., 0, 1] = -1.0
+                J[..., 0, 2] = n_p * cell.Cr
+                J[..., 0, 3] = -1.0
+                J[..., 1, 0] = cell.eps
+                J[..., 1, 1] = -cell.eps
+                J[..., 2, 0] = cell.Cr
+                J[..., 2, 2] = -(cell.K + cell.Cr)
+                J[..., 3, 0] = c * gamma * a
+                J[..., 3, 3] = -gamma
+                ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
+                ev = ev[ev.real < -1e-12]
+                # only the stiffest few matter; dedupe to keep this fast
+                ev = np.unique(np.round(ev, 6))
+                ev = ev[np.argsort(-np.abs(ev))][:40]
+                for lam in ev:
+                    best = min(best, _ray_limit(complex(lam)))
+    return float(best)
+
+
+def check_dt(dt: float, cell: CellParams, D: float, n_p_values, alpha_max: float, gamma: float) -> float:
+    """Raise :class:`UnstableTimeStepError` when ``dt`` exceeds the RK4 bound; return the bound."""
+    n_p_values = list(n_p_values)
+    bound = max_stable_dt(cell, D, n_p_values, alpha_max, gamma)
+    if dt > bound:
+        raise UnstableTimeStepError(
+            "dt",
+            f"<= {bound:.4g} (RK4 stability bound for D={D:g}, max n_p={int(max(n_p_values))}, "
+            f"C_r={cell.Cr:g}, alpha_max={alpha_max:g})",
+            dt,
+            "reduce dt",
+        )
+    return bound

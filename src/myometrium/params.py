@@ -1,0 +1,474 @@
+"""Frozen, validated parameter sets with the paper's defaults.
+
+Every parameter object is an immutable dataclass, validated at construction. Its
+:meth:`to_dict` is the provenance record written into result attributes, and
+:func:`config_hash` of it is the result-store key.
+
+References
+----------
+Ferro, Somazzi & Sornette, *Pregnancy as a dynamical paradox*, Eq. (1) and Methods;
+cell parameters from Singh et al. (2012) as quoted there: A=3, omega=0.2, epsilon=0.08,
+K=0.25, V_p^R=1.5, C_r=1; f=0.7 mean passive cells per myocyte; gamma=1, tau=0, V_T=0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import ConfigError, ParameterError
+
+__all__ = [
+    "CellParams",
+    "TissueParams",
+    "ControlParams",
+    "NoiseParams",
+    "IntegrationParams",
+    "AbstractSchedule",
+    "Constant",
+    "BurnInRamp",
+    "RampDownUp",
+    "Tabulated",
+    "SimulationConfig",
+    "schedule_from_dict",
+    "config_hash",
+]
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool):
+        raise ParameterError(name, "a real number", value)
+    if not math.isfinite(float(value)):
+        raise ParameterError(name, "finite", value)
+
+
+def _check_range(
+    name: str, value: float, lo: float | None = None, hi: float | None = None, *, lo_open=False, hi_open=False
+) -> None:
+    _check_finite(name, value)
+    v = float(value)
+    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or (
+        hi is not None and (v > hi or (hi_open and v == hi))
+    )
+    if bad:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ParameterError(name, f"in {left}{lo_s}, {hi_s}{right}", value)
+
+
+def _check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(name, "an integer", value)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_s = "-inf" if lo is None else str(lo)
+        hi_s = "inf" if hi is None else str(hi)
+        raise ParameterError(name, f"an integer in [{lo_s}, {hi_s}]", value)
+
+
+class _Params:
+    """Mixin: dict round trip and replace for frozen dataclasses."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]):
+        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(
+                f"unknown key(s) {sorted(unknown)} for [{cls.__name__}]; allowed: {sorted(names)}"
+            )
+        return cls(**d)
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+
+@dataclass(frozen=True)
+class CellParams(_Params):
+    """Single myocyte + passive-cell kinetics (Eq. 1, first three lines).
+
+    Attributes
+    ----------
+    A : activation kinetics of the active cell.
+    omega : excitation threshold.
+    eps : recovery rate epsilon.
+    K : passive-cell relaxation rate towards ``VpR``.
+    VpR : passive-cell resting potential V_p^R.
+    Cr : active--passive coupling C_r.
+    """
+
+    A: float = 3.0
+    omega: float = 0.2
+    eps: float = 0.08
+    K: float = 0.25
+    VpR: float = 1.5
+    Cr: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_range("A", self.A, 0.0, lo_open=True)
+        _check_range("omega", self.omega, 0.0, 1.0)
+        _check_range("eps", self.eps, 0.0, lo_open=True)
+        _check_range("K", self.K, 0.0)
+        _check_finite("VpR", self.VpR)
+        _check_range("Cr", self.Cr, 0.0)
+
+
+@dataclass(frozen=True)
+class TissueParams(_Params):
+    """The lattice: size, diffusive coupling, passive-cell density and control coverage.
+
+    Attributes
+    ----------
+    L : lattice side (the lattice is L x L, periodic).
+    D : nearest-neighbour diffusive coupling.
+    f : mean of the Poisson number n_p of passive cells per myocyte.
+    nc : fraction n_c of controlled myocytes; exactly ``round(nc * L**2)`` sites are controlled.
+    init_amplitude : initial V, g, V_p drawn uniformly in [0, init_amplitude) ("small random values");
+        mu(0) = 0 always (paper, Methods).
+    """
+
+    L: int = 64
+    D: float = 1.0
+    f: float = 0.7
+    nc: float = 0.7
+    init_amplitude: float = 0.01
+
+    def __post_init__(self) -> None:
+        _check_int("L", self.L, 1, 4096)
+        _check_range("D", self.D, 0.0)
+        _check_range("f", self.f, 0.0, 50.0)
+        _check_range("n_c", self.nc, 0.0, 1.0)
+        _check_range("init_amplitude", self.init_amplitude, 0.0)
+
+
+@dataclass(frozen=True)
+class ControlParams(_Params):
+    """Linear adaptive control (Eq. 1, last line): d mu/dt = gamma (alpha r(t - tau) - mu).
+
+    ``alpha`` here is the constant gain used when no schedule is given.
+    """
+
+    alpha: float = 0.0
+    gamma: float = 1.0
+    tau: float = 0.0
+    VT: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_range("alpha", self.alpha, 0.0)
+        _check_range("gamma", self.gamma, 0.0, lo_open=True)
+        _check_range("tau", self.tau, 0.0, 1.0e4)
+        _check_finite("V_T", self.VT)
+
+
+@dataclass(frozen=True)
+class NoiseParams(_Params):
+    """Additive process noise sigma on dV/dt and observation noise sigma_obs on recorded V.
+
+    ``<chi_i(t) chi_j(t')> = sigma^2 delta_ij delta(t - t')`` (paper, Methods). The observation noise is
+    added only to the copy of V handed to observers that ask for ``"V_obs"`` (SI, EWS: sigma_V = 0.1).
+    """
+
+    sigma: float = 0.0
+    sigma_obs: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_range("sigma", self.sigma, 0.0, 100.0)
+        _check_range("sigma_obs", self.sigma_obs, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class IntegrationParams(_Params):
+    """Time stepping.
+
+    Attributes
+    ----------
+    dt : RK4 step (paper: 0.1).
+    steps : number of steps (paper: 2**15 time units = 327,680 steps).
+    equilibration : steps discarded before the analysis window [T_eq, T] (default: half the run).
+        ``None`` means ``steps // 2``.
+    vmax : a member whose |V| exceeds this (or turns NaN/Inf) is stopped with an error.
+    """
+
+    dt: float = 0.1
+    steps: int = 327_680
+    equilibration: int | None = None
+    vmax: float = 1.0e3
+
+    def __post_init__(self) -> None:
+        _check_range("dt", self.dt, 0.0, 10.0, lo_open=True)
+        _check_int("steps", self.steps, 1)
+        if self.equilibration is not None:
+            _check_int("equilibration", self.equilibration, 0, self.steps - 1)
+        _check_range("vmax", self.vmax, 0.0, lo_open=True)
+
+    @property
+    def t_eq(self) -> int:
+        """Equilibration steps actually used."""
+        return self.steps // 2 if self.equilibration is None else self.equilibration
+
+
+# ----------------------------------------------------------------------------- schedules
+
+
+class AbstractSchedule(ABC):
+    """A control-gain schedule alpha(t), t in model time units (not steps)."""
+
+    kind: ClassVar[str]
+
+    @abstractmethod
+    def alpha(self, t: np.ndarray) -> np.ndarray:
+        """Vectorised alpha at times ``t``."""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return {"kind": self.kind, **d}
+
+
+@dataclass(frozen=True)
+class Constant(AbstractSchedule):
+    """alpha(t) = value."""
+
+    value: float = 0.0
+    kind: ClassVar[str] = "constant"
+
+    def __post_init__(self) -> None:
+        _check_range("alpha", self.value, 0.0)
+
+    def alpha(self, t):
+        return np.full(np.shape(t), float(self.value))
+
+
+@dataclass(frozen=True)
+class BurnInRamp(AbstractSchedule):
+    """Hold ``alpha_start`` for ``t_burn``, then move linearly to ``alpha_stop`` over ``t_ramp``, then hold.
+
+    This is the SI's "adiabatic time-series generation" schedule (with t_burn = N_burn dt,
+    t_ramp = N_ramp dt).
+    """
+
+    alpha_start: float = 1.0
+    alpha_stop: float = 0.8
+    t_burn: float = 200.0
+    t_ramp: float = 4000.0
+    kind: ClassVar[str] = "burn_in_ramp"
+
+    def __post_init__(self) -> None:
+        _check_range("alpha_start", self.alpha_start, 0.0)
+        _check_range("alpha_stop", self.alpha_stop, 0.0)
+        _check_range("t_burn", self.t_burn, 0.0)
+        _check_range("t_ramp", self.t_ramp, 0.0, lo_open=True)
+
+    @property
+    def rate(self) -> float:
+        return (self.alpha_start - self.alpha_stop) / self.t_ramp
+
+    def alpha(self, t):
+        t = np.asarray(t, dtype=float)
+        s = np.clip((t - self.t_burn) / self.t_ramp, 0.0, 1.0)
+        return self.alpha_start + s * (self.alpha_stop - self.alpha_start)
+
+
+@dataclass(frozen=True)
+class RampDownUp(AbstractSchedule):
+    """alpha(t) = alpha0 - rate t down to ``alpha_min``, then back up at the same rate to ``alpha_end``.
+
+    Used for slow passage through the Hopf point and hysteresis (Sec. 3.2, Eq. 6). ``alpha_end``
+    defaults to ``alpha0``; after it is reached alpha is held.
+    """
+
+    alpha0: float = 1.0
+    rate: float = 1.0e-5
+    alpha_min: float = 0.0
+    alpha_end: float | None = None
+    t_hold: float = 0.0
+    kind: ClassVar[str] = "ramp_down_up"
+
+    def __post_init__(self) -> None:
+        _check_range("alpha0", self.alpha0, 0.0)
+        _check_range("rate", self.rate, 0.0, lo_open=True)
+        _check_range("alpha_min", self.alpha_min, 0.0, self.alpha0)
+        if self.alpha_end is not None:
+            _check_range("alpha_end", self.alpha_end, self.alpha_min)
+        _check_range("t_hold", self.t_hold, 0.0)
+
+    @property
+    def t_turn(self) -> float:
+        """Time at which alpha reaches ``alpha_min`` (start of the hold at the bottom)."""
+        return (self.alpha0 - self.alpha_min) / self.rate
+
+    @property
+    def t_end(self) -> float:
+        end = self.alpha0 if self.alpha_end is None else self.alpha_end
+        return self.t_turn + self.t_hold + (end - self.alpha_min) / self.rate
+
+    def alpha(self, t):
+        t = np.asarray(t, dtype=float)
+        end = self.alpha0 if self.alpha_end is None else self.alpha_end
+        down = self.alpha0 - self.rate * t
+        up = self.alpha_min + self.rate * (t - self.t_turn - self.t_hold)
+        a = np.where(t <= self.t_turn, down, np.where(t <= self.t_turn + self.t_hold, self.alpha_min, up))
+        return np.minimum(a, end) if end >= self.alpha_min else a
+
+
+@dataclass(frozen=True)
+class Tabulated(AbstractSchedule):
+    """Any schedule: piecewise-linear through (times, values), held constant outside."""
+
+    times: tuple[float, ...] = (0.0,)
+    values: tuple[float, ...] = (0.0,)
+    kind: ClassVar[str] = "tabulated"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "times", tuple(float(x) for x in self.times))
+        object.__setattr__(self, "values", tuple(float(x) for x in self.values))
+        if len(self.times) != len(self.values) or len(self.times) == 0:
+            raise ParameterError("schedule.times/values", "non-empty and of equal length",
+                                 (len(self.times), len(self.values)))
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise ParameterError("schedule.times", "strictly increasing", self.times)
+        for v in self.values:
+            _check_range("alpha", v, 0.0)
+
+    def alpha(self, t):
+        return np.interp(np.asarray(t, dtype=float), self.times, self.values)
+
+
+_SCHEDULES: dict[str, type[AbstractSchedule]] = {
+    c.kind: c for c in (Constant, BurnInRamp, RampDownUp, Tabulated)
+}
+
+
+def schedule_from_dict(d: dict[str, Any]) -> AbstractSchedule:
+    """Build a schedule from ``{"kind": ..., **fields}``."""
+    d = dict(d)
+    kind = d.pop("kind", None)
+    if kind not in _SCHEDULES:
+        raise ConfigError(f"schedule kind must be one of {sorted(_SCHEDULES)}; got {kind!r}")
+    cls = _SCHEDULES[kind]
+    names = {f.name for f in fields(cls)}
+    unknown = set(d) - names
+    if unknown:
+        raise ConfigError(f"unknown key(s) {sorted(unknown)} for schedule {kind!r}; allowed: {sorted(names)}")
+    return cls(**d)
+
+
+# ----------------------------------------------------------------------------- full config
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything that defines a lattice run (one or several members).
+
+    ``schedule=None`` means ``Constant(control.alpha)``. Member k of a run uses the random streams
+    derived from ``(seed, k)`` (see :mod:`myometrium.tissue`), so results do not depend on how
+    members are batched or distributed.
+    """
+
+    cell: CellParams = field(default_factory=CellParams)
+    tissue: TissueParams = field(default_factory=TissueParams)
+    control: ControlParams = field(default_factory=ControlParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    integration: IntegrationParams = field(default_factory=IntegrationParams)
+    schedule: AbstractSchedule | None = None
+    seed: int = 0
+    members: int = 1
+
+    _SECTIONS: ClassVar[dict[str, type]] = {
+        "cell": CellParams,
+        "tissue": TissueParams,
+        "control": ControlParams,
+        "noise": NoiseParams,
+        "integration": IntegrationParams,
+    }
+
+    def __post_init__(self) -> None:
+        _check_int("seed", self.seed, 0, 2**63 - 1)
+        _check_int("members", self.members, 1, 1_000_000)
+
+    @property
+    def alpha_schedule(self) -> AbstractSchedule:
+        return self.schedule if self.schedule is not None else Constant(self.control.alpha)
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {name: getattr(self, name).to_dict() for name in self._SECTIONS}
+        d["schedule"] = self.alpha_schedule.to_dict()
+        d["seed"] = self.seed
+        d["members"] = self.members
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SimulationConfig:
+        d = dict(d)
+        kw: dict[str, Any] = {}
+        for name, sub in cls._SECTIONS.items():
+            if name in d:
+                val = d.pop(name)
+                if not isinstance(val, dict):
+                    raise ConfigError(f"[{name}] must be a table; got {val!r}")
+                kw[name] = sub.from_dict(val)
+        if "schedule" in d:
+            kw["schedule"] = schedule_from_dict(d.pop("schedule"))
+        for k in ("seed", "members"):
+            if k in d:
+                kw[k] = d.pop(k)
+        if d:
+            raise ConfigError(
+                f"unknown top-level key(s) {sorted(d)}; allowed: {sorted([*cls._SECTIONS, 'schedule', 'seed', 'members'])}"
+            )
+        return cls(**kw)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> SimulationConfig:
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"malformed TOML in {path}: {exc}") from None
+        return cls.from_dict(data)
+
+    def to_toml(self) -> str:
+        import tomli_w
+
+        d = self.to_dict()
+        d["integration"] = {k: v for k, v in d["integration"].items() if v is not None}
+        return tomli_w.dumps(d)
+
+    def replace(self, **changes) -> SimulationConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def config_hash(obj: Any, n: int = 16) -> str:
+    """Stable hex digest of a parameter object (anything with ``to_dict``) or a JSON-able value."""
+    data = obj.to_dict() if hasattr(obj, "to_dict") else obj
+    blob = json.dumps(data, sort_keys=True, default=_json_default).encode()
+    return hashlib.sha256(blob).hexdigest()[:n]
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if hasattr(o, "to_dict"):
+        return o.to_dict()
+    raise TypeError(f"not JSON serialisable: {type(o)}")

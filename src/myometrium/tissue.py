@@ -1,0 +1,124 @@
+"""One quenched tissue realisation and the package's seeding scheme.
+
+A :class:`Tissue` holds what Eq. (1) draws once and keeps fixed: the controlled set C, the Poisson
+numbers n_p,i of passive cells, and the small random initial state. The same tissue can be run at
+many control gains (the phase-boundary bisection does exactly that).
+
+Seeding (Scientific Python SPEC 7): every random function takes ``rng: Generator | int``. Member k
+of a run with master seed s draws its tissue from ``SeedSequence(s, spawn_key=(k, 0))`` and its noise
+key from ``SeedSequence(s, spawn_key=(k, 1))`` -- the same streams as ``SeedSequence(s).spawn(k+1)[k]``'s
+children -- so a member's numbers never depend on batch size, worker count or executor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .params import TissueParams
+
+__all__ = ["Tissue", "realise_tissue", "member_rng", "noise_key", "as_generator"]
+
+
+def as_generator(rng: np.random.Generator | int | np.random.SeedSequence) -> np.random.Generator:
+    """SPEC 7 coercion: a Generator passes through, an int or SeedSequence seeds a new one."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer, np.random.SeedSequence)):
+        return np.random.default_rng(rng)
+    raise ParameterError("rng", "a numpy Generator, SeedSequence or integer seed", rng)
+
+
+def member_rng(seed: int, member: int, stream: int = 0) -> np.random.Generator:
+    """Generator of stream ``stream`` (0: tissue) of member ``member`` under master seed ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(member), int(stream))))
+
+
+def noise_key(seed: int, member: int) -> np.uint64:
+    """64-bit key of the in-kernel counter-based noise of member ``member`` (stream 1)."""
+    ss = np.random.SeedSequence(int(seed), spawn_key=(int(member), 1))
+    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Tissue:
+    """A quenched realisation of the lattice.
+
+    Attributes
+    ----------
+    n_p : (L, L) int array, number of passive cells attached to each myocyte.
+    ctrl : (L, L) float array, control weight of each site (1 in C, 0 outside; values in between
+        model the paper's remark on differential sensitivity, Eq. 2).
+    init : (4, L, L) float array, initial (V, g, V_p, mu); mu(0) = 0.
+    """
+
+    n_p: np.ndarray
+    ctrl: np.ndarray
+    init: np.ndarray
+
+    def __post_init__(self) -> None:
+        n_p = np.ascontiguousarray(self.n_p, dtype=np.int64)
+        ctrl = np.ascontiguousarray(self.ctrl, dtype=np.float64)
+        init = np.ascontiguousarray(self.init, dtype=np.float64)
+        if n_p.ndim != 2 or n_p.shape[0] != n_p.shape[1]:
+            raise ParameterError("n_p", "a square (L, L) array", n_p.shape)
+        L = n_p.shape[0]
+        if ctrl.shape != (L, L):
+            raise ParameterError("ctrl", f"of shape ({L}, {L})", ctrl.shape)
+        if init.shape != (4, L, L):
+            raise ParameterError("init", f"of shape (4, {L}, {L})", init.shape)
+        if (n_p < 0).any():
+            raise ParameterError("n_p", ">= 0 everywhere", int(n_p.min()))
+        if ((ctrl < 0) | (ctrl > 1)).any() or not np.isfinite(ctrl).all():
+            raise ParameterError("ctrl", "in [0, 1] everywhere", float(ctrl.min()))
+        if not np.isfinite(init).all():
+            raise ParameterError("init", "finite", "non-finite entries")
+        for name, arr in (("n_p", n_p), ("ctrl", ctrl), ("init", init)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def L(self) -> int:
+        return int(self.n_p.shape[0])
+
+    @property
+    def controlled(self) -> np.ndarray:
+        """Boolean mask of the controlled set C."""
+        return self.ctrl > 0
+
+    @property
+    def nc(self) -> float:
+        return float(self.controlled.mean())
+
+    @classmethod
+    def homogeneous(
+        cls, L: int = 1, n_p: int = 1, controlled: bool = True, init: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    ) -> Tissue:
+        """A uniform lattice (``L=1`` is one isolated cell: its periodic Laplacian vanishes)."""
+        if L < 1:
+            raise ParameterError("L", "an integer >= 1", L)
+        st = np.empty((4, L, L))
+        st[:] = np.asarray(init, dtype=float)[:, None, None]
+        return cls(np.full((L, L), n_p), np.full((L, L), 1.0 if controlled else 0.0), st)
+
+
+def realise_tissue(params: TissueParams, rng: np.random.Generator | int) -> Tissue:
+    """Draw one realisation: exactly ``round(nc L^2)`` controlled sites uniformly without replacement,
+    n_p,i i.i.d. Poisson(f), and (V, g, V_p) uniform in [0, init_amplitude), mu = 0.
+
+    References
+    ----------
+    Paper, Sec. 3.1, steps (i)-(iii) of the realisation procedure.
+    """
+    rng = as_generator(rng)
+    L = params.L
+    n = L * L
+    n_ctrl = int(round(params.nc * n))
+    ctrl = np.zeros(n)
+    ctrl[rng.choice(n, size=n_ctrl, replace=False)] = 1.0
+    n_p = rng.poisson(params.f, size=n)
+    init = np.zeros((4, L, L))
+    init[:3] = rng.uniform(0.0, params.init_amplitude, size=(3, L, L)) if params.init_amplitude > 0 else 0.0
+    return Tissue(n_p.reshape(L, L), ctrl.reshape(L, L), init)
