@@ -143,7 +143,16 @@ def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
     m = hist.shape[0]
     L = rd.shape[1]
     s = k - tau_steps + c  # fractional step index of the delayed time (<= k since tau >= h)
+    if s <= 0.0:
+        # constant initial history: exact, no interpolation across the kink at t = 0
+        i0 = 0
+        for y in range(y0, y1):
+            for x in range(L):
+                rd[y, x] = hist[i0, y, x]
+        return
     j0 = int(math.floor(s)) - 1
+    if j0 < 0:
+        j0 = 0  # keep the stencil on t >= 0 (the solution has a derivative jump at t = 0)
     if j0 + 3 > k:
         j0 = k - 3
     u = s - j0

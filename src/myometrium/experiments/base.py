@@ -1,0 +1,64 @@
+"""The contract between experiments, the runtime, the CLI and the report."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import xarray as xr
+
+#: Scales: "tiny" runs every figure in seconds (CI end-to-end test), "quick" all figures together
+#: in under 15 minutes on a 2-core laptop, "paper" the paper's own scales.
+PROFILES = ("tiny", "quick", "paper")
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str = "quick"
+
+    def __post_init__(self) -> None:
+        from ..errors import ParameterError
+
+        if self.name not in PROFILES:
+            raise ParameterError("profile", f"one of {PROFILES}", self.name)
+
+    def pick(self, tiny: Any, quick: Any, paper: Any) -> Any:
+        """The value for this profile."""
+        return {"tiny": tiny, "quick": quick, "paper": paper}[self.name]
+
+
+@dataclass
+class RunContext:
+    """Where and how an experiment runs: result store, executor choice, progress."""
+
+    out: Path
+    workers: int = 2
+    executor: str = "local"  # "local" (process pool) | "dask" | "serial"
+    scheduler: str | None = None  # address of an existing Dask scheduler
+    dask_local: int | None = None  # start a LocalCluster with this many workers
+    progress: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def store_dir(self) -> Path:
+        return Path(self.out) / "store"
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One paper figure: ``compute(profile, ctx) -> Dataset`` and ``plot(ds) -> matplotlib Figure``.
+
+    ``compute`` must be deterministic given the profile (seeds fixed) and go through the runtime's
+    result store so that a rerun resumes. ``plot`` only reads the Dataset, so figures can be redrawn
+    without recomputing. ``claims(ds)`` returns report rows
+    ``{"claim": str, "measured": str, "verdict": "holds"|"does not hold"|"not measurable at this scale"}``.
+    """
+
+    id: str
+    title: str
+    compute: Callable[[Profile, RunContext], xr.Dataset]
+    plot: Callable[[xr.Dataset], Any]
+    claims: Callable[[xr.Dataset], list[dict[str, str]]] | None = None
+    depends: tuple[str, ...] = ()

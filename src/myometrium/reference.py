@@ -1,0 +1,78 @@
+"""A plain NumPy implementation of Eq. (1), written for reading: the tests' oracle.
+
+It shares no code with the compiled kernels except the counter-based noise generator (so that a
+run "with the same noise" can be compared sample for sample). It integrates one member at a time
+with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi.
+Feedback delay is not supported here (tau = 0); the delay buffer is tested against an exact DDE
+solution instead.
+
+References
+----------
+Ferro, Somazzi & Sornette, Eq. (1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels.rng import STREAM_PROCESS, normals
+from .params import AbstractSchedule, CellParams, ControlParams
+from .tissue import Tissue
+
+
+def laplacian(V: np.ndarray) -> np.ndarray:
+    """Discrete 5-point Laplacian on the periodic lattice."""
+    return np.roll(V, 1, 0) + np.roll(V, -1, 0) + np.roll(V, 1, 1) + np.roll(V, -1, 1) - 4.0 * V
+
+
+def rhs(state, alpha, tissue: Tissue, cell: CellParams, control: ControlParams, D: float):
+    """Right-hand side of Eq. (1) (tau = 0) for the whole lattice; ``state`` = (V, g, Vp, mu)."""
+    V, g, Vp, mu = state
+    n_p = tissue.n_p
+    dV = (
+        cell.A * V * (V - cell.omega) * (1.0 - V)
+        - g
+        + n_p * cell.Cr * (Vp - V)
+        + D * laplacian(V)
+        - mu
+    )
+    dg = cell.eps * (V - g)
+    dVp = cell.K * (cell.VpR - Vp) - cell.Cr * (Vp - V)
+    dmu = tissue.ctrl * control.gamma * (alpha * (V - control.VT) - mu)
+    return np.stack([dV, dg, dVp, dmu])
+
+
+def integrate(
+    tissue: Tissue,
+    schedule: AbstractSchedule,
+    steps: int,
+    dt: float,
+    cell: CellParams = CellParams(),
+    control: ControlParams = ControlParams(),
+    D: float = 1.0,
+    sigma: float = 0.0,
+    noise_key: int = 0,
+    increments=None,
+) -> np.ndarray:
+    """Integrate ``steps`` steps; returns the final state (4, L, L).
+
+    ``increments``, if given, is a callable ``k -> (L, L)`` array of standard normals replacing the
+    counter-based generator (used to test the noise scheme with a chosen Brownian path).
+    """
+    if control.tau != 0:
+        raise ValueError("the NumPy reference supports tau = 0 only")
+    y = np.array(tissue.init, dtype=float)
+    L = tissue.L
+    sq = sigma * np.sqrt(dt)
+    for k in range(steps):
+        t = k * dt
+        a0, ah, a1 = schedule.alpha(np.array([t, t + 0.5 * dt, t + dt]))
+        k1 = rhs(y, a0, tissue, cell, control, D)
+        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, D)
+        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, D)
+        k4 = rhs(y + dt * k3, a1, tissue, cell, control, D)
+        y = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if sigma > 0:
+            xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L * L).reshape(L, L)
+            y[0] = y[0] + sq * xi
+    return y
