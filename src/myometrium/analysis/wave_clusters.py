@@ -1,0 +1,510 @@
+"""Noise-driven wave clusters: connected components of the activity field in (x, y, t).
+
+Following the paper's Sec. 3.1 (after Sakaguchi 2024), a site-time point (i, t) is *active*,
+``b_i(t) = 1``, when the instantaneous amplitude of site i exceeds a threshold **and** the amplitudes
+of its four nearest neighbours (periodic lattice) exceed it too at the same step; the neighbour
+condition removes single-site flickers caused by the noise. A *wave cluster* is a connected
+component of ``b`` in the space-time volume with nearest-neighbour adjacency in x, y and t
+(6-connectivity, periodic in x and y), and its size ``C`` is its number of site-time points.
+
+Amplitude
+---------
+The paper says "instantaneous amplitude" without defining it. We use the deviation of V from a
+causal exponential running mean,
+
+    a_i(t_k) = | V_i(t_k) - m_i(t_{k-1}) |,   m_i(t_k) = m_i(t_{k-1}) + w (V_i(t_k) - m_i(t_{k-1})),
+
+with ``w = 1 - exp(-dt_rec / T_m)`` (``dt_rec``: time between recorded frames). Why this choice:
+
+* near the controlled fixed point the running mean sits on the site's own V* (which differs from
+  site to site through n_p and the control), so the amplitude measures departures from *that* site's
+  rest state, and a noise-driven excursion (V jumps by ~0.6) stands out against the noise floor
+  (std of V about 0.02-0.03 at sigma = 0.05);
+* it is causal and needs one L x L array of memory, so it streams over a run of any length, and it
+  follows slow drifts (transients, a slowly ramped alpha) that a frozen baseline would not;
+* ``T_m`` (default :data:`DEFAULT_TAU_MEAN` = 200 time units) is long compared with one excursion
+  (~10-30 time units), so an excursion moves the mean by < 5 % of its height, and short compared with
+  the analysis windows (>= 1000 time units), so the mean forgets its initial value (it is started at
+  the first recorded frame) well before the window starts.
+
+The alternative ``|V - V*|`` with V* the site's mean over a warm-up window is available with
+``tau_mean=None`` (the mean over the recorded frames before ``start``).
+
+Streaming labelling
+-------------------
+:class:`StreamingClusterLabeller` labels each chunk of time with :func:`scipy.ndimage.label`
+(3-D, 6-connectivity) and merges labels across the periodic edges and across the boundary with the
+previous chunk through :func:`scipy.sparse.csgraph.connected_components` on the label-equivalence
+graph. A cluster is finalised as soon as it no longer touches the last time slice of the current
+chunk, so memory is one chunk plus one L x L slice of open labels, whatever the run length.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d; H. Sakaguchi (2024), noise-induced waves in
+excitable media (the cluster definition).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import xarray as xr
+from scipy import ndimage, signal
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import ParameterError
+from ..observers import AbstractObserver, RunInfo
+
+__all__ = [
+    "DEFAULT_THRESHOLD",
+    "DEFAULT_TAU_MEAN",
+    "STRUCTURE",
+    "neighbour_condition",
+    "ema_amplitude",
+    "StreamingClusterLabeller",
+    "label_cluster_sizes",
+    "activity_volume",
+    "wave_cluster_sizes",
+    "WaveClusterObserver",
+    "cluster_sizes_from",
+]
+
+#: Default activity threshold on the amplitude |V - running mean|. At sigma = 0.05 near the phase
+#: boundary (D = 1) the per-site std of V is 0.02-0.03 and noise-driven excursions reach 0.5-0.7, so
+#: 0.1 (3-5 noise std) separates the two with the 4-neighbour condition killing the remaining
+#: flickers; 0.05 and 0.2 bracket it in the threshold scan of Fig. 2d.
+DEFAULT_THRESHOLD = 0.1
+
+#: Default time constant T_m (model time units) of the running mean (see module docstring).
+DEFAULT_TAU_MEAN = 200.0
+
+#: 6-connectivity in (t, y, x): nearest neighbours in space and time only.
+STRUCTURE = ndimage.generate_binary_structure(3, 1)
+
+
+def neighbour_condition(above: np.ndarray) -> np.ndarray:
+    """``b = above & (all four periodic nearest neighbours above)`` over the last two axes.
+
+    Parameters
+    ----------
+    above : bool array (..., y, x)
+        Sites whose amplitude exceeds the threshold.
+
+    Returns
+    -------
+    bool array of the same shape.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 ("all its nearest neighbours are also above threshold").
+    """
+    a = np.asarray(above, dtype=bool)
+    if a.ndim < 2:
+        raise ParameterError("above", "an array with at least 2 (y, x) axes", a.shape)
+    b = a.copy()
+    for ax in (-2, -1):
+        b &= np.roll(a, 1, axis=ax)
+        b &= np.roll(a, -1, axis=ax)
+    return b
+
+
+def _ema_weight(tau_mean: float, dt_rec: float) -> float:
+    return float(-np.expm1(-dt_rec / tau_mean))
+
+
+def ema_amplitude(V: np.ndarray, m_prev: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude ``|V_k - m_{k-1}|`` along axis 0 and the updated running mean.
+
+    Parameters
+    ----------
+    V : array (n, ...)
+        Frames in time order.
+    m_prev : array (...)
+        Running mean before the first frame.
+    weight : float
+        ``w = 1 - exp(-dt_rec / T_m)`` in ``m_k = m_{k-1} + w (V_k - m_{k-1})``.
+
+    Returns
+    -------
+    amplitude : array (n, ...)
+    m_last : array (...), the running mean after the last frame.
+    """
+    V = np.asarray(V, dtype=float)
+    if V.shape[0] == 0:
+        return np.zeros_like(V), np.array(m_prev, dtype=float, copy=True)
+    # m_k = w V_k + (1 - w) m_{k-1}: a first-order IIR filter, run by lfilter with the state
+    # zi = (1 - w) m_{-1} so that m_0 = w V_0 + (1 - w) m_{-1}.
+    zi = ((1.0 - weight) * np.asarray(m_prev, dtype=float))[None]
+    m, _ = signal.lfilter([weight], [1.0, -(1.0 - weight)], V, axis=0, zi=zi)
+    before = np.concatenate([np.asarray(m_prev, dtype=float)[None], m[:-1]], axis=0)
+    return np.abs(V - before), m[-1].copy()
+
+
+class StreamingClusterLabeller:
+    """Connected components of a binary (t, y, x) volume fed chunk by chunk along t.
+
+    Parameters
+    ----------
+    shape : (Ly, Lx)
+        Spatial shape of every frame.
+    periodic : bool
+        Wrap-around adjacency in y and x (the lattice of Eq. 1 is periodic).
+
+    Notes
+    -----
+    Each pushed chunk is labelled with ``scipy.ndimage.label`` (6-connectivity). The nodes of a
+    label-equivalence graph are the clusters still open from the previous chunk and the new local
+    labels; its edges join labels facing each other across the periodic edges of the chunk and
+    open clusters to the labels of the chunk's first slice that touch them in time. Components of
+    that graph (``scipy.sparse.csgraph.connected_components``) are the merged clusters; those that
+    reach the chunk's last slice stay open, the others are final.
+
+    Attributes
+    ----------
+    sizes : list of int arrays
+        Sizes of the finalised clusters, in order of finalisation (see :meth:`all_sizes`).
+    active_points : int
+        Total number of active site-time points pushed (equals the sum of all sizes after
+        :meth:`flush`).
+    """
+
+    def __init__(self, shape: Sequence[int], periodic: bool = True):
+        if len(shape) != 2 or any(int(s) < 1 for s in shape):
+            raise ParameterError("shape", "(Ly, Lx) with both >= 1", tuple(shape))
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.periodic = bool(periodic)
+        self._last = np.zeros(self.shape, dtype=np.int64)  # open ids 1..m on the last slice, 0 none
+        self._open = np.zeros(0, dtype=np.int64)  # size of open cluster j+1
+        self.sizes: list[np.ndarray] = []
+        self.active_points = 0
+        self.frames = 0
+
+    @property
+    def n_open(self) -> int:
+        return int(self._open.size)
+
+    def push(self, b: np.ndarray) -> np.ndarray:
+        """Add frames ``b`` (n, Ly, Lx) bool; returns the sizes finalised by this chunk."""
+        b = np.asarray(b, dtype=bool)
+        if b.ndim != 3 or b.shape[1:] != self.shape:
+            raise ParameterError("b", f"a bool array (n, {self.shape[0]}, {self.shape[1]})", b.shape)
+        if b.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64)
+        self.frames += b.shape[0]
+        lab, k = ndimage.label(b, structure=STRUCTURE)
+        m = self._open.size
+        local = np.bincount(lab.ravel(), minlength=k + 1)[1:]
+        self.active_points += int(local.sum())
+
+        ii: list[np.ndarray] = []
+        jj: list[np.ndarray] = []
+        if self.periodic:
+            for lo, hi in ((lab[:, 0, :], lab[:, -1, :]), (lab[:, :, 0], lab[:, :, -1])):
+                both = (lo > 0) & (hi > 0)
+                ii.append(lo[both] - 1 + m)
+                jj.append(hi[both] - 1 + m)
+        if m:
+            both = (self._last > 0) & (lab[0] > 0)
+            ii.append(self._last[both] - 1)
+            jj.append(lab[0][both] - 1 + m)
+        n_nodes = m + k
+        weights = np.concatenate([self._open, local]).astype(np.float64)
+        if n_nodes == 0:
+            self._last[:] = 0
+            return np.zeros(0, dtype=np.int64)
+        i = np.concatenate(ii) if ii else np.zeros(0, dtype=np.int64)
+        j = np.concatenate(jj) if jj else np.zeros(0, dtype=np.int64)
+        graph = coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n_nodes, n_nodes)).tocsr()
+        n_comp, comp = connected_components(graph, directed=False)
+        total = np.rint(np.bincount(comp, weights=weights, minlength=n_comp)).astype(np.int64)
+
+        last = lab[-1]
+        on_last = last > 0
+        last_comp = comp[last[on_last] - 1 + m]
+        still_open = np.zeros(n_comp, dtype=bool)
+        still_open[last_comp] = True
+        done = total[~still_open]
+        self.sizes.append(done)
+        new_id = np.cumsum(still_open)  # component -> 1..m' for the open ones
+        self._last = np.zeros(self.shape, dtype=np.int64)
+        self._last[on_last] = new_id[last_comp]
+        self._open = total[still_open]
+        return done
+
+    def flush(self) -> np.ndarray:
+        """Finalise the clusters still open (end of the run); returns their sizes."""
+        done = self._open.copy()
+        self.sizes.append(done)
+        self._open = np.zeros(0, dtype=np.int64)
+        self._last[:] = 0
+        return done
+
+    def all_sizes(self) -> np.ndarray:
+        """Sizes of every finalised cluster so far (int64)."""
+        return np.concatenate(self.sizes) if self.sizes else np.zeros(0, dtype=np.int64)
+
+
+def _check_chunk(chunk: int | None, n: int) -> int:
+    if chunk is None:
+        return max(n, 1)
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ParameterError("chunk", "an integer >= 1 or None", chunk)
+    return int(chunk)
+
+
+def label_cluster_sizes(b: np.ndarray, *, chunk: int | None = None, periodic: bool = True) -> np.ndarray:
+    """Sizes of the 6-connected clusters of a binary (t, y, x) volume, periodic in y and x.
+
+    The volume is fed to :class:`StreamingClusterLabeller` ``chunk`` frames at a time (whole volume
+    if ``None``); the result does not depend on ``chunk``. Sizes are sorted in decreasing order.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 (wave-cluster size C).
+    """
+    b = np.asarray(b, dtype=bool)
+    if b.ndim != 3:
+        raise ParameterError("b", "a (t, y, x) array", b.shape)
+    step = _check_chunk(chunk, b.shape[0])
+    lab = StreamingClusterLabeller(b.shape[1:], periodic=periodic)
+    for t0 in range(0, b.shape[0], step):
+        lab.push(b[t0 : t0 + step])
+    lab.flush()
+    return np.sort(lab.all_sizes())[::-1]
+
+
+def activity_volume(
+    V: np.ndarray,
+    threshold: float = DEFAULT_THRESHOLD,
+    *,
+    dt: float = 0.1,
+    tau_mean: float | None = DEFAULT_TAU_MEAN,
+    start: int = 0,
+    neighbours: bool = True,
+) -> np.ndarray:
+    """The binary activity field b (t, y, x) of a recorded V (t, y, x), frames ``start`` onwards.
+
+    With ``tau_mean`` the running mean starts at ``V[0]`` and runs over all frames; with
+    ``tau_mean=None`` the baseline is the per-site mean of ``V[:start]`` (``start >= 1`` needed).
+    ``dt`` is the time between frames.
+    """
+    V = np.asarray(V, dtype=float)
+    if V.ndim != 3:
+        raise ParameterError("V", "a (t, y, x) array", V.shape)
+    _check_threshold(threshold)
+    if not (0 <= start < V.shape[0]):
+        raise ParameterError("start", f"in [0, {V.shape[0] - 1}]", start)
+    if tau_mean is None:
+        if start < 1:
+            raise ParameterError("start", ">= 1 frame of warm-up when tau_mean=None", start)
+        amp = np.abs(V[start:] - V[:start].mean(axis=0))
+    else:
+        _check_tau(tau_mean)
+        amp, _ = ema_amplitude(V, V[0], _ema_weight(tau_mean, dt))
+        amp = amp[start:]
+    above = amp > threshold
+    return neighbour_condition(above) if neighbours else above
+
+
+def wave_cluster_sizes(
+    V: np.ndarray,
+    threshold: float = DEFAULT_THRESHOLD,
+    *,
+    dt: float = 0.1,
+    tau_mean: float | None = DEFAULT_TAU_MEAN,
+    start: int = 0,
+    neighbours: bool = True,
+    chunk: int | None = None,
+) -> np.ndarray:
+    """Wave-cluster sizes C of a full recorded volume V (t, y, x) (offline counterpart of
+    :class:`WaveClusterObserver`; same amplitude, same neighbour condition, same labelling).
+
+    Returns the sizes sorted in decreasing order.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d.
+    """
+    b = activity_volume(V, threshold, dt=dt, tau_mean=tau_mean, start=start, neighbours=neighbours)
+    return label_cluster_sizes(b, chunk=chunk)
+
+
+def _check_threshold(th) -> float:
+    if isinstance(th, bool) or not isinstance(th, (int, float, np.integer, np.floating)) or not np.isfinite(th) or th < 0:
+        raise ParameterError("threshold", "a finite number >= 0", th)
+    return float(th)
+
+
+def _check_tau(tau) -> float:
+    if isinstance(tau, bool) or not isinstance(tau, (int, float, np.integer, np.floating)) or not np.isfinite(tau) or tau <= 0:
+        raise ParameterError("tau_mean", "a finite number > 0 (model time units) or None", tau)
+    return float(tau)
+
+
+class WaveClusterObserver(AbstractObserver):
+    """Streaming wave-cluster sizes of every member, for one or several activity thresholds.
+
+    Parameters
+    ----------
+    threshold : float or sequence of float
+        Activity threshold(s) on the amplitude |V - m| (default :data:`DEFAULT_THRESHOLD`). Several
+        thresholds share one run (the amplitude is computed once), which is how Fig. 2d's threshold
+        dependence is measured.
+    tau_mean : float or None
+        Time constant T_m of the running mean, in model time units (default
+        :data:`DEFAULT_TAU_MEAN`). ``None``: frozen baseline = mean of V over the recorded frames up
+        to ``start`` (needs ``start > k_start``).
+    start : int, optional
+        Clusters are counted over recorded states after global steps ``> start`` (default: the
+        run's T_eq, i.e. the same window (T_eq, T] as Eqs. (3)-(4)). The running mean runs from the
+        first step, so by T_eq it has forgotten the initial condition.
+    neighbours : bool
+        Apply the 4-neighbour condition (default True, as in the paper).
+    field : {"V", "V_obs"}
+        Which recorded field to use.
+
+    Output (merged into :func:`myometrium.engine.simulate`'s Dataset)
+    -----------------------------------------------------------------
+    ``wave_cluster_size`` (member, activity_threshold, wave_cluster), int64, padded with 0 beyond
+    ``wave_n_clusters`` (member, activity_threshold); ``wave_active_points`` (member,
+    activity_threshold): number of active site-time points (= sum of sizes); ``wave_window_frames``
+    (member): number of frames counted. Use :func:`cluster_sizes_from` to get the sizes.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d.
+    """
+
+    fields = ("V",)
+    stride = 1
+
+    def __init__(
+        self,
+        threshold: float | Sequence[float] = DEFAULT_THRESHOLD,
+        *,
+        tau_mean: float | None = DEFAULT_TAU_MEAN,
+        start: int | None = None,
+        neighbours: bool = True,
+        field: str = "V",
+    ):
+        ths = [threshold] if np.ndim(threshold) == 0 else list(threshold)
+        if not ths:
+            raise ParameterError("threshold", "at least one value", threshold)
+        self.thresholds = tuple(_check_threshold(t) for t in ths)
+        self.tau_mean = None if tau_mean is None else _check_tau(tau_mean)
+        if start is not None and (isinstance(start, bool) or not isinstance(start, (int, np.integer)) or start < 0):
+            raise ParameterError("start", "an integer step >= 0 or None (T_eq)", start)
+        self.start = start
+        self.neighbours = bool(neighbours)
+        if field not in ("V", "V_obs"):
+            raise ParameterError("field", "'V' or 'V_obs'", field)
+        self.field = field
+        self.fields = (field,)
+        self.stride = 1
+
+    def setup(self, info: RunInfo) -> None:
+        super().setup(info)
+        self._start = info.t_eq if self.start is None else int(self.start)
+        if self.tau_mean is None and self._start <= info.k_start:
+            raise ParameterError("start", f"> k_start={info.k_start} (warm-up frames) when tau_mean=None", self._start)
+        B, L = info.n_members, info.L
+        self._w = None if self.tau_mean is None else _ema_weight(self.tau_mean, info.dt * self.stride)
+        self._m: np.ndarray | None = None  # running mean (B, L, L)
+        self._sum = np.zeros((B, L, L))
+        self._cnt = np.zeros(B, dtype=np.int64)
+        self._lab = [[StreamingClusterLabeller((L, L)) for _ in self.thresholds] for _ in range(B)]
+        self._frames = np.zeros(B, dtype=np.int64)
+        self._flushed = False
+
+    def update(self, first_step: int, data: Mapping[str, np.ndarray], active: np.ndarray) -> None:
+        x = np.asarray(data[self.field], dtype=float)
+        n = x.shape[1]
+        if n == 0:
+            return
+        steps = first_step + self.stride * np.arange(n)
+        j0 = int(np.searchsorted(steps, self._start, side="right"))  # first frame counted
+        for b in np.flatnonzero(np.asarray(active, dtype=bool)):
+            xb = x[b]
+            if self._w is not None:
+                if self._m is None:
+                    self._m = x[:, 0].copy()
+                amp, self._m[b] = ema_amplitude(xb, self._m[b], self._w)
+                amp = amp[j0:]
+            else:
+                if j0 > 0:
+                    self._sum[b] += xb[:j0].sum(axis=0)
+                    self._cnt[b] += j0
+                if j0 >= n:
+                    continue
+                amp = np.abs(xb[j0:] - self._sum[b] / max(self._cnt[b], 1))
+            if amp.shape[0] == 0:
+                continue
+            self._frames[b] += amp.shape[0]
+            for k, th in enumerate(self.thresholds):
+                above = amp > th
+                self._lab[b][k].push(neighbour_condition(above) if self.neighbours else above)
+
+    def result(self) -> xr.Dataset:
+        if not self._flushed:
+            for row in self._lab:
+                for lab in row:
+                    lab.flush()
+            self._flushed = True
+        B, T = len(self._lab), len(self.thresholds)
+        sizes = [[np.sort(lab.all_sizes())[::-1] for lab in row] for row in self._lab]
+        counts = np.array([[s.size for s in row] for row in sizes], dtype=np.int64).reshape(B, T)
+        nmax = int(counts.max()) if counts.size else 0
+        arr = np.zeros((B, T, nmax), dtype=np.int64)
+        for b in range(B):
+            for k in range(T):
+                arr[b, k, : counts[b, k]] = sizes[b][k]
+        pts = np.array([[lab.active_points for lab in row] for row in self._lab], dtype=np.int64).reshape(B, T)
+        attrs = {"tau_mean": np.nan if self.tau_mean is None else self.tau_mean,
+                 "baseline": "running mean" if self.tau_mean is not None else "warm-up mean",
+                 "neighbours": int(self.neighbours), "start_step": self._start, "field": self.field}
+        return xr.Dataset(
+            {
+                "wave_cluster_size": (("member", "activity_threshold", "wave_cluster"), arr,
+                                      {"long_name": "wave-cluster size C (site-time points), sorted, 0-padded",
+                                       **attrs}),
+                "wave_n_clusters": (("member", "activity_threshold"), counts,
+                                    {"long_name": "number of wave clusters"}),
+                "wave_active_points": (("member", "activity_threshold"), pts,
+                                       {"long_name": "active site-time points (sum of C)"}),
+                "wave_window_frames": (("member",), self._frames.copy(),
+                                       {"long_name": "frames counted for wave clusters"}),
+            },
+            coords={"activity_threshold": np.asarray(self.thresholds)},
+        )
+
+
+def cluster_sizes_from(ds: xr.Dataset, threshold: float | None = None, member=None) -> np.ndarray:
+    """Unpadded wave-cluster sizes from a :class:`WaveClusterObserver` result, pooled over members.
+
+    Parameters
+    ----------
+    ds : Dataset with ``wave_cluster_size`` and ``wave_n_clusters``.
+    threshold : float, optional
+        Which activity threshold (nearest); needed when there are several.
+    member : int or sequence, optional
+        Member label(s) to pool (default all).
+    """
+    for v in ("wave_cluster_size", "wave_n_clusters"):
+        if v not in ds:
+            raise ParameterError("ds", "a Dataset with wave_cluster_size and wave_n_clusters", sorted(ds.data_vars))
+    size, cnt = ds["wave_cluster_size"], ds["wave_n_clusters"]
+    if "activity_threshold" in size.dims:
+        if threshold is None:
+            if size.sizes["activity_threshold"] != 1:
+                raise ParameterError("threshold", "one of the thresholds " + str(list(ds.activity_threshold.values)), None)
+            size, cnt = size.isel(activity_threshold=0), cnt.isel(activity_threshold=0)
+        else:
+            size = size.sel(activity_threshold=threshold, method="nearest")
+            cnt = cnt.sel(activity_threshold=threshold, method="nearest")
+    if member is not None:
+        size, cnt = size.sel(member=member), cnt.sel(member=member)
+    s = np.atleast_2d(size.values)
+    c = np.atleast_1d(cnt.values)
+    return np.concatenate([s[i, : c[i]] for i in range(c.size)]) if c.size else np.zeros(0, dtype=np.int64)
