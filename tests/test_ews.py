@@ -1,0 +1,308 @@
+"""Early-warning signals against independent references.
+
+scipy.signal / numpy.fft per-cell reference of the window metrics; scipy.stats.kendalltau for tau_K;
+sklearn.metrics for ROC/AUC; the exact Kendall null against scipy's exact p-values and against the
+false-positive rate measured on white noise; streamed (observer) vs offline (recorded) metrics on an
+engine run; ewstools' rolling variance + Kendall tau where its definitions coincide with ours.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal
+import scipy.stats
+import xarray as xr
+from sklearn.metrics import roc_auc_score
+from sklearn.metrics import roc_curve as sk_roc_curve
+
+from myometrium.analysis.ews import (
+    METRICS,
+    SUBSETS,
+    Preprocessing,
+    RollingEWS,
+    auc,
+    evaluate_classifier,
+    fnr_at_fpr,
+    hann,
+    kendall_null_pmf,
+    kendall_null_sf,
+    kendall_tau,
+    kendall_threshold,
+    roc_curve,
+    rolling_kendall,
+    rolling_metrics,
+    rolling_metrics_from_recording,
+    sentinel_decision,
+    sentinel_tau,
+    window_cell_stats,
+    window_metrics,
+)
+from myometrium.engine import simulate
+from myometrium.errors import ParameterError
+from myometrium.observers import MemoryRecorder
+from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+
+
+# ----------------------------------------------------------------------------- window metrics
+
+
+def _reference_cell(x, prep: Preprocessing):
+    """Straightforward one-cell implementation with scipy.signal / numpy.fft (independent code)."""
+    N = x.size
+    y = np.asarray(x, dtype=float)
+    if prep.detrend:
+        y = scipy.signal.detrend(y, type="linear")
+    elif prep.demean:
+        y = y - y.mean()
+    w = scipy.signal.windows.hann(N, sym=True) if prep.taper else np.ones(N)
+    Ew = np.mean(w**2)
+    power = np.mean((w * y) ** 2) / Ew
+    z = w * y
+    if prep.standardize:
+        z = z / z.std()
+    P = 2.0 / N**2 * np.abs(np.fft.rfft(z)) ** 2
+    return power, P[1 : N // 2 + 1].max()
+
+
+@pytest.mark.parametrize(
+    "prep",
+    [
+        Preprocessing(),
+        Preprocessing(detrend=False),
+        Preprocessing(taper=False),
+        Preprocessing(standardize=False),
+        Preprocessing(demean=False, detrend=False, taper=False, standardize=False),
+    ],
+)
+@pytest.mark.parametrize("N", [256, 257])  # even and odd N (the Nyquist bin exists only for even N)
+def test_window_stats_match_reference(prep, N):
+    rng = np.random.default_rng(1)
+    t = np.arange(N)
+    # trend + offset + a sinusoid + noise, different per cell
+    x = (0.3 + 1e-3 * t[None, :] * rng.normal(size=(7, 1)) + np.sin(2 * np.pi * 0.05 * t)[None, :]
+         * rng.random((7, 1)) + 0.1 * rng.normal(size=(7, N)))
+    power, peak = window_cell_stats(x, prep, block=3)  # block=3: exercises the cell batching
+    for i in range(7):
+        p_ref, k_ref = _reference_cell(x[i], prep)
+        # float64 round-off of O(N) sums: 1e-10 relative is ~1e6 ulps of headroom
+        assert power[i] == pytest.approx(p_ref, rel=1e-10)
+        assert peak[i] == pytest.approx(k_ref, rel=1e-10)
+
+
+def test_hann_matches_scipy_symmetric():
+    np.testing.assert_allclose(hann(33), scipy.signal.windows.hann(33, sym=True), atol=1e-15)
+
+
+def test_window_metrics_subset_reductions_and_paper_power():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(10, 128)) * np.arange(1, 11)[:, None]
+    ctrl = np.array([1, 0, 1, 0, 1, 1, 0, 0, 1, 1], dtype=bool)
+    m = window_metrics(x, ctrl)
+    power, peak = window_cell_stats(x)
+    for j, mask in enumerate((ctrl, ~ctrl, np.ones(10, bool))):
+        np.testing.assert_allclose(m[:, j], [power[mask].mean(), power[mask].max(),
+                                             peak[mask].mean(), peak[mask].max()], rtol=1e-14)
+    # with detrend and taper off, avgpower is the paper's p_i = mean square of mean-removed V (Sec. 3.3)
+    m0 = window_metrics(x, ctrl, Preprocessing(detrend=False, taper=False))
+    np.testing.assert_allclose(m0[0, 2], x.var(axis=1).mean(), rtol=1e-12)
+    # an empty subset (n_c = 1) gives NaN, not an error
+    assert np.isnan(window_metrics(x, np.ones(10, bool))[:, 1]).all()
+
+
+def test_standardised_peak_of_pure_tone_is_its_spectral_share():
+    # unit-variance sinusoid on an exact Fourier bin, no taper, no detrend: the one-sided periodogram holds all
+    # of the variance in that bin, 2/N^2 |X_k|^2 = 1 (Parseval)
+    N, k = 512, 20
+    x = np.sin(2 * np.pi * k * np.arange(N) / N)[None, :]
+    _, peak = window_cell_stats(x, Preprocessing(detrend=False, taper=False))
+    assert peak[0] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_rolling_metrics_windows_and_bad_input():
+    rng = np.random.default_rng(3)
+    traj = rng.normal(size=(1000, 3, 3))
+    da = rolling_metrics(traj, np.zeros((3, 3), bool), window=256, stride=100)
+    assert da.sizes["window"] == (1000 - 256) // 100 + 1
+    np.testing.assert_array_equal(da["window_end_index"], 255 + 100 * np.arange(da.sizes["window"]))
+    np.testing.assert_allclose(da.isel(window=2).values,
+                               window_metrics(traj[200:456].reshape(256, -1).T, np.zeros(9, bool)))
+    with pytest.raises(ParameterError):
+        rolling_metrics(traj, np.zeros((3, 3), bool), window=2)
+    with pytest.raises(ParameterError):
+        Preprocessing(taper="yes")
+
+
+# ----------------------------------------------------------------------------- streaming vs offline
+
+
+def test_streamed_metrics_equal_offline_metrics_of_recording():
+    """Run the engine once with RollingEWS and a MemoryRecorder of V_obs; the metrics must agree.
+
+    chunk=100 with window=300, stride=70 makes windows straddle chunk boundaries and ring-buffer
+    wrap-arounds at every phase.
+    """
+    L, steps = 6, 1200
+    sched = BurnInRamp(alpha_start=1.2, alpha_stop=0.9, t_burn=20.0, t_ramp=80.0)
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=L, nc=0.5, init_amplitude=0.3),
+        noise=NoiseParams(sigma=0.05, sigma_obs=0.1),
+        integration=IntegrationParams(dt=0.1, steps=steps),
+        schedule=sched, seed=11, members=2,
+    )
+    obs = RollingEWS(window=300, stride=70, schedules=sched)
+    rec = MemoryRecorder(fields=("V_obs",))
+    ds = simulate(cfg, observers=[obs, rec], chunk=100)
+    off = rolling_metrics_from_recording(ds, "rec_V_obs", window=300, stride=70)
+    n_w = (steps - 300) // 70 + 1
+    assert ds.sizes["window"] == n_w
+    np.testing.assert_array_equal(ds["window_end_step"], off["window_end_step"])
+    # same samples, same arithmetic up to the order of the ring-buffer copy: equal to round-off
+    np.testing.assert_allclose(ds["ews"].values, off["ews"].values, rtol=1e-12, atol=0)
+    # window end times and alpha there
+    np.testing.assert_allclose(ds["window_end_time"], ds["window_end_step"] * 0.1)
+    np.testing.assert_allclose(ds["alpha_end"].isel(member=1), sched.alpha(ds["window_end_time"].values))
+    # V_obs carries the observation noise: its power exceeds that of V by ~sigma_obs^2
+    assert float(ds["ews"].sel(metric="avgpower", subset="all").min()) > 0.5 * 0.1**2
+
+
+# ----------------------------------------------------------------------------- Kendall tau
+
+
+def test_kendall_tau_equals_scipy():
+    rng = np.random.default_rng(4)
+    y = rng.normal(size=(50, 40)) + 0.03 * np.arange(40)
+    ours = kendall_tau(y)
+    for i in range(50):
+        # continuous values: no ties, so tau-a (ours, the paper's formula) == tau-b (scipy default)
+        ref = scipy.stats.kendalltau(np.arange(40), y[i]).statistic
+        assert ours[i] == pytest.approx(ref, abs=1e-14)
+
+
+def test_kendall_tau_a_with_ties_relates_to_scipy_tau_b():
+    # with ties only in y: tau_a = tau_b * sqrt((n0 - n_y) / n0), n0 = C(W, 2), n_y = tied y pairs
+    y = np.array([1, 2, 2, 3, 1, 5, 5, 5, 0, 4], dtype=float)
+    W = y.size
+    n0 = W * (W - 1) / 2
+    ny = sum(c * (c - 1) / 2 for c in np.unique(y, return_counts=True)[1])
+    tb = scipy.stats.kendalltau(np.arange(W), y, variant="b").statistic
+    assert kendall_tau(y) == pytest.approx(tb * np.sqrt((n0 - ny) / n0), abs=1e-14)
+    assert np.isnan(kendall_tau(np.array([1.0, np.nan, 2.0])))
+
+
+def test_rolling_kendall_and_sentinel_tau():
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=(3, 30))
+    r = rolling_kendall(y, 10)
+    assert np.isnan(r[:, :9]).all()
+    np.testing.assert_allclose(r[:, 29], kendall_tau(y[:, 20:]), atol=0)
+    da = xr.DataArray(y, dims=("member", "window"))
+    np.testing.assert_allclose(sentinel_tau(da, W=10).values, kendall_tau(y[:, 20:]))
+    np.testing.assert_allclose(sentinel_tau(da).values, kendall_tau(y))
+    with pytest.raises(ParameterError):
+        sentinel_tau(da, W=31)
+
+
+def test_kendall_null_matches_scipy_exact_pvalues():
+    for W in (5, 9, 14):
+        tau, p = kendall_null_pmf(W)
+        assert p.sum() == pytest.approx(1.0, abs=1e-13)
+        # scipy's exact one-sided p-value P(tau >= t) at every support point
+        y = np.arange(W, dtype=float)
+        for t_idx in range(0, tau.size, 3):
+            # a permutation with the wanted number of inversions: swap adjacent pairs greedily
+            d = int(round((1 - tau[t_idx]) * W * (W - 1) / 4))
+            perm = list(range(W))
+            k = 0
+            for i in range(W):
+                for j in range(W - 1 - i):
+                    if k < d:
+                        perm[j], perm[j + 1] = perm[j + 1], perm[j]
+                        k += 1
+            assert kendall_tau(np.array(perm, float)) == pytest.approx(tau[t_idx], abs=1e-12)
+            ref = scipy.stats.kendalltau(y, perm, method="exact", alternative="greater").pvalue
+            assert p[t_idx:].sum() == pytest.approx(ref, rel=1e-9, abs=1e-15)
+
+
+def test_sentinel_false_positive_rate_on_white_noise_and_detection_of_trend():
+    """Stationary series are flagged at the Kendall null rate; a planted upward trend is flagged."""
+    rng = np.random.default_rng(6)
+    W, n = 25, 4000
+    theta = kendall_threshold(W, 0.05)
+    alpha_exact = kendall_null_sf(W, theta)
+    assert alpha_exact <= 0.05
+    flagged = sentinel_decision(kendall_tau(rng.normal(size=(n, W))), theta)
+    se = np.sqrt(alpha_exact * (1 - alpha_exact) / n)
+    # 4 binomial standard errors: a false failure has probability ~6e-5
+    assert abs(flagged.mean() - alpha_exact) < 4 * se
+    # planted trend, signal-to-noise 0.2 per step: mean tau ~ 0.8, essentially always flagged
+    trend = 0.2 * np.arange(W) + rng.normal(size=(n, W))
+    assert sentinel_decision(kendall_tau(trend), theta).mean() > 0.99
+
+
+# ----------------------------------------------------------------------------- ROC / AUC
+
+
+def test_auc_and_roc_equal_sklearn():
+    rng = np.random.default_rng(7)
+    pos = rng.normal(0.6, 1.0, size=80)
+    neg = rng.normal(0.0, 1.0, size=70)
+    # with ties (rounded scores): Mann-Whitney with mid-ranks == trapezoidal AUC
+    for p, q in ((pos, neg), (np.round(pos, 1), np.round(neg, 1))):
+        y = np.r_[np.ones(p.size), np.zeros(q.size)]
+        s = np.r_[p, q]
+        assert auc(p, q) == pytest.approx(roc_auc_score(y, s), abs=1e-14)
+        fpr, tpr, _ = roc_curve(p, q)
+        f2, t2, _ = sk_roc_curve(y, s, drop_intermediate=False)
+        pts = {(round(a, 12), round(b, 12)) for a, b in zip(fpr, tpr)}
+        pts2 = {(round(a, 12), round(b, 12)) for a, b in zip(f2, t2)}
+        assert pts == pts2
+
+
+def test_fnr_at_fpr_brute_force():
+    rng = np.random.default_rng(8)
+    pos = rng.normal(1.0, 1.0, size=40)
+    neg = rng.normal(0.0, 1.0, size=50)
+    best = 1.0
+    for th in np.r_[np.concatenate([pos, neg]), -np.inf]:
+        if (neg > th).mean() < 0.1:
+            best = min(best, 1 - (pos > th).mean())
+    assert fnr_at_fpr(pos, neg, 0.1) == pytest.approx(best, abs=1e-15)
+    assert np.isnan(auc([np.nan, 1.0], [0.0]))
+
+
+def test_evaluate_classifier_layout():
+    rng = np.random.default_rng(9)
+    tau = xr.DataArray(rng.normal(size=(2, 30, 4, 3)), dims=("cls", "member", "metric", "subset"),
+                       coords={"cls": ["transition", "null"], "metric": list(METRICS),
+                               "subset": list(SUBSETS)})
+    tau[0] += 1.0
+    ev = evaluate_classifier(tau)
+    assert ev["auc"].dims == ("metric", "subset")
+    p = tau.sel(cls="transition", metric="maxpeak", subset="all").values
+    q = tau.sel(cls="null", metric="maxpeak", subset="all").values
+    assert float(ev["auc"].sel(metric="maxpeak", subset="all")) == pytest.approx(
+        roc_auc_score(np.r_[np.ones(30), np.zeros(30)], np.r_[p, q]), abs=1e-14)
+    assert float(ev["fnr_at_fpr"].sel(metric="maxpeak", subset="all")) == fnr_at_fpr(p, q)
+
+
+# ----------------------------------------------------------------------------- ewstools
+
+
+def test_ewstools_kendall_tau_of_rolling_variance():
+    """ewstools: rolling variance (pandas var, ddof=1, stride 1) of the raw state, then pandas Kendall
+    tau-b against time. Ours with one cell, DC removal only (no detrend, no taper), stride 1, is the
+    ddof=0 variance = (N-1)/N x theirs, and Kendall tau is invariant under that scaling."""
+    ewstools = pytest.importorskip("ewstools")
+    rng = np.random.default_rng(10)
+    n, N = 400, 100
+    x = np.cumsum(rng.normal(size=n)) * 0.05 + rng.normal(size=n) * np.linspace(1.0, 1.5, n)
+    ts = ewstools.TimeSeries(x)
+    ts.compute_var(rolling_window=N)
+    ts.compute_ktau()
+    ours = rolling_metrics(x[:, None], np.zeros(1, bool), window=N, stride=1,
+                           prep=Preprocessing(detrend=False, taper=False))
+    var = ours.sel(metric="avgpower", subset="all").values
+    ref_var = ts.ews["variance"].dropna().values
+    np.testing.assert_allclose(var, ref_var * (N - 1) / N, rtol=1e-9)  # pandas' rolling sums: ~1e-12
+    assert kendall_tau(var) == pytest.approx(ts.ktau["variance"], abs=1e-12)
