@@ -19,6 +19,8 @@ stable eigenvalues lie in the RK4 region.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..errors import UnstableTimeStepError
@@ -50,19 +52,49 @@ def _ray_limit(lam: complex) -> float:
     return lo / mag
 
 
+def _rk4_amp_horner(z: np.ndarray) -> np.ndarray:
+    # |R(z)| by Horner's rule: complex powers z**3, z**4 are ~10x slower on large arrays
+    return np.abs(1 + z * (1 + z / 2 * (1 + z / 3 * (1 + z / 4))))
+
+
+def _ray_limits(lams: np.ndarray) -> np.ndarray:
+    """:func:`_ray_limit` of many eigenvalues at once (same grid and bisection, vectorised)."""
+    lams = np.asarray(lams, dtype=complex)
+    mag = np.abs(lams)
+    u = lams / mag
+    s = np.linspace(1e-6, 4.0, 4001)
+    out = _rk4_amp_horner(s[None, :] * u[:, None]) > 1.0 + 1e-12
+    anyout = out.any(axis=1)
+    i = np.argmax(out, axis=1)
+    lo, hi = s[np.maximum(i - 1, 0)], s[i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        up = _rk4_amp_horner(mid * u) > 1.0 + 1e-12
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    return np.where(anyout, lo / mag, np.inf)
+
+
 def max_stable_dt(
     cell: CellParams, D: float, n_p_values, alpha_max: float = 0.0, gamma: float = 1.0, controlled: bool = True
 ) -> float:
     """Largest RK4 step that keeps every decaying linear mode of the lattice stable."""
     n_p_values = np.unique(np.asarray(list(n_p_values), dtype=float))
+    return _max_stable_dt_cached(cell, float(D), tuple(float(x) for x in n_p_values), float(alpha_max),
+                                 float(gamma), bool(controlled))
+
+
+@functools.lru_cache(maxsize=1024)
+def _max_stable_dt_cached(cell, D, n_p_values, alpha_max, gamma, controlled) -> float:
     Vs = np.linspace(*V_RANGE, 31)
     fV = cell.A * (-3 * Vs**2 + 2 * (1 + cell.omega) * Vs - cell.omega)
     lap = np.linspace(-8.0, 0.0, 9)
     best = np.inf
-    cs = (0.0, 1.0) if controlled else (0.0,)
+    # the Jacobian depends on (a, c) only through c * a: evaluate each distinct product once
+    ca_values = sorted({c * a for a in {0.0, float(alpha_max)} for c in ((0.0, 1.0) if controlled else (0.0,))})
     for n_p in n_p_values:
-        for a in {0.0, float(alpha_max)}:
-            for c in cs:
+        for ca in ca_values:
+            for a, c in ((ca, 1.0),):
                 J = np.zeros((len(Vs), len(lap), 4, 4))
                 J[..., 0, 0] = fV[:, None] - n_p * cell.Cr + D * lap[None, :]
                 J[..., 0, 1] = -1.0
@@ -79,8 +111,8 @@ def max_stable_dt(
                 # only the stiffest few matter; dedupe to keep this fast
                 ev = np.unique(np.round(ev, 6))
                 ev = ev[np.argsort(-np.abs(ev))][:40]
-                for lam in ev:
-                    best = min(best, _ray_limit(complex(lam)))
+                if ev.size:
+                    best = min(best, float(_ray_limits(ev).min()))
     return float(best)
 
 
