@@ -27,7 +27,9 @@ starting at the fixed point with V raised by a small perturbation, for each tau 
 oscillation criterion: with windows W1 = [T/2, 3T/4) and W2 = [3T/4, T] of the recorded V, the cell
 oscillates if var_W2(V) >= rho var_W1(V) (the perturbation does not decay; in the linear regime
 var_W2/var_W1 = exp(Re lambda T/2), so rho = 1 would test the sign of Re lambda exactly) or if
-var_W2(V) > p_abs (a saturated limit cycle of macroscopic size). We take rho = 0.95 so that
+var_W2(V) > p_abs (a saturated limit cycle of macroscopic size), provided var_W2(V) exceeds the
+floor (1e-6 perturbation)^2: a perturbation that has decayed a millionfold has reached rounding
+level, where the ratio of two round-off variances says nothing. We take rho = 0.95 so that
 windows cutting a saturated limit cycle at different phases do not flip the verdict; this
 biases tau_max low by at most ln(1/rho) / (T/2) / (d Re lambda / d tau), below the scan resolution
 for the default T. The first oscillating tau of the scan is then bracketed and refined by bisection.
@@ -170,12 +172,14 @@ def delay_oscillates(
     perturbation: float = 1e-3,
     rho: float = RHO,
     p_abs: float = P_ABS,
+    decay_floor: float = 1e-6,
 ) -> tuple[bool, float]:
     """Does the nonlinear delayed cell sustain oscillations at (alpha, tau)?
 
     Runs :func:`myometrium.engine.simulate` on one isolated cell (``Tissue.homogeneous(L=1)``)
     from the fixed point with V + ``perturbation`` and applies the window-variance criterion of the
-    module docstring. Returns ``(oscillates, var_W2 / var_W1)``.
+    module docstring (``decay_floor``: amplitude reduction below which the perturbation counts as
+    gone). Returns ``(oscillates, var_W2 / var_W1)``.
     """
     if isinstance(n_p, bool) or int(n_p) != n_p or n_p < 0:
         raise ParameterError("n_p", "a non-negative integer (the engine's lattice carries integer n_p)", n_p)
@@ -188,7 +192,8 @@ def delay_oscillates(
     w2 = V[(3 * n) // 4 :]
     v1, v2 = float(np.var(w1)), float(np.var(w2))
     ratio = v2 / v1 if v1 > 0 else (math.inf if v2 > 0 else 0.0)
-    return bool(ratio >= rho or v2 > p_abs), ratio
+    alive = v2 > (decay_floor * perturbation) ** 2
+    return bool(alive and (ratio >= rho or v2 > p_abs)), ratio
 
 
 def delay_margin_simulated(
