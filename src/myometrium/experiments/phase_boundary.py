@@ -1,0 +1,386 @@
+"""Fig. 2a, 2b and SI Figs. A3-A7: the static phase boundary alpha_c(D, n_c), its variability,
+the largest-cluster analysis and alpha_50 against the two-cell mean field.
+
+One task per (D, n_c, realisation) (:func:`realisation_task`): bisection for alpha_c on the
+realisation's own tissue, f_o(alpha) on the common alpha grid below alpha_c with the logistic fit
+(alpha_50), and the S_max descriptors of the tissue. A killed sweep resumes from the result store.
+:func:`boundary` is the public entry other experiments use for alpha_c(n_c; D).
+
+Scales (``Profile``):
+
+* ``tiny``: L = 8, 2 realisations, 3,000 steps (300 time units) -- seconds, for CI.
+* ``quick``: L = 24, M = 4, n_c in {0.1, 0.2, 0.3, 0.5, 0.7, 0.9}, T = 8,000 steps (800 time
+  units, T_eq = 400): the whole set of these figures in a few minutes on 2 cores. L = 24 is the
+  smallest lattice on which S_max at n_c = 0.2 is not bounded by the box; T = 800 covers ~20
+  oscillation periods (period ~40) and the settling of all but the slowest near-critical runs.
+* ``paper``: L = 64, M = 10, n_c = 0.1 .. 0.9, T = 2^15 time units = 327,680 steps at dt = 0.1.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2a-b; SI A2 and Figs. A3-A7.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import xarray as xr
+
+from ..analysis.cluster_graph import cluster_stats, regression_stats
+from ..analysis.phase_boundary import (
+    DEFAULT_P_TH,
+    alpha50_pooled,
+    critical_gain_bisection,
+    fit_logistic,
+    fo_curve,
+    run_gains,
+)
+from ..errors import ParameterError
+from ..observers import MemoryRecorder
+from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
+from ..tissue import member_rng, realise_tissue
+from .base import FigureSpec, Profile, RunContext
+
+__all__ = ["FIGURES", "Scale", "scale", "boundary", "sweep", "realisation_task", "pth_task",
+           "trajectory_task"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """The sizes of one profile (all of it enters the task keys)."""
+
+    L: int
+    D_values: tuple[float, ...]
+    nc_values: tuple[float, ...]
+    M: int
+    steps: int
+    dt: float = 0.1
+    tol: float = 5e-3
+    k: int = 3
+    alpha_max: float = 2.0
+    grid_step: float = 0.01
+    p_th: float = DEFAULT_P_TH
+    pth_values: tuple[float, ...] = (1e-9, 1e-7, 1e-5, 1e-3)
+    pth_nc: tuple[float, ...] = (0.2, 0.7)
+    seed: int = 20260101
+
+
+def scale(profile: Profile) -> Scale:
+    """The :class:`Scale` of ``profile`` (see the module docstring)."""
+    return profile.pick(
+        Scale(L=8, D_values=(0.5, 1.0), nc_values=(0.2, 0.7), M=2, steps=3000, tol=0.05, k=3,
+              grid_step=0.05, pth_values=(1e-7, 1e-5, 1e-3), pth_nc=(0.7,)),
+        Scale(L=24, D_values=(0.5, 0.7, 1.0), nc_values=(0.1, 0.2, 0.3, 0.5, 0.7, 0.9), M=4,
+              steps=8000, tol=0.01, k=3, grid_step=0.02),
+        Scale(L=64, D_values=(0.5, 0.7, 1.0), nc_values=tuple(np.round(np.arange(0.1, 0.95, 0.1), 2)),
+              M=10, steps=327_680, tol=5e-3, k=3, grid_step=0.01),
+    )
+
+
+def _config(a: dict) -> SimulationConfig:
+    return SimulationConfig(
+        tissue=TissueParams(L=int(a["L"]), D=float(a["D"]), nc=float(a["nc"])),
+        integration=IntegrationParams(dt=float(a["dt"]), steps=int(a["steps"])),
+        seed=int(a["seed"]),
+    )
+
+
+def _tissue(a: dict, cfg: SimulationConfig):
+    # realisation m of the sweep; the same m gives the same tissue at every D (common random numbers)
+    return realise_tissue(cfg.tissue, member_rng(int(a["seed"]), int(a["m"])))
+
+
+def _task_args(sc: Scale, D: float, nc: float, m: int) -> dict:
+    return {"L": sc.L, "D": float(D), "nc": float(nc), "m": int(m), "steps": sc.steps, "dt": sc.dt,
+            "tol": sc.tol, "k": sc.k, "alpha_max": sc.alpha_max, "grid_step": sc.grid_step,
+            "p_th": sc.p_th, "seed": sc.seed}
+
+
+def alpha_grid(alpha_max: float, step: float) -> np.ndarray:
+    """The common alpha grid 0, step, 2 step, ... <= alpha_max of the f_o(alpha) curves."""
+    return np.round(np.arange(0.0, alpha_max + 0.5 * step, step), 10)
+
+
+def realisation_task(a: dict) -> xr.Dataset:
+    """alpha_c, f_o(alpha) (grid below alpha_c), alpha_50 and S_max descriptors of one realisation.
+
+    ``a``: L, D, nc, m (realisation index), steps, dt, tol, k, alpha_max, grid_step, p_th, seed.
+    Grid points at or above alpha_c are set to f_o = 0 without being run (``fo_run`` False): the
+    bisection found f_o(alpha_c) = 0 and f_o(alpha) is non-increasing on every scan we made
+    (tests/test_phase_boundary.py checks the bisection against a brute-force scan).
+    """
+    cfg = _config(a)
+    tis = _tissue(a, cfg)
+    res = critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol"]), k=int(a["k"]),
+                                  p_th=float(a["p_th"]))
+    grid = alpha_grid(float(a["alpha_max"]), float(a["grid_step"]))
+    ac = res.alpha_c
+    run_mask = grid < ac if math.isfinite(ac) else np.ones(grid.size, dtype=bool)
+    fo = np.where(run_mask, np.nan, 0.0)
+    mu = np.full(grid.size, np.nan)
+    fo_steps = 0
+    fo_wall = 0.0
+    if run_mask.any():
+        c = fo_curve(tis, cfg, grid[run_mask], p_th=float(a["p_th"]))
+        fo[run_mask] = c["f_o"].values
+        mu[run_mask] = c["mu_bar"].values
+        fo_steps, fo_wall = int(c.attrs["site_steps"]), float(c.attrs["wall_s"])
+    a50, s, _, _ = fit_logistic(grid, fo)
+    cl = cluster_stats(tis.controlled, tis.n_p)
+    n_runs_bis = len(res.evaluations)
+    full = (n_runs_bis + int(run_mask.sum())) * cfg.integration.steps * cfg.tissue.L ** 2
+    return xr.Dataset(
+        {
+            "alpha_c": ((), ac, {"long_name": "critical gain: smallest alpha with f_o = 0",
+                                 "tol": float(a["tol"])}),
+            "alpha_c_lo": ((), res.bracket[0], {"long_name": "largest oscillating gain of the final bracket"}),
+            "suppressible": ((), int(res.status != "none")),
+            "f_o": (("alpha",), fo, {"long_name": "fraction of oscillating sites"}),
+            "fo_run": (("alpha",), run_mask.astype(np.int8), {"long_name": "1: simulated, 0: set to 0 above alpha_c"}),
+            "mu_bar": (("alpha",), mu),
+            "alpha_50": ((), a50, {"long_name": "logistic inflection of f_o(alpha)"}),
+            "s": ((), s, {"long_name": "logistic slope"}),
+            "smax_size": ((), cl["size"]),
+            "smax_diameter": ((), cl["diameter"]),
+            "smax_lambda2": ((), cl["lambda2"]),
+            "u_fraction": ((), cl["u_fraction"]),
+            "site_steps": ((), res.site_steps + fo_steps, {"long_name": "site-steps integrated (early stopping on)"}),
+            "site_steps_full": ((), full, {"long_name": "site-steps the same runs take without early stopping"}),
+            "wall_s": ((), res.wall_s + fo_wall),
+            "bisection_rounds": ((), res.rounds),
+        },
+        coords={"alpha": grid},
+        attrs={"args": str(a)},
+    )
+
+
+def pth_task(a: dict) -> xr.Dataset:
+    """alpha_c of one realisation for each p_th in ``a["pth_values"]`` (robustness footnote)."""
+    cfg = _config(a)
+    tis = _tissue(a, cfg)
+    vals = [float(p) for p in a["pth_values"]]
+    ac = [critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol"]), k=int(a["k"]),
+                                  p_th=p).alpha_c for p in vals]
+    return xr.Dataset({"alpha_c_pth": (("p_th",), np.asarray(ac))}, coords={"p_th": vals})
+
+
+def trajectory_task(a: dict) -> xr.Dataset:
+    """Fig. 2b: V(t) of sample cells at alpha = 0, just below alpha_c and above alpha_c.
+
+    The "almost controlled" gain is the largest oscillating gain of the bisection's final bracket
+    (alpha_c - tol < alpha < alpha_c); "fully controlled" is ``a["above"]`` x alpha_c.
+    """
+    cfg = _config(a)
+    tis = _tissue(a, cfg)
+    res = critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol"]), k=int(a["k"]))
+    if not math.isfinite(res.alpha_c):
+        raise ParameterError("nc", "a coverage at which some alpha <= alpha_max suppresses oscillation", a["nc"])
+    gains = [0.0, res.bracket[0], float(a["above"]) * res.alpha_c]
+    ctrl = np.flatnonzero(tis.controlled.ravel())
+    free = np.flatnonzero(~tis.controlled.ravel())
+    rng = np.random.default_rng(int(a["seed"]))
+    sites = np.sort(np.concatenate([rng.choice(ctrl, 2, replace=False), rng.choice(free, 2, replace=False)]))
+    rec = MemoryRecorder(("V",), stride=int(a["stride"]), sites=sites.tolist())
+    from ..engine import simulate
+
+    ds = simulate(cfg, tissues=tis, schedules=[Constant(g) for g in gains], member_ids=[0, 1, 2],
+                  observers=[rec], p_th=float(a["p_th"]))
+    case = ["uncontrolled", "almost controlled", "fully controlled"]
+    return xr.Dataset(
+        {
+            "V": (("case", "time", "site"), ds["rec_V"].values, {"long_name": "membrane potential"}),
+            "site_controlled": (("site",), tis.controlled.ravel()[sites].astype(np.int8)),
+            "f_o": (("case",), ds["f_o"].values),
+            "alpha": (("case",), np.asarray(gains)),
+            "alpha_c": ((), res.alpha_c),
+        },
+        coords={"case": case, "time": ds["time"].values, "site": sites},
+        attrs={"D": float(a["D"]), "nc": float(a["nc"]), "L": int(a["L"])},
+    )
+
+
+# --------------------------------------------------------------------------- sweeps
+
+
+def _run(tasks, ctx: RunContext, label: str):
+    from ..runtime import run_tasks
+
+    return run_tasks(tasks, ctx, label=label)
+
+
+def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> xr.Dataset:
+    """The (D, n_c, realisation) sweep of :func:`realisation_task`, one task each.
+
+    Returns
+    -------
+    xarray.Dataset
+        dims (D, nc, realisation[, alpha]): ``alpha_c``, ``f_o``, ``alpha_50``, ``s``, S_max
+        descriptors, cost counters; plus ``alpha_c_mean``/``alpha_c_sd``/``alpha_c_cv``,
+        ``alpha_50_mean``/``alpha_50_sd``/``alpha_50_cv`` and ``n_suppressed`` over (D, nc).
+    """
+    from ..runtime import Task
+
+    sc = scale(profile)
+    Ds = tuple(sc.D_values if D_values is None else D_values)
+    ncs = tuple(sc.nc_values if nc_values is None else nc_values)
+    tasks = [Task(realisation_task, _task_args(sc, D, nc, m), name=f"pb D={D} nc={nc} m={m}")
+             for D in Ds for nc in ncs for m in range(sc.M)]
+    res = _run(tasks, ctx, "phase boundary")
+    it = iter(res)
+    rows = [[xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in ncs] for _ in Ds]
+    ds = xr.concat([xr.concat(r, dim="nc") for r in rows], dim="D")
+    ds = ds.assign_coords(D=list(Ds), nc=list(ncs), realisation=np.arange(sc.M))
+    ds.attrs = {"profile": profile.name, **{k: (str(v) if isinstance(v, tuple) else v) for k, v in asdict(sc).items()}}
+    return _summaries(ds)
+
+
+def _summaries(ds: xr.Dataset) -> xr.Dataset:
+    ac = ds["alpha_c"]
+    n_ok = np.isfinite(ac).sum("realisation")
+    mean = ac.mean("realisation", skipna=True)
+    sd = ac.std("realisation", ddof=1, skipna=True)
+    a50 = ds["alpha_50"]
+    m50 = a50.mean("realisation", skipna=True)
+    s50 = a50.std("realisation", ddof=1, skipna=True)
+    return ds.assign(
+        n_suppressed=n_ok,
+        alpha_c_mean=mean.where(n_ok > 0),
+        alpha_c_sd=sd.where(n_ok > 1),
+        alpha_c_cv=(sd / mean).where(n_ok > 1),
+        alpha_50_mean=m50,
+        alpha_50_sd=s50,
+        alpha_50_cv=s50 / m50,
+    )
+
+
+def boundary(profile: Profile, ctx: RunContext, D: float = 1.0) -> xr.Dataset:
+    """alpha_c(n_c; D): per-realisation critical gains over the profile's n_c grid at one D.
+
+    Shares its tasks (and so its stored results) with Fig. 2a.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``alpha_c`` (realisation, nc), ``alpha_c_mean`` (nc), ``alpha_c_sd`` (nc),
+        ``n_suppressed`` (nc), ``alpha_c_lo`` (realisation, nc); attrs D, L, steps, tol.
+    """
+    ds = sweep(profile, ctx, D_values=(float(D),)).isel(D=0)
+    out = ds[["alpha_c", "alpha_c_lo", "alpha_c_mean", "alpha_c_sd", "n_suppressed"]]
+    out = out.transpose("realisation", "nc")
+    out.attrs = {"D": float(D), "L": ds.attrs["L"], "steps": ds.attrs["steps"], "tol": ds.attrs["tol"],
+                 "profile": profile.name}
+    return out
+
+
+def _pth_sweep(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    from ..runtime import Task
+
+    sc = scale(profile)
+    tasks = []
+    for nc in sc.pth_nc:
+        for m in range(sc.M):
+            a = _task_args(sc, 1.0, nc, m)
+            a["pth_values"] = list(sc.pth_values)
+            tasks.append(Task(pth_task, a, name=f"p_th nc={nc} m={m}"))
+    res = _run(tasks, ctx, "p_th robustness")
+    it = iter(res)
+    return xr.concat([xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in sc.pth_nc],
+                     dim="pth_nc").assign_coords(pth_nc=list(sc.pth_nc))
+
+
+def _meanfield(ds: xr.Dataset) -> xr.Dataset:
+    from ..analysis.meanfield import alpha_c_two_cell
+
+    D, nc = ds["D"].values, ds["nc"].values
+    out = {}
+    for n_p in (0.7, 1.0):
+        out[f"alpha_c_2cell_np{n_p:g}"] = (("D", "nc"), np.array(
+            [[alpha_c_two_cell(float(d), float(n), n_p=n_p) for n in nc] for d in D]))
+    return xr.Dataset(out, coords={"D": D, "nc": nc})
+
+
+# --------------------------------------------------------------------------- figure computes
+
+
+def compute_2a(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """Fig. 2a (and A3-A6, which read the same sweep), plus the p_th robustness runs."""
+    ds = sweep(profile, ctx)
+    pth = _pth_sweep(profile, ctx)
+    return ds.assign(alpha_c_pth=pth["alpha_c_pth"])
+
+
+def compute_2b(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    from ..runtime import Task
+
+    sc = scale(profile)
+    a = _task_args(sc, 1.0, 0.5, 0)
+    a.update(above=1.5, stride=5)
+    return _run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
+
+
+def compute_a4(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """alpha_c against diam(S_max) (and lambda_2) at D = 1 for n_c = 0.2 and 0.7 (Fig. A4)."""
+    ds = sweep(profile, ctx, D_values=(1.0,), nc_values=(0.2, 0.7)).isel(D=0)
+    stats = {}
+    for pred in ("smax_diameter", "smax_lambda2", "smax_size"):
+        for key in ("slope", "intercept", "r2", "spearman_rho", "spearman_p"):
+            stats[f"{pred}_{key}"] = ("nc", [regression_stats(ds[pred].sel(nc=n).values,
+                                                              ds["alpha_c"].sel(nc=n).values)[key]
+                                             for n in ds["nc"].values])
+    return ds.assign(**stats)
+
+
+def compute_a6(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    ds = sweep(profile, ctx)
+    return ds.merge(_meanfield(ds))
+
+
+def compute_a7(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """Pooled f_o(alpha) at D = 1, n_c = 0.7 with alpha_50^pool and alpha_c^(2cell) (Fig. A7)."""
+    ds = sweep(profile, ctx, D_values=(1.0,), nc_values=(0.7,)).isel(D=0, nc=0)
+    pool = alpha50_pooled(ds["f_o"], dim="realisation")
+    from ..analysis.meanfield import alpha_c_two_cell
+
+    out = xr.Dataset(
+        {"f_o": ds["f_o"], "alpha_50": ds["alpha_50"], "alpha_c": ds["alpha_c"],
+         "f_mean": pool["f_mean"], "f_sd": pool["f_sd"],
+         "alpha_50_pooled": pool["alpha_50"], "s_pooled": pool["s"],
+         "alpha_c_2cell_np0.7": alpha_c_two_cell(1.0, 0.7, n_p=0.7),
+         "alpha_c_2cell_np1": alpha_c_two_cell(1.0, 0.7, n_p=1.0)},
+        attrs=dict(ds.attrs, D=1.0, nc_value=0.7),
+    )
+    return out
+
+
+def _plots():
+    from ..plotting import phase_boundary as P
+
+    return P
+
+
+def _lazy(name):
+    def f(ds):
+        return getattr(_plots(), name)(ds)
+
+    f.__name__ = name
+    return f
+
+
+FIGURES = {
+    "2a": FigureSpec("2a", "Phase boundary alpha_c(n_c) for D in {0.5, 0.7, 1.0} (mean +- SD)",
+                     compute_2a, _lazy("plot_2a"), _lazy("claims_2a")),
+    "2b": FigureSpec("2b", "V(t) of sample cells: uncontrolled, almost controlled, fully controlled",
+                     compute_2b, _lazy("plot_2b"), _lazy("claims_2b")),
+    "A3": FigureSpec("A3", "CV(alpha_c) against n_c", sweep, _lazy("plot_a3"), _lazy("claims_a3"),
+                     depends=("2a",)),
+    "A4": FigureSpec("A4", "alpha_c against diam(S_max) at n_c = 0.2 and 0.7 (D = 1)", compute_a4,
+                     _lazy("plot_a4"), _lazy("claims_a4"), depends=("2a",)),
+    "A5": FigureSpec("A5", "CV(alpha_50) against n_c", sweep, _lazy("plot_a5"), _lazy("claims_a5"),
+                     depends=("2a",)),
+    "A6": FigureSpec("A6", "alpha_50 against the two-cell mean-field threshold", compute_a6,
+                     _lazy("plot_a6"), _lazy("claims_a6"), depends=("2a",)),
+    "A7": FigureSpec("A7", "Pooled f_o(alpha) at D = 1, n_c = 0.7 with alpha_50^pool and alpha_c^(2cell)",
+                     compute_a7, _lazy("plot_a7"), _lazy("claims_a7"), depends=("2a",)),
+}
