@@ -1,0 +1,123 @@
+"""Engine benchmarks: site-steps per second of the compiled engine and of the NumPy reference,
+measured side by side in one process (``myometrium bench``; ``benchmarks/bench_engine.py``).
+
+A site-step is one lattice site advanced by one full RK4 step (all four variables).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numba
+import numpy as np
+
+from . import reference
+from .engine import simulate
+from .observers import RollingPower
+from .params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from .tissue import member_rng, realise_tissue
+
+CASES = [
+    # name, L, members, noise
+    ("L64_1member", 64, 1, False),
+    ("L64_1member_noise", 64, 1, True),
+    ("L64_batch16", 64, 16, False),
+    ("L64_batch16_noise", 64, 16, True),
+    ("L256_1member", 256, 1, False),
+    ("L256_1member_noise", 256, 1, True),
+]
+
+SCALING = [32, 64, 128, 256, 512]
+
+
+def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0) -> SimulationConfig:
+    return SimulationConfig(
+        tissue=TissueParams(L=L, D=D, nc=0.7),
+        control=ControlParams(alpha=0.3),
+        noise=NoiseParams(sigma=0.05 if noise else 0.0),
+        integration=IntegrationParams(dt=0.1, steps=steps),
+        members=members,
+        seed=1,
+    )
+
+
+def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=2) -> float:
+    steps = max(50, int(site_steps / (L * L * members)))
+    cfg = _config(L, members, noise, steps, D)
+    best = 0.0
+    for _ in range(repeats):
+        obs = [o() for o in observers]
+        t0 = time.perf_counter()
+        simulate(cfg, observers=obs)
+        dt = time.perf_counter() - t0
+        best = max(best, steps * L * L * members / dt)
+    return best
+
+
+def _reference_rate(L, noise, site_steps) -> float:
+    steps = max(5, int(site_steps / (L * L)))
+    cfg = _config(L, 1, noise, steps)
+    tissue = realise_tissue(cfg.tissue, member_rng(1, 0))
+    t0 = time.perf_counter()
+    reference.integrate(tissue, cfg.alpha_schedule, steps, 0.1, cfg.cell, cfg.control, cfg.tissue.D,
+                        sigma=cfg.noise.sigma, noise_key=7)
+    return steps * L * L / (time.perf_counter() - t0)
+
+
+def machine() -> dict:
+    info = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "numba_threads": numba.get_num_threads(),
+        "numba": numba.__version__,
+        "numpy": np.__version__,
+    }
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+def run_benchmarks(quick: bool = False) -> dict:
+    """All cases, the L-scaling series and a breakdown of where the time goes."""
+    eng_ss = 2e7 if quick else 2e8
+    ref_ss = 2e5 if quick else 2e6
+    simulate(_config(8, 2, True, 20))  # compile outside the timings
+    simulate(_config(128, 1, True, 20))
+    cases = []
+    for name, L, members, noise in CASES:
+        e = _engine_rate(L, members, noise, eng_ss)
+        r = _reference_rate(L, noise, ref_ss)
+        cases.append({"name": name, "L": L, "members": members, "noise": noise,
+                      "engine_site_steps_per_s": e, "reference_site_steps_per_s": r, "ratio": e / r})
+    scaling = []
+    for L in SCALING:
+        members = max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1
+        scaling.append({"L": L, "members": members,
+                        "engine_site_steps_per_s": _engine_rate(L, members, False, eng_ss)})
+    base = _engine_rate(64, 16, False, eng_ss)
+    breakdown = {
+        "batch16_L64_deterministic": base,
+        "no_stencil_D0": _engine_rate(64, 16, False, eng_ss, D=0.0),
+        "with_noise": _engine_rate(64, 16, True, eng_ss),
+        "with_rolling_power_observer": _engine_rate(
+            64, 16, False, eng_ss, observers=[lambda: RollingPower(window=4096, step=512)]),
+    }
+    rate16 = cases[2]["engine_site_steps_per_s"]
+    return {
+        "cases": cases,
+        "scaling": scaling,
+        "breakdown_site_steps_per_s": breakdown,
+        "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
+        "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
+        "machine": machine(),
+    }
