@@ -32,6 +32,15 @@ def _register() -> None:
     from . import simulate as _simulate
 
     _simulate.register(app)
+    from . import phase_boundary as _phase_boundary
+
+    _phase_boundary.register(app)
+    from . import reproduce as _reproduce
+
+    _reproduce.register(app)
+    from . import ews as _ews
+
+    _ews.register(app)
 
 
 _register()
