@@ -85,3 +85,13 @@ def test_ccdf_against_brute_force():
     np.testing.assert_allclose(p, [(pos >= v).mean() for v in u], rtol=0, atol=1e-15)
     assert p[0] == 1.0 and np.all(np.diff(p) < 0)
     assert ccdf([])[0].size == 0
+
+
+def test_few_distinct_values_in_search_range_fall_back_to_fixed_xmin():
+    # a measured wave-cluster sample (n_c = 1, threshold 0.06): the 50-point tail floor leaves only
+    # x_min in {1, 2} to search, where powerlaw's search returns NaN; we fix x_min = 1 instead
+    vals = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 15, 18, 23, 24, 31, 37, 49]
+    cnts = [320, 47, 18, 5, 5, 2, 3, 3, 1, 3, 1, 1, 1, 1, 1, 1, 1]
+    f = fit_power_law_tail(np.repeat(vals, cnts))
+    assert f.ok and f.xmin == 1 and f.n_tail == 414
+    assert 2.0 < f.alpha < 3.0  # a finite, plausible exponent (it is 2.53 +- 0.08)

@@ -152,15 +152,21 @@ def fit_power_law_tail(
     if xmin is None:
         hi = xs[-min_tail]  # largest x_min candidate with >= min_tail points at or above it
         lo = xs[0]
-        xmin_arg = (lo, hi + 0.5) if hi > lo else lo
+        # powerlaw's search drops the last candidate and gives up (NaN x_min) below 2 candidates:
+        # with fewer than 3 distinct values in [lo, hi] there is nothing to select, fix x_min = lo
+        n_cand = np.unique(xs[(xs >= lo) & (xs <= hi)]).size
+        xmin_arg = (lo, hi + 0.5) if n_cand >= 3 else lo
     else:
         xmin_arg = float(xmin)
     # powerlaw prints progress and warns about optimiser details; keep the library silent
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
-            fit = powerlaw.Fit(xs, discrete=discrete, xmin=xmin_arg, verbose=0)
-            pl = fit.power_law
+            try:
+                fit = powerlaw.Fit(xs, discrete=discrete, xmin=xmin_arg, verbose=0)
+                pl = fit.power_law
+            except ValueError:  # e.g. no data in the fitted range of a degenerate sample
+                return TailFit(math.nan, math.nan, math.nan, n, 0, math.nan, _NAN2, _NAN2)
             alpha, sigma = float(pl.alpha), float(pl.sigma)
             n_tail = int(np.sum(xs >= fit.xmin))
             ks = float(pl.D)

@@ -18,14 +18,16 @@ with ``w = 1 - exp(-dt_rec / T_m)`` (``dt_rec``: time between recorded frames). 
 
 * near the controlled fixed point the running mean sits on the site's own V* (which differs from
   site to site through n_p and the control), so the amplitude measures departures from *that* site's
-  rest state, and a noise-driven excursion (V jumps by ~0.6) stands out against the noise floor
-  (std of V about 0.02-0.03 at sigma = 0.05);
+  rest state, and a coherent noise-driven excursion (amplitude 0.05-0.2 near the boundary, ~0.7
+  for a full oscillation) stands out against the noise floor (std of V about 0.02 at sigma = 0.05);
 * it is causal and needs one L x L array of memory, so it streams over a run of any length, and it
   follows slow drifts (transients, a slowly ramped alpha) that a frozen baseline would not;
 * ``T_m`` (default :data:`DEFAULT_TAU_MEAN` = 200 time units) is long compared with one excursion
-  (~10-30 time units), so an excursion moves the mean by < 5 % of its height, and short compared with
-  the analysis windows (>= 1000 time units), so the mean forgets its initial value (it is started at
-  the first recorded frame) well before the window starts.
+  (~10-30 time units), so an excursion moves the mean by < 15 % of its height, and short compared
+  with the equilibration (>= 400 time units in every profile), so the mean has forgotten its initial
+  value (it is started at the first recorded frame) by the time clusters are counted. Measured at
+  L = 32, n_c = 0.4, threshold 0.05: T_m = 50, 200 and a frozen warm-up mean give tail exponents
+  2.19, 2.17, 2.28 -- the choice moves alpha by about the spread between thresholds 0.05 and 0.06.
 
 The alternative ``|V - V*|`` with V* the site's mean over a warm-up window is available with
 ``tau_mean=None`` (the mean over the recorded frames before ``start``).
@@ -50,7 +52,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 import xarray as xr
-from scipy import ndimage, signal
+from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -71,11 +73,13 @@ __all__ = [
     "cluster_sizes_from",
 ]
 
-#: Default activity threshold on the amplitude |V - running mean|. At sigma = 0.05 near the phase
-#: boundary (D = 1) the per-site std of V is 0.02-0.03 and noise-driven excursions reach 0.5-0.7, so
-#: 0.1 (3-5 noise std) separates the two with the 4-neighbour condition killing the remaining
-#: flickers; 0.05 and 0.2 bracket it in the threshold scan of Fig. 2d.
-DEFAULT_THRESHOLD = 0.1
+#: Default activity threshold on the amplitude |V - running mean|. At sigma = 0.05 just above the
+#: phase boundary (D = 1, alpha = alpha_c + 0.01, L = 32) the amplitude has median 0.017 and 99.9 %
+#: quantile ~0.1: the noise drives small quasi-cycles, not full excitations. 0.05 (~2.5 noise std,
+#: top ~1 % of site-steps) is "small" as the paper asks, and with the 4-neighbour condition the
+#: active fraction of site-time is 0.02-0.4 %, far below 3-D percolation, so clusters stay finite.
+#: Fig. 2d scans 0.03-0.08 around it.
+DEFAULT_THRESHOLD = 0.05
 
 #: Default time constant T_m (model time units) of the running mean (see module docstring).
 DEFAULT_TAU_MEAN = 200.0
@@ -132,14 +136,17 @@ def ema_amplitude(V: np.ndarray, m_prev: np.ndarray, weight: float) -> tuple[np.
     m_last : array (...), the running mean after the last frame.
     """
     V = np.asarray(V, dtype=float)
-    if V.shape[0] == 0:
-        return np.zeros_like(V), np.array(m_prev, dtype=float, copy=True)
-    # m_k = w V_k + (1 - w) m_{k-1}: a first-order IIR filter, run by lfilter with the state
-    # zi = (1 - w) m_{-1} so that m_0 = w V_0 + (1 - w) m_{-1}.
-    zi = ((1.0 - weight) * np.asarray(m_prev, dtype=float))[None]
-    m, _ = signal.lfilter([weight], [1.0, -(1.0 - weight)], V, axis=0, zi=zi)
-    before = np.concatenate([np.asarray(m_prev, dtype=float)[None], m[:-1]], axis=0)
-    return np.abs(V - before), m[-1].copy()
+    m = np.array(m_prev, dtype=float, copy=True)
+    out = np.empty_like(V)
+    d = np.empty_like(m)
+    # a frame-by-frame loop of in-place array operations: ~6x faster than scipy.signal.lfilter
+    # along a non-contiguous time axis, and it is the recursion written out
+    for k in range(V.shape[0]):
+        np.subtract(V[k], m, out=d)
+        np.abs(d, out=out[k])
+        d *= weight
+        m += d
+    return out, m
 
 
 class StreamingClusterLabeller:
