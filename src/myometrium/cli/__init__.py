@@ -32,6 +32,9 @@ def _register() -> None:
     from . import simulate as _simulate
 
     _simulate.register(app)
+    from . import slow_passage as _slow_passage
+
+    _slow_passage.register(app)
     from . import phase_boundary as _phase_boundary
 
     _phase_boundary.register(app)
