@@ -38,7 +38,7 @@ from numba.core import cpu as _cpu
 from numba.core.options import TargetOptions as _TargetOptions
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
-from .rng import STREAM_PROCESS, normal_pair
+from .rng import STREAM_PROCESS, normal_pair_fast
 
 # Numba keeps an internal `noalias` compiler flag (it sets it itself for parfor bodies) but does not
 # expose it as a decorator option. Every function compiled with _FAST below receives distinct,
@@ -183,14 +183,14 @@ def _rk4_rows(y0, y1, stage, V, g, Vp, mu, ws, wd, npb, cb, delayed, a0, ah, a1,
                     ws[W_AV], ws[W_AG], ws[W_AVP], ws[W_AMU], npb, cb, wd[2], delayed, a1, prm, noise, sq)
 
 
-@njit(cache=True)
+@njit(**_FAST)
 def _fill_noise(noise, key, step, sigma, i0, i1):
     """N(0,1) samples of ``step`` for sites [i0, i1); nothing when sigma == 0."""
     if sigma == 0.0:
         return
     n = noise.shape[0]
     for q in range(i0 // 2, (i1 + 1) // 2):
-        a, b = normal_pair(key, STREAM_PROCESS, step, q)
+        a, b = normal_pair_fast(key, STREAM_PROCESS, step, q)
         noise[2 * q] = a
         if 2 * q + 1 < n:
             noise[2 * q + 1] = b

@@ -79,7 +79,116 @@ def normals(key: int, stream: int, step: int, n: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+# ----------------------------------------------------------------------------- vectorisable variant
+# The kernels use `normal_pair_fast`: the same Box--Muller map of the same random bits, with ln, sin
+# and cos computed by exact range reduction and polynomials (pure arithmetic and selects, so LLVM
+# vectorises a loop over sites; libm calls would keep it scalar). It agrees with `normal_pair` to
+# ~1e-15 relative (tested), i.e. it is the same generator up to round-off.
+
+_LN2 = 0.6931471805599453
+_SQRT2 = 1.4142135623730951
+_HALF_PI = 1.5707963267948966
+_TWO_M30 = 1.0 / 1073741824.0
+
+
+@njit(inline="always")
+def _ln_odd(n):
+    """ln(n) for an integer 1 <= n < 2**34 given as float64 (exact): range reduction by powers of two,
+    then ln x = 2 atanh(s), s = (x - 1)/(x + 1), |s| <= 0.1716, odd series to s**23 (< 1e-18)."""
+    x = n
+    k = 0.0
+    c = x >= 4294967296.0
+    x = x * 2.3283064365386963e-10 if c else x
+    k = k + 32.0 if c else k
+    c = x >= 65536.0
+    x = x * 1.52587890625e-05 if c else x
+    k = k + 16.0 if c else k
+    c = x >= 256.0
+    x = x * 0.00390625 if c else x
+    k = k + 8.0 if c else k
+    c = x >= 16.0
+    x = x * 0.0625 if c else x
+    k = k + 4.0 if c else k
+    c = x >= 4.0
+    x = x * 0.25 if c else x
+    k = k + 2.0 if c else k
+    c = x >= 2.0
+    x = x * 0.5 if c else x
+    k = k + 1.0 if c else k
+    c = x > _SQRT2
+    x = x * 0.5 if c else x
+    k = k + 1.0 if c else k
+    s = (x - 1.0) / (x + 1.0)
+    z = s * s
+    p = 1.0 / 23.0
+    p = p * z + 1.0 / 21.0
+    p = p * z + 1.0 / 19.0
+    p = p * z + 1.0 / 17.0
+    p = p * z + 1.0 / 15.0
+    p = p * z + 1.0 / 13.0
+    p = p * z + 1.0 / 11.0
+    p = p * z + 1.0 / 9.0
+    p = p * z + 1.0 / 7.0
+    p = p * z + 1.0 / 5.0
+    p = p * z + 1.0 / 3.0
+    p = p * z + 1.0
+    return k * _LN2 + 2.0 * s * p
+
+
+@njit(inline="always")
+def _sincos_quarter(x):
+    """sin x, cos x for 0 <= x < pi/2 by Taylor polynomials to x**23 / x**22 (error < 3e-16)."""
+    z = x * x
+    s = -1.0 / 25852016738884976640000.0
+    s = s * z + 1.0 / 51090942171709440000.0
+    s = s * z - 1.0 / 121645100408832000.0
+    s = s * z + 1.0 / 355687428096000.0
+    s = s * z - 1.0 / 1307674368000.0
+    s = s * z + 1.0 / 6227020800.0
+    s = s * z - 1.0 / 39916800.0
+    s = s * z + 1.0 / 362880.0
+    s = s * z - 1.0 / 5040.0
+    s = s * z + 1.0 / 120.0
+    s = s * z - 1.0 / 6.0
+    s = s * z + 1.0
+    c = 1.0 / 1124000727777607680000.0
+    c = c * z - 1.0 / 2432902008176640000.0
+    c = c * z + 1.0 / 6402373705728000.0
+    c = c * z - 1.0 / 20922789888000.0
+    c = c * z + 1.0 / 87178291200.0
+    c = c * z - 1.0 / 479001600.0
+    c = c * z + 1.0 / 3628800.0
+    c = c * z - 1.0 / 40320.0
+    c = c * z + 1.0 / 720.0
+    c = c * z - 1.0 / 24.0
+    c = c * z + 0.5
+    c = 1.0 - z * c
+    return x * s, c
+
+
+@njit(inline="always")
+def normal_pair_fast(key, stream, step, pair):
+    """Same samples as :func:`normal_pair` (to round-off), written so that loops vectorise."""
+    u = random_bits(key, stream, step, pair)
+    hi = u >> uint64(32)
+    lo = u & uint64(0xFFFFFFFF)
+    # u1 = (hi + 0.5) / 2**32 = (2 hi + 1) / 2**33
+    n = float(hi) * 2.0 + 1.0
+    ln_u1 = _ln_odd(n) - 33.0 * _LN2
+    rad = math.sqrt(-2.0 * ln_u1)
+    # theta = 2 pi lo / 2**32 = quadrant * pi/2 + x, x in [0, pi/2)
+    q = lo >> uint64(30)
+    x = float(lo & uint64(0x3FFFFFFF)) * _TWO_M30 * _HALF_PI
+    s, c = _sincos_quarter(x)
+    odd = (q & uint64(1)) == uint64(1)
+    cm = s if odd else c
+    sm = c if odd else s
+    cs = -1.0 if (q == uint64(1) or q == uint64(2)) else 1.0
+    ss = -1.0 if q >= uint64(2) else 1.0
+    return rad * cs * cm, rad * ss * sm
+
+
+@njit(cache=True, error_model="numpy")
 def add_normals(out, keys, stream, first_step, stride, scale):
     """out[b, j] += scale * xi(keys[b], stream, first_step + j * stride, site) for a record
     buffer of shape (B, n, L, L): observation noise that depends only on (member, step, site)."""
@@ -90,7 +199,7 @@ def add_normals(out, keys, stream, first_step, stride, scale):
             flat = out[b, j].reshape(m)
             step = first_step + j * stride
             for q in range((m + 1) // 2):
-                a, c = normal_pair(keys[b], stream, step, q)
+                a, c = normal_pair_fast(keys[b], stream, step, q)
                 flat[2 * q] += scale * a
                 if 2 * q + 1 < m:
                     flat[2 * q + 1] += scale * c
