@@ -61,7 +61,7 @@ def new_figure(nrows: int = 1, ncols: int = 1, width: float = 3.4, height: float
 
 
 def save_figure(fig: Figure, out_dir: str | Path, fig_id: str) -> list[Path]:
-    """Write ``fig`` as ``<out_dir>/fig_<fig_id>.png`` and ``.pdf`` and close it.
+    """Write ``fig`` as ``<out_dir>/fig-<fig_id>.png`` and ``.pdf`` and close it.
 
     Each file is written to a temporary sibling and renamed into place, so an interrupted run
     leaves no half-written figure. Returns the two paths.
@@ -71,8 +71,8 @@ def save_figure(fig: Figure, out_dir: str | Path, fig_id: str) -> list[Path]:
     paths = []
     with style():
         for ext in ("png", "pdf"):
-            p = out / f"fig_{fig_id}.{ext}"
-            tmp = out / f".fig_{fig_id}.{ext}.tmp-{os.getpid()}"
+            p = out / f"fig-{fig_id}.{ext}"
+            tmp = out / f".fig-{fig_id}.{ext}.tmp-{os.getpid()}"
             fig.savefig(tmp, format=ext)
             os.replace(tmp, p)
             paths.append(p)
