@@ -306,3 +306,101 @@ def test_ewstools_kendall_tau_of_rolling_variance():
     ref_var = ts.ews["variance"].dropna().values
     np.testing.assert_allclose(var, ref_var * (N - 1) / N, rtol=1e-9)  # pandas' rolling sums: ~1e-12
     assert kendall_tau(var) == pytest.approx(ts.ktau["variance"], abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- experiment, CLI, claims
+
+
+def _small_setup():
+    from myometrium.experiments.ews import EwsSetup
+
+    return EwsSetup(L=6, ncs=(0.7,), members=3, n_burn=50, n_ramp=600, window=128, stride=32)
+
+
+def test_experiment_end_to_end_small(tmp_path):
+    from myometrium.experiments.base import RunContext
+    from myometrium.experiments.ews import ensemble, evaluate, trajectory_tasks
+
+    setup = _small_setup()
+    ctx = RunContext(out=tmp_path, workers=1, executor="serial", progress=False)
+    ens = ensemble(setup, {0.7: 0.12}, ctx)
+    # 650 steps, windows of 128 every 32: 17 windows; those starting at step >= 50: w >= 2 -> 15
+    assert ens.sizes["window"] == (650 - 128) // 32 + 1 == setup.n_windows
+    assert setup.ramp_windows == 15
+    ev = evaluate(ens)
+    assert ev.attrs["W"] == 15
+    x = ens["ews"].sel(nc=0.7, cls="null", member=1, metric="avgpower", subset="all").values
+    assert float(ev["tau"].sel(nc=0.7, cls="null", member=1, metric="avgpower", subset="all")) == \
+        pytest.approx(scipy.stats.kendalltau(np.arange(15), x[-15:]).statistic, abs=1e-14)
+    p = ev["tau"].sel(nc=0.7, cls="transition", metric="maxpeak", subset="uncontrolled").values
+    q = ev["tau"].sel(nc=0.7, cls="null", metric="maxpeak", subset="uncontrolled").values
+    assert float(ev["auc"].sel(nc=0.7, metric="maxpeak", subset="uncontrolled")) == pytest.approx(
+        roc_auc_score(np.r_[np.ones(3), np.zeros(3)], np.r_[p, q]), abs=1e-14)
+    # ramps as the SI prescribes: transition alpha_c + 0.2 -> alpha_c, null alpha_c + 0.6 -> + 0.4
+    a = ens["alpha_end"].sel(nc=0.7)
+    # recorded sample j is the state after step j + 1: the last window ends at step 16 * 32 + 128
+    assert int(ens["window_end_step"][-1]) == 16 * 32 + 128
+    # ... at t = 64.0: alpha = 0.32 - 0.2 (64 - 5) / 60
+    assert float(a.sel(cls="transition").isel(member=0, window=-1)) == pytest.approx(
+        0.32 - 0.2 * (64.0 - 5.0) / 60.0, abs=1e-12)
+    t_end = ens["window_end_time"].values
+    np.testing.assert_allclose(a.sel(cls="null").isel(member=2).values,
+                               0.72 - 0.2 * np.clip((t_end - 5.0) / 60.0, 0, 1), atol=1e-12)
+    # the stored task results hold only the metric curves, never the trajectory
+    from myometrium.runtime import ResultStore
+
+    store = ResultStore(ctx.store_dir)
+    for t in trajectory_tasks(setup, {0.7: 0.12}):
+        assert set(store.load(t.key).data_vars) == {"ews", "alpha_end"}
+    # resuming: a second call finds every task in the store (same numbers)
+    ens2 = ensemble(setup, {0.7: 0.12}, ctx)
+    np.testing.assert_array_equal(ens2["ews"].values, ens["ews"].values)
+
+
+def test_cli_ews_json(tmp_path, capsys):
+    import json
+
+    from myometrium.cli import main
+
+    rc = main(["ews", "--nc", "0.7", "--members", "2", "--L", "6", "--alpha-c", "0.12", "--n-win", "128",
+               "--stride", "32", "--n-burn", "50", "--n-ramp", "600", "--out", str(tmp_path), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(res["auc"]) == set(METRICS) and set(res["auc"]["avgpower"]) == set(SUBSETS)
+    assert all(0.0 <= res["auc"][m][s] <= 1.0 for m in METRICS for s in SUBSETS)
+    assert set(res["fnr_at_fpr_0.1"]) == set(METRICS)
+    assert res["W"] == 15
+    assert main(["ews", "--nc", "1.5", "--alpha-c", "0.1", "--json"]) == 2
+
+
+def _claims_ds(auc_by_subset):
+    ncs = [0.5, 0.6, 0.7, 0.8, 0.9]
+    auc_arr = np.zeros((5, len(METRICS), 3))
+    for j, s in enumerate(SUBSETS):
+        auc_arr[:, :, j] = np.asarray(auc_by_subset[s])[:, None]
+    rng = np.random.default_rng(0)
+    tau = rng.normal(size=(5, 2, 100, len(METRICS), 3))
+    return xr.Dataset(
+        {"auc": (("nc", "metric", "subset"), auc_arr), "fnr_at_fpr": (("nc", "metric", "subset"), 1 - auc_arr),
+         "tau": (("nc", "cls", "member", "metric", "subset"), tau)},
+        coords={"nc": ncs, "metric": list(METRICS), "subset": list(SUBSETS), "cls": ["transition", "null"]},
+        attrs={"L": 64, "members": 100, "W": 71, "max_fpr": 0.1},
+    )
+
+
+def test_claims_verdicts_on_planted_patterns(tmp_path):
+    from myometrium.plotting.ews import claims, claims_figA8, plot_sentinel, save_figure
+
+    up = {"controlled": [0.55, 0.6, 0.7, 0.8, 0.85], "uncontrolled": [0.6, 0.7, 0.8, 0.9, 0.95],
+          "all": [0.58, 0.65, 0.75, 0.85, 0.9]}
+    rows = claims(_claims_ds(up))
+    assert [r["verdict"] for r in rows[:2]] == ["holds", "holds"]
+    assert rows[2]["verdict"] == "does not hold"  # monotone: the maximum is at the edge
+    peak = {s: [0.6, 0.7, 0.8, 0.95, 0.7] for s in SUBSETS}
+    assert claims_figA8(_claims_ds(peak))[1]["verdict"] == "holds"
+    down = {s: list(reversed(v)) for s, v in up.items()}
+    assert claims(_claims_ds(down))[0]["verdict"] == "does not hold"
+    swapped = {"controlled": up["uncontrolled"], "uncontrolled": up["controlled"], "all": up["all"]}
+    assert claims(_claims_ds(swapped))[1]["verdict"] == "does not hold"
+    paths = save_figure(plot_sentinel(_claims_ds(up), "maxpeak"), tmp_path, "A8")
+    assert all(p.stat().st_size > 1000 for p in paths)

@@ -1,0 +1,407 @@
+"""Fig. 5 and Fig. A8: the early-warning sentinel evaluated as a binary classifier.
+
+For each n_c (D = 1) two ensembles of trajectories are simulated (SI, "Adiabatic time-series
+generation"): the *transition* class ramps alpha from alpha_c + 0.2 down to alpha_c, the *null*
+class from alpha_c + 0.6 down to alpha_c + 0.4, both after a burn-in at alpha_start and at the same
+rate. Each trajectory is one task (resumable through :func:`myometrium.runtime.run_tasks`); the
+task streams the rolling-window metrics with :class:`myometrium.analysis.ews.RollingEWS` and
+returns only the metric curves (a few kB), never the trajectory. The sentinel score is Kendall's
+tau_K of each metric curve over the last W windows; AUC and FNR @ FPR < 0.1 follow per
+(n_c, metric, subset).
+
+Profiles
+--------
+``paper``
+    Exactly the SI: L = 64, dt = 0.1, N_burn = 2,000 steps, ramp r = 5e-5 over N_ramp = 40,000 steps
+    (42,000 in all), N_win = 4,096, stride 512, sigma_V = 0.1, N = 100 members per class and per n_c,
+    n_c in {0.1, 0.2, ..., 0.9} (the phase boundary's grid, so alpha_c needs no interpolation).
+``quick``
+    L = 16; the time axis scaled by 1/4 throughout (N_burn = 500, N_ramp = 10,000, i.e. r = 2e-4,
+    N_win = 1,024, stride 128), so that the number of windows (75) and hence the sentinel's W are
+    those of the paper; 16 members per class; n_c in {0.5, 0.7, 0.9} (grid points of the quick
+    phase boundary).
+``tiny``
+    L = 8, N_burn = 100, N_ramp = 1,500, N_win = 256, stride 64, 4 members per class, n_c in
+    {0.2, 0.7} (the tiny phase boundary's grid): seconds, for the end-to-end test.
+
+Choices the paper leaves open (parameters of :class:`EwsSetup`)
+--------------------------------------------------------------
+* Process noise sigma = 0.05, the paper's stochastic-lattice value (Fig. 2c-d); the SI names only
+  sigma_V = 0.1.
+* W (the sentinel's look-back): all windows that lie entirely inside the ramp (71 of the 75 windows
+  at paper scale). Windows overlapping the burn-in see constant alpha in both classes and carry no
+  trend; every window of the ramp adds pairs to tau_K, whose null spread shrinks as W^(-1/2). A
+  shorter W (a sentinel with a shorter memory) is a parameter (``W``) of :func:`evaluate`.
+* alpha_c(n_c; D = 1) is the phase boundary of
+  :func:`myometrium.experiments.phase_boundary.boundary` (``alpha_c_mean``), interpolated in n_c;
+  ``ctx.extra["ews_alpha_c"]`` (a number or ``{n_c: alpha_c}``) overrides it.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.3, Fig. 5; SI "Early-warning signals", Fig. A8.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+
+from ..analysis.ews import (
+    METRICS,
+    SUBSETS,
+    Preprocessing,
+    RollingEWS,
+    evaluate_classifier,
+    n_windows,
+    sentinel_tau,
+)
+from ..errors import MyometriumError, ParameterError
+from ..params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
+from .base import FigureSpec, Profile, RunContext
+
+__all__ = [
+    "EwsSetup",
+    "TrajectoryArgs",
+    "setup_for",
+    "run_trajectory",
+    "trajectory_tasks",
+    "ensemble",
+    "evaluate",
+    "compute",
+    "resolve_alpha_c",
+    "FIGURES",
+]
+
+CLASSES = ("transition", "null")
+#: alpha offsets above alpha_c of (start, stop) per class (SI)
+OFFSETS = {"transition": (0.2, 0.0), "null": (0.6, 0.4)}
+#: base of the per-(n_c, class) master seeds (member k of a class is member k of that seed)
+SEED = 5_000
+
+
+@dataclass(frozen=True)
+class EwsSetup:
+    """Everything that defines the ensembles of one profile (SI, "Adiabatic time-series generation").
+
+    Attributes
+    ----------
+    L : lattice side. D : coupling (paper: 1).
+    ncs : the n_c values.
+    members : trajectories per class and per n_c (paper: 100).
+    dt : time step. n_burn, n_ramp : burn-in and ramp steps (paper 2,000 and 40,000; the ramp span
+        is 0.2, so r = 0.2 / (n_ramp dt)).
+    window, stride : N_win and Delta of the rolling windows (paper 4,096 and 512).
+    sigma : process noise on V. sigma_obs : observation noise sigma_V on the recorded V (paper 0.1).
+    prep : per-window preprocessing (all SI steps on).
+    """
+
+    L: int = 64
+    D: float = 1.0
+    ncs: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+    members: int = 100
+    dt: float = 0.1
+    n_burn: int = 2_000
+    n_ramp: int = 40_000
+    window: int = 4_096
+    stride: int = 512
+    sigma: float = 0.05
+    sigma_obs: float = 0.1
+    prep: Preprocessing = field(default_factory=Preprocessing)
+
+    @property
+    def steps(self) -> int:
+        return self.n_burn + self.n_ramp
+
+    @property
+    def rate(self) -> float:
+        """Ramp speed r = 0.2 / T_ramp (paper: 5e-5)."""
+        return 0.2 / (self.n_ramp * self.dt)
+
+    @property
+    def n_windows(self) -> int:
+        return n_windows(self.steps, self.window, self.stride)
+
+    @property
+    def ramp_windows(self) -> int:
+        """Windows lying entirely inside the ramp (first step >= n_burn): the default W."""
+        w0 = -(-(self.n_burn - 1) // self.stride)  # ceil((n_burn - 1) / stride)
+        return max(self.n_windows - w0, 0)
+
+
+def setup_for(profile: Profile) -> EwsSetup:
+    """The :class:`EwsSetup` of a profile (module docstring)."""
+    return profile.pick(
+        tiny=EwsSetup(L=8, ncs=(0.2, 0.7), members=4, n_burn=100, n_ramp=1_500, window=256, stride=64),
+        quick=EwsSetup(L=16, ncs=(0.5, 0.7, 0.9), members=16, n_burn=500, n_ramp=10_000,
+                       window=1_024, stride=128),
+        paper=EwsSetup(),
+    )
+
+
+@dataclass(frozen=True)
+class TrajectoryArgs:
+    """One trajectory of one class: the task's arguments (their hash is the store key)."""
+
+    L: int
+    D: float
+    nc: float
+    alpha_start: float
+    alpha_stop: float
+    dt: float
+    n_burn: int
+    n_ramp: int
+    window: int
+    stride: int
+    sigma: float
+    sigma_obs: float
+    prep: Preprocessing
+    seed: int
+    member: int
+    cls: str = "transition"
+
+
+def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
+    """Simulate one ramped trajectory and stream its rolling EWS metrics (the task function).
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ews`` (member, window, metric, subset), ``alpha_end`` (member, window), window end
+        steps/times, and timing attributes
+        (``sim_wall_s`` total, ``ews_metric_wall_s`` of which spent on the window metrics).
+    """
+    sched = BurnInRamp(alpha_start=args.alpha_start, alpha_stop=args.alpha_stop,
+                       t_burn=args.n_burn * args.dt, t_ramp=args.n_ramp * args.dt)
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=args.L, D=args.D, nc=args.nc),
+        noise=NoiseParams(sigma=args.sigma, sigma_obs=args.sigma_obs),
+        integration=IntegrationParams(dt=args.dt, steps=args.n_burn + args.n_ramp),
+        schedule=sched,
+        seed=args.seed,
+        members=1,
+    )
+    from ..engine import simulate
+
+    obs = RollingEWS(window=args.window, stride=args.stride, prep=args.prep, schedules=sched)
+    t0 = time.perf_counter()
+    ds = simulate(cfg, member_ids=[args.member], observers=[obs])
+    wall = time.perf_counter() - t0
+    out = ds[["ews", "alpha_end"]]
+    out.attrs = {
+        "sim_wall_s": wall,
+        "ews_metric_wall_s": float(obs._wall),
+        "site_steps": int(ds.attrs["site_steps"]),
+        "cls": args.cls,
+        "nc": args.nc,
+    }
+    return out
+
+
+def _seed(nc: float, cls: str) -> int:
+    return SEED + 10 * int(round(nc * 1000)) + CLASSES.index(cls)
+
+
+def trajectory_tasks(setup: EwsSetup, alpha_c: dict[float, float]):
+    """One :class:`myometrium.runtime.Task` per (n_c, class, member), in that nested order."""
+    from ..runtime import Task
+
+    tasks = []
+    for nc in setup.ncs:
+        ac = float(alpha_c[nc])
+        for cls in CLASSES:
+            a0, a1 = OFFSETS[cls]
+            for k in range(setup.members):
+                a = TrajectoryArgs(
+                    L=setup.L, D=setup.D, nc=float(nc), alpha_start=round(ac + a0, 12),
+                    alpha_stop=round(ac + a1, 12), dt=setup.dt, n_burn=setup.n_burn,
+                    n_ramp=setup.n_ramp, window=setup.window, stride=setup.stride, sigma=setup.sigma,
+                    sigma_obs=setup.sigma_obs, prep=setup.prep, seed=_seed(nc, cls), member=k, cls=cls,
+                )
+                tasks.append(Task(run_trajectory, a, name=f"ews nc={nc:g} {cls} #{k}"))
+    return tasks
+
+
+def resolve_alpha_c(profile: Profile, ctx: RunContext, ncs, D: float = 1.0) -> dict[float, float]:
+    """alpha_c(n_c; D) at each of ``ncs``: ``ctx.extra["ews_alpha_c"]`` if given, else the phase
+    boundary of :mod:`myometrium.experiments.phase_boundary` (``alpha_c_mean``, linear in n_c)."""
+    given = ctx.extra.get("ews_alpha_c")
+    if given is not None:
+        if isinstance(given, dict):
+            missing = [nc for nc in ncs if nc not in given]
+            if missing:
+                raise ParameterError("ews_alpha_c", f"a value for every n_c in {list(ncs)}", sorted(given))
+            return {nc: float(given[nc]) for nc in ncs}
+        return {nc: float(given) for nc in ncs}
+    try:
+        from .phase_boundary import boundary
+    except ImportError as exc:  # pragma: no cover - depends on the phase-boundary module
+        raise MyometriumError(
+            "alpha_c(n_c) needs myometrium.experiments.phase_boundary.boundary; pass it explicitly "
+            "(ctx.extra['ews_alpha_c'], or --alpha-c on the CLI)"
+        ) from exc
+    b = boundary(profile, ctx, D=D)
+    ac = b["alpha_c_mean"]
+    grid = np.asarray(ac["nc"].values, dtype=float)
+    vals = np.asarray(ac.values, dtype=float)
+    ok = np.isfinite(vals)
+    out = {}
+    for nc in ncs:
+        if not (grid[ok].min() - 1e-9 <= nc <= grid[ok].max() + 1e-9):
+            raise MyometriumError(f"alpha_c is not available at n_c = {nc} (boundary covers "
+                                  f"{grid[ok].min():g}..{grid[ok].max():g})")
+        out[nc] = float(np.interp(nc, grid[ok], vals[ok]))
+    return out
+
+
+def ensemble(setup: EwsSetup, alpha_c: dict[float, float], ctx: RunContext, label: str = "EWS ensembles"
+             ) -> xr.Dataset:
+    """Run (or read back) every trajectory and stack their metric curves.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ews`` (nc, cls, member, window, metric, subset), ``alpha_end`` (nc, cls, member, window),
+        ``alpha_c`` (nc), timing totals in attrs.
+    """
+    from ..runtime import run_tasks
+
+    tasks = trajectory_tasks(setup, alpha_c)
+    res = run_tasks(tasks, ctx, label=label)
+    M = setup.members
+    ews = np.full((len(setup.ncs), 2, M, setup.n_windows, len(METRICS), len(SUBSETS)), np.nan)
+    alpha = np.full((len(setup.ncs), 2, M, setup.n_windows), np.nan)
+    sim = fft = 0.0
+    site_steps = 0
+    i = 0
+    for a in range(len(setup.ncs)):
+        for c in range(2):
+            for k in range(M):
+                r = res[i]
+                i += 1
+                ews[a, c, k] = r["ews"].isel(member=0).transpose("window", "metric", "subset").values
+                alpha[a, c, k] = r["alpha_end"].isel(member=0).values
+                sim += float(r.attrs.get("sim_wall_s", np.nan))
+                fft += float(r.attrs.get("ews_metric_wall_s", np.nan))
+                site_steps += int(r.attrs.get("site_steps", 0))
+    ends = res[0]["window_end_step"].values
+    dims = ("nc", "cls", "member", "window")
+    return xr.Dataset(
+        {
+            "ews": (dims + ("metric", "subset"), ews, {"long_name": "rolling EWS metric"}),
+            "alpha_end": (dims, alpha, {"long_name": "alpha at the window end"}),
+            "alpha_c": (("nc",), np.array([alpha_c[nc] for nc in setup.ncs]),
+                        {"long_name": "alpha_c(n_c; D) used for the ramps"}),
+        },
+        coords={
+            "nc": list(setup.ncs), "cls": list(CLASSES), "member": np.arange(M),
+            "metric": list(METRICS), "subset": list(SUBSETS),
+            "window_end_step": ("window", ends), "window_end_time": ("window", ends * setup.dt),
+        },
+        attrs={
+            "L": setup.L, "D": setup.D, "dt": setup.dt, "n_burn": setup.n_burn, "n_ramp": setup.n_ramp,
+            "rate": setup.rate, "window_steps": setup.window, "stride_steps": setup.stride,
+            "sigma": setup.sigma, "sigma_obs": setup.sigma_obs, "members": M,
+            "task_sim_wall_s_total": sim, "task_metric_wall_s_total": fft,
+            "site_steps_total": site_steps,
+            **{f"prep_{k}": int(v) for k, v in setup.prep.to_dict().items()},
+        },
+    )
+
+
+def evaluate(ens: xr.Dataset, W: int | None = None, max_fpr: float = 0.1) -> xr.Dataset:
+    """Sentinel scores and classifier performance of an :func:`ensemble` result.
+
+    Parameters
+    ----------
+    W : int, optional
+        Look-back of the sentinel in windows. Default: all windows entirely inside the ramp
+        (module docstring); always the most recent ones.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ens`` plus ``tau`` (nc, cls, member, metric, subset), ``auc`` and ``fnr_at_fpr``
+        (nc, metric, subset); ``attrs["W"]``.
+    """
+    setup_W = _ramp_windows(ens)
+    if W is None:
+        W = setup_W
+    tau = sentinel_tau(ens["ews"], W=W, dim="window")
+    ev = evaluate_classifier(tau, class_dim="cls", max_fpr=max_fpr)
+    out = ens.assign(tau=tau, auc=ev["auc"], fnr_at_fpr=ev["fnr_at_fpr"])
+    out.attrs = {**ens.attrs, "W": int(W), "max_fpr": max_fpr}
+    return out
+
+
+def _ramp_windows(ens: xr.Dataset) -> int:
+    ends = np.asarray(ens["window_end_step"].values)
+    starts = ends - int(ens.attrs["window_steps"]) + 1
+    return int((starts >= int(ens.attrs["n_burn"])).sum())
+
+
+def compute(profile: Profile, ctx: RunContext, setup: EwsSetup | None = None, W: int | None = None
+            ) -> xr.Dataset:
+    """Fig. 5 / Fig. A8 data: the ensembles of ``profile`` and their evaluation."""
+    setup = setup if setup is not None else setup_for(profile)
+    ac = resolve_alpha_c(profile, ctx, setup.ncs, D=setup.D)
+    ens = ensemble(setup, ac, ctx, label=f"EWS ({profile.name})")
+    out = evaluate(ens, W=W)
+    out.attrs["profile"] = profile.name
+    return out
+
+
+def _compute(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    return compute(profile, ctx)
+
+
+def _plot5(ds: xr.Dataset):
+    from ..plotting.ews import plot_sentinel
+
+    return plot_sentinel(ds, "avgpower")
+
+
+def _plotA8(ds: xr.Dataset):
+    from ..plotting.ews import plot_sentinel
+
+    return plot_sentinel(ds, "maxpeak")
+
+
+def _claims5(ds: xr.Dataset):
+    from ..plotting.ews import claims_fig5
+
+    return claims_fig5(ds)
+
+
+def _claimsA8(ds: xr.Dataset):
+    from ..plotting.ews import claims_figA8
+
+    return claims_figA8(ds)
+
+
+FIGURES = {
+    "5": FigureSpec(
+        id="5",
+        title="EWS sentinel with avgpower: AUC and FNR@FPR<0.1 vs n_c, tau_K box plots (Sec. 3.3)",
+        compute=_compute,
+        plot=_plot5,
+        claims=_claims5,
+        depends=("2a",),
+    ),
+    "A8": FigureSpec(
+        id="A8",
+        title="EWS sentinel with maxpeak: AUC and FNR@FPR<0.1 vs n_c, tau_K box plots (SI)",
+        compute=_compute,
+        plot=_plotA8,
+        claims=_claimsA8,
+        depends=("2a",),
+    ),
+}
