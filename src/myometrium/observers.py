@@ -255,10 +255,10 @@ class ZarrRecorder(AbstractObserver):
             coords={"time": steps * self.info.dt, "step": ("time", steps)},
         )
         if not self._started:
-            ds.to_zarr(self.path, mode="w")
+            ds.to_zarr(self.path, mode="w", consolidated=False)
             self._started = True
         else:
-            ds.to_zarr(self.path, append_dim="time")
+            ds.to_zarr(self.path, append_dim="time", consolidated=False)
 
     def result(self):
         return xr.Dataset(attrs={"zarr_recording": str(self.path)})

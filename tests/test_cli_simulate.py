@@ -1,0 +1,98 @@
+"""`myometrium simulate`: values, files, and one clear error with exit status 2 for bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from myometrium.cli import main
+from myometrium.engine import simulate
+from myometrium.observers import MemoryRecorder, ZarrRecorder
+from myometrium.params import IntegrationParams, SimulationConfig, TissueParams
+
+
+def _run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_simulate_json_and_netcdf_output(tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    rc, stdout, _ = _run(
+        ["simulate", "--L", "8", "--steps", "300", "--members", "2", "--alpha", "0.4", "--seed", "4",
+         "--out", str(out), "--json"], capsys)
+    assert rc == 0
+    res = json.loads(stdout)
+    assert res["steps"] == 300 and len(res["f_o"]) == 2 and res["site_steps_per_s"] > 0
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    cfg = json.loads(ds.attrs["config"])
+    assert cfg["tissue"]["L"] == 8 and cfg["seed"] == 4 and ds.attrs["version"]
+    # the file holds the same numbers as the library call with the same config
+    direct = simulate(SimulationConfig.from_dict(cfg))
+    np.testing.assert_array_equal(ds.V.values, direct.V.values)
+    assert res["mu_bar"] == pytest.approx(list(direct.mu_bar.values))
+
+
+def test_config_file_and_cli_override(tmp_path, capsys):
+    cfg = SimulationConfig(tissue=TissueParams(L=6, nc=0.3), integration=IntegrationParams(steps=120))
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert SimulationConfig.from_toml(path).to_dict() == cfg.to_dict()
+    rc, stdout, _ = _run(["simulate", "--config", str(path), "--nc", "0.9", "--json"], capsys)
+    assert rc == 0
+    assert json.loads(stdout)["L"] == 6
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--nc", "1.3"], "n_c must be in [0, 1]; got 1.3"),
+        (["--L", "-4"], "L must be an integer in [1, 4096]; got -4"),
+        (["--dt", "0"], "dt must be in (0, 10]; got 0.0"),
+        (["--dt", "0.5"], "dt must be <="),
+        (["--bogus", "1"], "No such option: --bogus"),
+        (["--steps", "x"], "Invalid value for '--steps'"),
+        (["--tau", "0.01"], "tau must be 0 or >= dt"),
+    ],
+)
+def test_bad_input_exit_2_and_nothing_written(tmp_path, capsys, args, needle):
+    out = tmp_path / "never.nc"
+    rc, stdout, stderr = _run(["simulate", "--L", "8", "--steps", "50", *args, "--out", str(out)], capsys)
+    assert rc == 2
+    assert needle in stderr
+    assert stderr.count("\n") == 1  # one line
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_malformed_and_unknown_toml(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tissue\nL = 3\n")
+    rc, _, err = _run(["simulate", "--config", str(bad)], capsys)
+    assert rc == 2 and "malformed TOML" in err
+    unk = tmp_path / "unk.toml"
+    unk.write_text("[tissue]\nLL = 3\n")
+    rc, _, err = _run(["simulate", "--config", str(unk)], capsys)
+    assert rc == 2 and "unknown key(s) ['LL']" in err
+
+
+def test_console_script_exit_status():
+    """The installed entry point (python -m myometrium) returns 2 on bad input."""
+    p = subprocess.run([sys.executable, "-m", "myometrium", "simulate", "--nc", "2"], capture_output=True, text=True)
+    assert p.returncode == 2 and "n_c must be in [0, 1]" in p.stderr
+
+
+def test_zarr_recorder_streams_what_memory_recorder_holds(tmp_path):
+    cfg = SimulationConfig(tissue=TissueParams(L=6), integration=IntegrationParams(steps=500), members=2)
+    mem = MemoryRecorder(fields=("V", "mu"), stride=7)
+    zr = ZarrRecorder(tmp_path / "rec.zarr", fields=("V", "mu"), stride=7)
+    simulate(cfg, observers=[mem, zr], chunk=64)
+    memds = mem.result()
+    z = xr.open_zarr(tmp_path / "rec.zarr", consolidated=False)
+    np.testing.assert_array_equal(z.rec_V.values, memds.rec_V.values)
+    np.testing.assert_array_equal(z.step.values, np.arange(7, 501, 7))
