@@ -66,7 +66,7 @@ def test_block_amplitude_of_sine_plus_trend_is_the_amplitude():
 @pytest.mark.parametrize("t_on", [1234.0, 2000.0])
 def test_planted_onset_and_offset_found(t_on):
     t_off = 3100.0
-    t, v = _planted(t_on, t_off)
+    _t, v = _planted(t_on, t_off)
     res = detect_onset(v, DT, OnsetCriterion(), t0=DT)
     # a step onset inside a block: the log-interpolated crossing lies within one block (30 units)
     assert abs(res.onset_time - t_on) <= 30.0
@@ -84,7 +84,7 @@ def test_transient_burst_needs_k_blocks():
 
 
 def test_baseline_floor_raises_the_threshold():
-    t, v = _planted(2000.0, 3100.0, noise=0.02)  # noise floor amplitude ~0.03 > threshold 1e-2
+    _t, v = _planted(2000.0, 3100.0, noise=0.02)  # noise floor amplitude ~0.03 > threshold 1e-2
     plain = detect_onset(v, DT, OnsetCriterion(), t0=DT)
     assert plain.onset_time < 100.0  # the floor alone already "oscillates"
     based = detect_onset(v, DT, OnsetCriterion(baseline_blocks=10, baseline_factor=3.0), t0=DT)
@@ -93,12 +93,21 @@ def test_baseline_floor_raises_the_threshold():
 
 
 def test_streaming_observer_equals_recorded_detection():
-    t, v = _planted(1500.0, 3000.0)
+    _t, v = _planted(1500.0, 3000.0)
     x = np.stack([v, 0.5 * v, v[::-1]])  # 3 "sites" on a 1 x 1 lattice for 3 members
     crit = OnsetCriterion()
     obs = OnsetObserver(crit, stride=1)
-    obs.setup(RunInfo(n_members=3, L=1, dt=DT, steps=x.shape[1], t_eq=0,
-                      controlled=np.ones((3, 1, 1), bool), n_p=np.ones((3, 1, 1), int)))
+    obs.setup(
+        RunInfo(
+            n_members=3,
+            L=1,
+            dt=DT,
+            steps=x.shape[1],
+            t_eq=0,
+            controlled=np.ones((3, 1, 1), bool),
+            n_p=np.ones((3, 1, 1), int),
+        )
+    )
     rng = np.random.default_rng(3)
     i, step = 0, 1
     while i < x.shape[1]:  # chunks of random length, as the engine hands them over
@@ -139,7 +148,7 @@ def test_normal_form_linear_q_onset_is_the_integral_balance():
     # detection threshold equals the starting amplitude (balance of growth and decay)
     ac, c, a0, r, om = 0.2, 0.6, 0.28, 1e-4, 0.22
     z0 = 1e-2
-    t, v = _normal_form_signal(a0, r, lambda a: c * (ac - a), om, z0, 2.0 * (a0 - ac) / r + 500)
+    _t, v = _normal_form_signal(a0, r, lambda a: c * (ac - a), om, z0, 2.0 * (a0 - ac) / r + 500)
     res = detect_onset(v, DT, OnsetCriterion(threshold=z0), t0=DT)
     a_on = a0 - r * res.onset_time
     # block amplitude of a growing sine is its mid-block amplitude to O((q W)^2); the residual error
@@ -166,7 +175,9 @@ def test_normal_form_nonlinear_q_solve_ivp_against_quadrature_balance():
 
     T = 2.2 * (a0 - ac) / r
     t = DT * np.arange(1, int(T / DT) + 1)
-    sol = integrate.solve_ivp(f, (0.0, t[-1]), [z0, 0.0], t_eval=t, rtol=1e-10, atol=1e-14, method="DOP853")
+    sol = integrate.solve_ivp(
+        f, (0.0, t[-1]), [z0, 0.0], t_eval=t, rtol=1e-10, atol=1e-14, method="DOP853"
+    )
     res = detect_onset(sol.y[0], DT, OnsetCriterion(threshold=z0), t0=DT)
     debt = integrate.quad(lambda a: -q(a), ac, a0)[0]
     a_pred = optimize.brentq(lambda a: integrate.quad(q, a, ac)[0] - debt, 0.0, ac)
@@ -178,8 +189,14 @@ def test_normal_form_with_cell_q_matches_hopf_predicted_onset():
     cell = CellParams()
     a0, r = 0.27, 1e-4
     hr = critical_gain(cell, 1.0, 1.0, 0.0)
-    t, v = _normal_form_signal(a0, r, lambda a: q_of_alpha(a, cell, 1.0, 1.0, 0.0), hr.omega_c, 1e-2,
-                               2.2 * (a0 - hr.alpha_c) / r)
+    _t, v = _normal_form_signal(
+        a0,
+        r,
+        lambda a: q_of_alpha(a, cell, 1.0, 1.0, 0.0),
+        hr.omega_c,
+        1e-2,
+        2.2 * (a0 - hr.alpha_c) / r,
+    )
     res = detect_onset(v, DT, OnsetCriterion(threshold=1e-2), t0=DT)
     pred = predicted_onset(a0, r, cell, 1.0, 1.0, 0.0)
     assert abs((a0 - r * res.onset_time) - pred) < 1.5e-3  # half a block (r * window = 3e-3)
@@ -200,7 +217,8 @@ def test_berglund_gentz_slope_on_stochastic_normal_form():
         first = np.full(n_real, np.nan)
         for k in range(n):
             z = z * np.exp((c * r * (s[k] - dt) + 1j * om) * dt) + sig * math.sqrt(dt / 2) * (
-                rng.standard_normal(n_real) + 1j * rng.standard_normal(n_real))
+                rng.standard_normal(n_real) + 1j * rng.standard_normal(n_real)
+            )
             hit = np.isnan(first) & (np.abs(z) > 1e-2)
             first[hit] = s[k]
         assert np.isfinite(first).all()
@@ -215,7 +233,15 @@ def test_berglund_gentz_slope_on_stochastic_normal_form():
 
 
 def test_sigma_zero_equals_deterministic_and_early_stop_keeps_the_onset():
-    base = dict(rate=1e-3, alpha_min=0.0, seed=5, record_stride=0, rolling=None, criterion={}, dt=DT)
+    base = {
+        "rate": 1e-3,
+        "alpha_min": 0.0,
+        "seed": 5,
+        "record_stride": 0,
+        "rolling": None,
+        "criterion": {},
+        "dt": DT,
+    }
     det = sp.cell_task(dict(base, alpha0=[0.27, 0.27, 0.27], sigma=0.0, member0=0, stop=None))
     other = sp.cell_task(dict(base, alpha0=[0.27], sigma=0.0, member0=17, stop=None))
     # zero noise: every member (different noise keys) is the deterministic run, bit for bit
@@ -242,15 +268,32 @@ def test_engine_onset_against_solve_ivp():
     def f(t, y):
         V, g, Vp, mu = y
         al = a0 - r * t
-        return [A * V * (V - om) * (1 - V) - g + Cr * (Vp - V) - mu, eps * (V - g),
-                K * (VpR - Vp) - Cr * (Vp - V), al * V - mu]
+        return [
+            A * V * (V - om) * (1 - V) - g + Cr * (Vp - V) - mu,
+            eps * (V - g),
+            K * (VpR - Vp) - Cr * (Vp - V),
+            al * V - mu,
+        ]
 
     T = a0 / r
     t = DT * np.arange(1, int(T / DT) + 1)
     sol = integrate.solve_ivp(f, (0, t[-1]), x0, t_eval=t, rtol=1e-11, atol=1e-13, method="DOP853")
     res = detect_onset(sol.y[0], DT, OnsetCriterion(), t0=DT)
-    eng = sp.cell_task(dict(alpha0=[a0], rate=r, alpha_min=0.0, sigma=0.0, member0=0, seed=0, stop="onset",
-                            record_stride=0, rolling=None, criterion={}, dt=DT))
+    eng = sp.cell_task(
+        {
+            "alpha0": [a0],
+            "rate": r,
+            "alpha_min": 0.0,
+            "sigma": 0.0,
+            "member0": 0,
+            "seed": 0,
+            "stop": "onset",
+            "record_stride": 0,
+            "rolling": None,
+            "criterion": {},
+            "dt": DT,
+        }
+    )
     # RK4 at dt = 0.1 vs DOP853 at 1e-11: onset times agree to a small fraction of a block
     assert abs(a0 - r * res.onset_time - float(eng["onset_alpha"][0])) < 2e-4
 

@@ -50,14 +50,14 @@ from ..observers import AbstractObserver, RunInfo
 from ..params import AbstractSchedule
 
 __all__ = [
-    "OnsetCriterion",
     "BlockAmplitude",
-    "SustainedRun",
+    "OnsetCriterion",
+    "OnsetObserver",
     "OnsetResult",
+    "SustainedRun",
+    "alpha_at",
     "block_amplitude",
     "detect_onset",
-    "alpha_at",
-    "OnsetObserver",
 ]
 
 _TINY = 1e-300  # floor under amplitudes before taking logs (an exactly constant block has a = 0)
@@ -94,8 +94,11 @@ class OnsetCriterion:
             raise ParameterError("threshold", "> 0", self.threshold)
         if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
             raise ParameterError("k", "an integer >= 1", self.k)
-        if isinstance(self.baseline_blocks, bool) or not isinstance(self.baseline_blocks, (int, np.integer)) \
-                or self.baseline_blocks < 0:
+        if (
+            isinstance(self.baseline_blocks, bool)
+            or not isinstance(self.baseline_blocks, (int, np.integer))
+            or self.baseline_blocks < 0
+        ):
             raise ParameterError("baseline_blocks", "an integer >= 0", self.baseline_blocks)
         if not (np.isfinite(self.baseline_factor) and self.baseline_factor > 0):
             raise ParameterError("baseline_factor", "> 0", self.baseline_factor)
@@ -104,9 +107,11 @@ class OnsetCriterion:
 
     def block_steps(self, dt: float, stride: int = 1) -> int:
         """Samples per block for step ``dt`` and recording ``stride`` (at least 3)."""
-        n = int(round(self.window / (dt * stride)))
+        n = round(self.window / (dt * stride))
         if n < 3:
-            raise ParameterError("window", f">= 3 samples (3 * dt * stride = {3 * dt * stride:g})", self.window)
+            raise ParameterError(
+                "window", f">= 3 samples (3 * dt * stride = {3 * dt * stride:g})", self.window
+            )
         return n
 
     def to_dict(self) -> dict:
@@ -208,7 +213,9 @@ class SustainedRun:
             hit = sel & cond
             start = hit & (self.run == 0)
             if start.any():
-                self.cand[start] = _cross(self.prev_a[start], self.prev_t, a[start], tc, self.thr[start])
+                self.cand[start] = _cross(
+                    self.prev_a[start], self.prev_t, a[start], tc, self.thr[start]
+                )
             self.run[sel] = np.where(cond[sel], self.run[sel] + 1, 0)
             done = sel & (self.run >= c.k)
             if done.any():
@@ -258,7 +265,12 @@ def block_amplitude(v: np.ndarray, dt: float, window: float, *, stride: int = 1,
 
 
 def detect_onset(
-    v: np.ndarray, dt: float, crit: OnsetCriterion | None = None, *, stride: int = 1, t0: float = 0.0
+    v: np.ndarray,
+    dt: float,
+    crit: OnsetCriterion | None = None,
+    *,
+    stride: int = 1,
+    t0: float = 0.0,
 ) -> OnsetResult:
     """Onset and offset of sustained oscillation on recorded series ``v`` (..., n).
 
@@ -278,7 +290,9 @@ def detect_onset(
         if tc[j] + half < crit.t_start:
             continue
         sm.step(a2[:, j], float(tc[j]))
-    return OnsetResult(sm.onset.reshape(lead), sm.offset.reshape(lead), tc, amp, sm.thr.reshape(lead))
+    return OnsetResult(
+        sm.onset.reshape(lead), sm.offset.reshape(lead), tc, amp, sm.thr.reshape(lead)
+    )
 
 
 def alpha_at(schedule: AbstractSchedule | Sequence[AbstractSchedule], t: np.ndarray) -> np.ndarray:
@@ -312,8 +326,15 @@ class OnsetObserver(AbstractObserver):
     ``block_amplitude`` (member, block, y, x) and coordinate ``block_time``.
     """
 
-    def __init__(self, criterion: OnsetCriterion | None = None, stride: int = 1, field: str = "V",
-                 stop: str | None = None, schedules=None, keep_series: bool = False):
+    def __init__(
+        self,
+        criterion: OnsetCriterion | None = None,
+        stride: int = 1,
+        field: str = "V",
+        stop: str | None = None,
+        schedules=None,
+        keep_series: bool = False,
+    ):
         self.crit = criterion or OnsetCriterion()
         if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
             raise ParameterError("stride", "an integer >= 1", stride)
@@ -371,24 +392,44 @@ class OnsetObserver(AbstractObserver):
         on = self._sm.onset.reshape(B, L, L)
         off = self._sm.offset.reshape(B, L, L)
         out = {
-            "onset_time": (dims, on, {"long_name": "onset time of sustained oscillation", "units": "time"}),
-            "offset_time": (dims, off, {"long_name": "offset time (oscillation stops again)", "units": "time"}),
-            "onset_threshold": (dims, self._sm.thr.reshape(B, L, L), {"long_name": "block-amplitude threshold used"}),
+            "onset_time": (
+                dims,
+                on,
+                {"long_name": "onset time of sustained oscillation", "units": "time"},
+            ),
+            "offset_time": (
+                dims,
+                off,
+                {"long_name": "offset time (oscillation stops again)", "units": "time"},
+            ),
+            "onset_threshold": (
+                dims,
+                self._sm.thr.reshape(B, L, L),
+                {"long_name": "block-amplitude threshold used"},
+            ),
         }
         if self.schedules is not None:
             sch = self.schedules
             if isinstance(sch, AbstractSchedule):
                 sch = [sch] * B
-            out["onset_alpha"] = (dims, alpha_at(list(sch), on.reshape(B, -1)).reshape(B, L, L),
-                                  {"long_name": "alpha at onset"})
-            out["offset_alpha"] = (dims, alpha_at(list(sch), off.reshape(B, -1)).reshape(B, L, L),
-                                   {"long_name": "alpha at offset"})
+            out["onset_alpha"] = (
+                dims,
+                alpha_at(list(sch), on.reshape(B, -1)).reshape(B, L, L),
+                {"long_name": "alpha at onset"},
+            )
+            out["offset_alpha"] = (
+                dims,
+                alpha_at(list(sch), off.reshape(B, -1)).reshape(B, L, L),
+                {"long_name": "alpha at offset"},
+            )
         coords = {}
         if self.keep_series:
             arr = np.stack(self._series, axis=0) if self._series else np.zeros((0, B * L * L))
-            out["block_amplitude"] = (("member", "block", "y", "x"),
-                                      np.moveaxis(arr.reshape(-1, B, L, L), 0, 1),
-                                      {"long_name": "block amplitude sqrt(2) RMS(V - linear fit)"})
+            out["block_amplitude"] = (
+                ("member", "block", "y", "x"),
+                np.moveaxis(arr.reshape(-1, B, L, L), 0, 1),
+                {"long_name": "block amplitude sqrt(2) RMS(V - linear fit)"},
+            )
             coords["block_time"] = ("block", np.asarray(self._tc))
         ds = xr.Dataset(out, coords=coords)
         ds.attrs["onset_criterion"] = str(self.crit.to_dict())

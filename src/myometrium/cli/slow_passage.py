@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -15,12 +15,25 @@ def register(app: typer.Typer) -> None:
         alpha0: Annotated[float, Opt("--alpha0", help="start of the ramp (> alpha_c)")] = 0.30,
         rate: Annotated[float, Opt("--rate", help="ramp rate r in alpha(t) = alpha0 - r t")] = 1e-4,
         sigma: Annotated[float, Opt("--sigma", help="additive noise sigma on dV/dt")] = 0.0,
-        realizations: Annotated[int, Opt("--realizations", help="independent noise realisations")] = 1,
-        alpha_min: Annotated[Optional[float], Opt("--alpha-min", help="bottom of the ramp (default: below the predicted onset)")] = None,
-        seed: Annotated[int, Opt("--seed", help="master seed (realisation k uses stream (seed, k))")] = 0,
-        threshold: Annotated[float, Opt("--threshold", help="block-amplitude threshold of the onset criterion")] = 1e-2,
-        window: Annotated[float, Opt("--window", help="block length (time units) of the onset criterion")] = 30.0,
-        k: Annotated[int, Opt("--k", help="consecutive blocks that make an oscillation sustained")] = 3,
+        realizations: Annotated[
+            int, Opt("--realizations", help="independent noise realisations")
+        ] = 1,
+        alpha_min: Annotated[
+            float | None,
+            Opt("--alpha-min", help="bottom of the ramp (default: below the predicted onset)"),
+        ] = None,
+        seed: Annotated[
+            int, Opt("--seed", help="master seed (realisation k uses stream (seed, k))")
+        ] = 0,
+        threshold: Annotated[
+            float, Opt("--threshold", help="block-amplitude threshold of the onset criterion")
+        ] = 1e-2,
+        window: Annotated[
+            float, Opt("--window", help="block length (time units) of the onset criterion")
+        ] = 30.0,
+        k: Annotated[
+            int, Opt("--k", help="consecutive blocks that make an oscillation sustained")
+        ] = 3,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Ramp alpha down from alpha0 at rate r and back up (RampDownUp), starting at the fixed point;
@@ -32,9 +45,13 @@ def register(app: typer.Typer) -> None:
 
         NoiseParams(sigma=sigma)  # validates sigma
         crit = OnsetCriterion(window=window, threshold=threshold, k=k)
-        out = run_slow_passage(alpha0, rate, sigma, realizations, alpha_min=alpha_min, seed=seed, criterion=crit)
+        out = run_slow_passage(
+            alpha0, rate, sigma, realizations, alpha_min=alpha_min, seed=seed, criterion=crit
+        )
         if as_json:
             emit_json(out)
         else:
-            typer.echo(f"alpha_c = {out['alpha_c']:.6f}; alpha_onset = {out['alpha_onset']}; "
-                       f"Eq. (7) predicts {out['alpha_onset_predicted']:.6f}; alpha_offset = {out['alpha_offset']:.6f}")
+            typer.echo(
+                f"alpha_c = {out['alpha_c']:.6f}; alpha_onset = {out['alpha_onset']}; "
+                f"Eq. (7) predicts {out['alpha_onset_predicted']:.6f}; alpha_offset = {out['alpha_offset']:.6f}"
+            )

@@ -52,7 +52,7 @@ Berglund & Gentz (2006), Sec. 5 (dynamic Hopf bifurcation with noise).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
@@ -85,16 +85,16 @@ from .base import FigureSpec, Profile, RunContext
 __all__ = [
     "FIGURES",
     "Scale",
-    "scale",
-    "cell_task",
-    "reference_task",
-    "reference_onset",
-    "lattice_task",
-    "lattice_static_task",
     "berglund_gentz_slope",
+    "cell_task",
     "effective_noise",
-    "single_cell_theory",
+    "lattice_static_task",
+    "lattice_task",
+    "reference_onset",
+    "reference_task",
     "run_slow_passage",
+    "scale",
+    "single_cell_theory",
 ]
 
 #: The isolated cell of Sec. 3.2: n_p = 1, C_r = 1 (paper's CellParams), gamma = 1, tau = 0, V_T = 0.
@@ -135,22 +135,67 @@ class Scale:
 
 def scale(profile: Profile) -> Scale:
     """The :class:`Scale` of ``profile`` (see the module docstring)."""
-    common = dict(alpha0_main=0.30, alpha_min=0.10, alpha0_3c=0.30, alpha0_3d=0.45, alpha_min_3d=0.05,
-                  sigma_3d=0.05, t_burn_3d=1000.0)
+    common = {
+        "alpha0_main": 0.30,
+        "alpha_min": 0.10,
+        "alpha0_3c": 0.30,
+        "alpha0_3d": 0.45,
+        "alpha_min_3d": 0.05,
+        "sigma_3d": 0.05,
+        "t_burn_3d": 1000.0,
+    }
     return profile.pick(
-        Scale(r_main=1e-3, alpha0_3b=(0.26, 0.30), rates=(1e-2, 1e-3), alpha0_scan=(0.26, 0.30),
-              r_3c=1e-3, sigmas=(1e-9, 1e-7, 1e-5), sigmas_roundoff=(0.0,), n_real=4, n_real_roundoff=2,
-              L=8, r_3d=5e-4, n_real_3d=1, static_steps=2000, static_tol=0.05, **common),
-        Scale(r_main=1e-5, alpha0_3b=(0.25, 0.30, 0.35, 0.40), rates=(1e-3, 1e-4, 1e-5),
-              alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40), r_3c=1e-5,
-              sigmas=tuple(10.0 ** np.arange(-12, -4)), sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
-              n_real=30, n_real_roundoff=10, L=16, r_3d=1e-4, n_real_3d=6, static_steps=8000,
-              static_tol=0.01, **common),
-        Scale(r_main=1e-5, alpha0_3b=(0.25, 0.30, 0.35, 0.40), rates=(1e-3, 1e-4, 1e-5),
-              alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40), r_3c=1e-5,
-              sigmas=tuple(10.0 ** np.arange(-12, -4)), sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
-              n_real=100, n_real_roundoff=100, L=64, r_3d=1e-5, n_real_3d=20, static_steps=40_000,
-              static_tol=5e-3, **common),
+        Scale(
+            r_main=1e-3,
+            alpha0_3b=(0.26, 0.30),
+            rates=(1e-2, 1e-3),
+            alpha0_scan=(0.26, 0.30),
+            r_3c=1e-3,
+            sigmas=(1e-9, 1e-7, 1e-5),
+            sigmas_roundoff=(0.0,),
+            n_real=4,
+            n_real_roundoff=2,
+            L=8,
+            r_3d=5e-4,
+            n_real_3d=1,
+            static_steps=2000,
+            static_tol=0.05,
+            **common,
+        ),
+        Scale(
+            r_main=1e-5,
+            alpha0_3b=(0.25, 0.30, 0.35, 0.40),
+            rates=(1e-3, 1e-4, 1e-5),
+            alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40),
+            r_3c=1e-5,
+            sigmas=tuple(10.0 ** np.arange(-12, -4)),
+            sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
+            n_real=30,
+            n_real_roundoff=10,
+            L=16,
+            r_3d=1e-4,
+            n_real_3d=6,
+            static_steps=8000,
+            static_tol=0.01,
+            **common,
+        ),
+        Scale(
+            r_main=1e-5,
+            alpha0_3b=(0.25, 0.30, 0.35, 0.40),
+            rates=(1e-3, 1e-4, 1e-5),
+            alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40),
+            r_3c=1e-5,
+            sigmas=tuple(10.0 ** np.arange(-12, -4)),
+            sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
+            n_real=100,
+            n_real_roundoff=100,
+            L=64,
+            r_3d=1e-5,
+            n_real_3d=20,
+            static_steps=40_000,
+            static_tol=5e-3,
+            **common,
+        ),
     )
 
 
@@ -168,7 +213,10 @@ def single_cell_theory(cell: CellParams | None = None) -> dict[str, float]:
     if hr.status != "critical":
         raise ParameterError("cell", "a cell with a Hopf point (status 'critical')", hr.status)
     h = 1e-5
-    dq = (q_of_alpha(hr.alpha_c + h, cell, N_P, GAMMA, VT) - q_of_alpha(hr.alpha_c - h, cell, N_P, GAMMA, VT)) / (2 * h)
+    dq = (
+        q_of_alpha(hr.alpha_c + h, cell, N_P, GAMMA, VT)
+        - q_of_alpha(hr.alpha_c - h, cell, N_P, GAMMA, VT)
+    ) / (2 * h)
     return {"alpha_c": float(hr.alpha_c), "omega_c": float(hr.omega_c), "dq_dalpha": float(dq)}
 
 
@@ -197,7 +245,10 @@ def berglund_gentz_slope(rate: float, dq_dalpha: float) -> float:
 def effective_noise(delta2_det: float, intercept: float, slope: float) -> float:
     """sigma_eff at which the fitted stochastic law (Delta alpha)^2 = intercept + slope ln sigma
     equals the deterministic (sigma = 0) squared shift: the noise level that round-off acts like."""
-    if not (np.isfinite(delta2_det) and np.isfinite(intercept) and np.isfinite(slope)) or slope == 0:
+    if (
+        not (np.isfinite(delta2_det) and np.isfinite(intercept) and np.isfinite(slope))
+        or slope == 0
+    ):
         return float("nan")
     return float(np.exp((delta2_det - intercept) / slope))
 
@@ -215,7 +266,8 @@ def cell_task(a: dict) -> xr.Dataset:
     ``a`` keys: ``alpha0`` (list, one per member), ``rate``, ``alpha_min``, ``sigma``, ``member0``
     (first global member id; members get ids member0, member0 + 1, ...), ``seed``, ``stop``
     ("onset": run the decreasing branch only and stop each member at its confirmed onset; null: the
-    whole down-up ramp), ``record_stride`` (0: none; else V recorded at this stride), ``rolling``
+    whole down-up ramp, then ``t_after`` time units at the final alpha, default 0), ``record_stride``
+    (0: none; else V recorded at this stride), ``rolling``
     ([window, step] in steps, or null), ``criterion`` (OnsetCriterion fields), ``dt``.
 
     Each member starts at the fixed point (V*, g*, Vp*, mu*) of its alpha0.
@@ -226,11 +278,20 @@ def cell_task(a: dict) -> xr.Dataset:
     rate, amin, dt = float(a["rate"]), float(a["alpha_min"]), float(a.get("dt", DT))
     scheds = [RampDownUp(alpha0=x, rate=rate, alpha_min=amin) for x in a0]
     stop = a.get("stop")
-    t_total = max(s.t_turn if stop == "onset" else s.t_end for s in scheds)
-    steps = int(math.ceil(t_total / dt)) + 1
-    tissues = [Tissue.homogeneous(L=1, n_p=N_P, controlled=True,
-                                  init=tuple(float(v) for v in controlled_fixed_point(x, cell, N_P, VT)))
-               for x in a0]
+    # after the ramp alpha is held at its end value for t_after (lets a slow offset complete)
+    t_total = max(
+        s.t_turn if stop == "onset" else s.t_end + float(a.get("t_after", 0.0)) for s in scheds
+    )
+    steps = math.ceil(t_total / dt) + 1
+    tissues = [
+        Tissue.homogeneous(
+            L=1,
+            n_p=N_P,
+            controlled=True,
+            init=tuple(float(v) for v in controlled_fixed_point(x, cell, N_P, VT)),
+        )
+        for x in a0
+    ]
     cfg = SimulationConfig(
         cell=cell,
         tissue=TissueParams(L=1, D=0.0, nc=1.0),
@@ -249,8 +310,15 @@ def cell_task(a: dict) -> xr.Dataset:
         obs.append(RollingPower(window=w, step=st))
     ids = list(range(int(a["member0"]), int(a["member0"]) + B))
     # with stop="onset" the detector is the stop criterion (run as an observer too); else a plain observer
-    ds = simulate(cfg, tissues=tissues, schedules=scheds, member_ids=ids,
-                  observers=obs if stop else [*obs, obs_on], until=obs_on if stop else None, chunk=4096)
+    ds = simulate(
+        cfg,
+        tissues=tissues,
+        schedules=scheds,
+        member_ids=ids,
+        observers=obs if stop else [*obs, obs_on],
+        until=obs_on if stop else None,
+        chunk=4096,
+    )
     out = xr.Dataset(
         {
             "alpha0": (("member",), np.asarray(a0)),
@@ -261,8 +329,13 @@ def cell_task(a: dict) -> xr.Dataset:
             "steps_done": (("member",), ds["steps_done"].values),
         },
         coords={"member": np.asarray(ids)},
-        attrs={"rate": rate, "alpha_min": amin, "sigma": float(a["sigma"]), "criterion": str(crit.to_dict()),
-               "wall_s": float(ds.attrs["wall_s"])},
+        attrs={
+            "rate": rate,
+            "alpha_min": amin,
+            "sigma": float(a["sigma"]),
+            "criterion": str(crit.to_dict()),
+            "wall_s": float(ds.attrs["wall_s"]),
+        },
     )
     if "rec_V" in ds:
         out["V"] = (("member", "time"), ds["rec_V"].values[:, :, 0, 0])
@@ -271,36 +344,66 @@ def cell_task(a: dict) -> xr.Dataset:
     if "rolling_power" in ds:
         te = ds["window_end_time"].values
         w = float(a["rolling"][0]) * dt
-        out["power"] = (("member", "window"), ds["rolling_power"].values[:, :, 0, 0],
-                        {"long_name": "power of mean-removed V on sliding windows", "window_time": w})
+        out["power"] = (
+            ("member", "window"),
+            ds["rolling_power"].values[:, :, 0, 0],
+            {"long_name": "power of mean-removed V on sliding windows", "window_time": w},
+        )
         out = out.assign_coords(window_time=("window", te - 0.5 * w))
-        out["window_alpha"] = (("member", "window"), np.stack([s.alpha(te - 0.5 * w) for s in scheds]))
+        out["window_alpha"] = (
+            ("member", "window"),
+            np.stack([s.alpha(te - 0.5 * w) for s in scheds]),
+        )
     return out
 
 
-def _cell_runs(ctx: RunContext, label: str, base: dict, alpha0s, n_members: int | None = None,
-               batch: int = 50) -> xr.Dataset:
-    """Run ``cell_task`` over members (either one member per alpha0, or ``n_members`` realisations of
-    one alpha0), split into tasks of at most ``batch`` members; concatenated over ``member``."""
-    from ..runtime import Task, run_tasks
+def _cell_tasks(
+    label: str, base: dict, alpha0s, n_members: int | None = None, batch: int = 50
+) -> list:
+    """``cell_task`` tasks over members (one member per alpha0, or ``n_members`` realisations of one
+    alpha0), at most ``batch`` members per task."""
+    from ..runtime import Task
 
-    if n_members is None:
-        a0 = [float(x) for x in alpha0s]
-    else:
-        a0 = [float(alpha0s)] * int(n_members)
-    tasks = []
-    for i0 in range(0, len(a0), batch):
-        args = dict(base, alpha0=a0[i0 : i0 + batch], member0=i0)
-        tasks.append(Task(cell_task, args, name=f"{label} members {i0}.."))
-    res = run_tasks(tasks, ctx, label=label)
-    return xr.concat(res, dim="member")
+    a0 = [float(x) for x in alpha0s] if n_members is None else [float(alpha0s)] * int(n_members)
+    return [
+        Task(
+            cell_task,
+            dict(base, alpha0=a0[i0 : i0 + batch], member0=i0),
+            name=f"{label} members {i0}..",
+        )
+        for i0 in range(0, len(a0), batch)
+    ]
+
+
+def _run_groups(ctx: RunContext, label: str, groups: list[list], extra: list | None = None):
+    """Run several groups of tasks in ONE ``run_tasks`` call (so the executor parallelises across
+    groups); each group of ``cell_task`` results is concatenated over ``member``. Returns
+    (list of group Datasets, list of the ``extra`` tasks' Datasets)."""
+    from ..runtime import run_tasks
+
+    extra = list(extra or [])
+    flat = [t for g in groups for t in g] + extra
+    res = run_tasks(flat, ctx, label=label)
+    out, i = [], 0
+    for g in groups:
+        out.append(xr.concat(res[i : i + len(g)], dim="member"))
+        i += len(g)
+    return out, res[i:]
 
 
 # --------------------------------------------------------------------------- reference integrator
 
 
-def reference_onset(alpha0: float, rate: float, alpha_stop: float, *, shifted: bool,
-                    crit: OnsetCriterion | None = None, dt: float = DT, cell: CellParams | None = None) -> dict:
+def reference_onset(
+    alpha0: float,
+    rate: float,
+    alpha_stop: float,
+    *,
+    shifted: bool,
+    crit: OnsetCriterion | None = None,
+    dt: float = DT,
+    cell: CellParams | None = None,
+) -> dict:
     """Onset of one noiseless cell on alpha(t) = alpha0 - r t by an independent scalar RK4.
 
     A second implementation of the engine's scheme (classical RK4, alpha at the stage times), in
@@ -339,7 +442,7 @@ def reference_onset(alpha0: float, rate: float, alpha_stop: float, *, shifted: b
     acc = BlockAmplitude(nblk, 1)
     sm = SustainedRun(crit, 1)
     x0 = controlled_fixed_point(alpha0, cell, N_P, VT)
-    n_max = int(math.ceil((alpha0 - alpha_stop) / r / h))
+    n_max = math.ceil((alpha0 - alpha_stop) / r / h)
 
     def vstar(al, V):  # Newton on G(V) - al (V - VT) = 0 from a nearby V
         for _ in range(3):
@@ -357,18 +460,24 @@ def reference_onset(alpha0: float, rate: float, alpha_stop: float, *, shifted: b
             f1 = -3 * Vs * Vs + 2 * (1 + om) * Vs - om
             f2 = 1 + om - 3 * Vs
             dVs = (Vs - VT) / (A * f1 - 1 - N_P * ct - al)
-            return (A * (f1 * u + f2 * u * u - u * u * u) - w + npc * (p - u) - m + r * dVs,
-                    eps * (u - w) + r * dVs,
-                    -K * p - Cr * (p - u) + r * Cr / (K + Cr) * dVs,
-                    gam * (al * u - m) + r * (Vs - VT + al * dVs))
+            return (
+                A * (f1 * u + f2 * u * u - u * u * u) - w + npc * (p - u) - m + r * dVs,
+                eps * (u - w) + r * dVs,
+                -K * p - Cr * (p - u) + r * Cr / (K + Cr) * dVs,
+                gam * (al * u - m) + r * (Vs - VT + al * dVs),
+            )
     else:
         s = [float(v) for v in x0]
         Vs = 0.0
 
         def F(y, al, Vs):
             V, g, Vp, mu = y
-            return (A * V * (V - om) * (1 - V) - g + npc * (Vp - V) - mu,
-                    eps * (V - g), K * (VpR - Vp) - Cr * (Vp - V), gam * (al * (V - VT) - mu))
+            return (
+                A * V * (V - om) * (1 - V) - g + npc * (Vp - V) - mu,
+                eps * (V - g),
+                K * (VpR - Vp) - Cr * (Vp - V),
+                gam * (al * (V - VT) - mu),
+            )
 
     buf = np.empty((nblk, 1))
     j = 0
@@ -402,16 +511,23 @@ def reference_onset(alpha0: float, rate: float, alpha_stop: float, *, shifted: b
             if sm.phase[0] >= 1:
                 break
     t_on = float(sm.onset[0])
-    return {"onset_time": t_on, "onset_alpha": alpha0 - r * t_on if np.isfinite(t_on) else float("nan"),
-            "steps": k}
+    return {
+        "onset_time": t_on,
+        "onset_alpha": alpha0 - r * t_on if np.isfinite(t_on) else float("nan"),
+        "steps": k,
+    }
 
 
 def reference_task(a: dict) -> xr.Dataset:
     """:func:`reference_onset` for one (alpha0, rate) in both formulations (``a``: alpha0, rate,
     alpha_stop, criterion)."""
     crit = _criterion(a)
-    rows = [reference_onset(float(a["alpha0"]), float(a["rate"]), float(a["alpha_stop"]), shifted=sh, crit=crit)
-            for sh in (False, True)]
+    rows = [
+        reference_onset(
+            float(a["alpha0"]), float(a["rate"]), float(a["alpha_stop"]), shifted=sh, crit=crit
+        )
+        for sh in (False, True)
+    ]
     return xr.Dataset(
         {
             "ref_onset_alpha": (("formulation",), [r["onset_alpha"] for r in rows]),
@@ -444,8 +560,10 @@ def lattice_schedule(alpha0: float, rate: float, alpha_min: float, t_burn: float
     """Hold alpha0 for ``t_burn`` (the small random initial state decays onto the fixed point), then
     alpha0 - r t down to alpha_min and back up at the same rate (Eq. 6, down and up)."""
     t1 = t_burn + (alpha0 - alpha_min) / rate
-    return Tabulated(times=(0.0, t_burn, t1, t1 + (alpha0 - alpha_min) / rate),
-                     values=(alpha0, alpha0, alpha_min, alpha0))
+    return Tabulated(
+        times=(0.0, t_burn, t1, t1 + (alpha0 - alpha_min) / rate),
+        values=(alpha0, alpha0, alpha_min, alpha0),
+    )
 
 
 def lattice_task(a: dict) -> xr.Dataset:
@@ -455,9 +573,11 @@ def lattice_task(a: dict) -> xr.Dataset:
     ``a``: L, D, nc, m, seed, sigma, rate, alpha0, alpha_min, t_burn, dt, rolling [window, step]
     (steps), stride (onset observer), criterion.
     """
-    sched = lattice_schedule(float(a["alpha0"]), float(a["rate"]), float(a["alpha_min"]), float(a["t_burn"]))
+    sched = lattice_schedule(
+        float(a["alpha0"]), float(a["rate"]), float(a["alpha_min"]), float(a["t_burn"])
+    )
     dt = float(a["dt"])
-    steps = int(math.ceil(sched.times[-1] / dt))
+    steps = math.ceil(sched.times[-1] / dt)
     cfg = _lattice_config(a, steps, float(a["sigma"]))
     tis = _lattice_tissue(a, cfg)
     w, st = (int(x) for x in a["rolling"])
@@ -469,8 +589,11 @@ def lattice_task(a: dict) -> xr.Dataset:
     t_turn = sched.times[2]
     return xr.Dataset(
         {
-            "power": (("window", "subset"), ds["rolling_power"].values[0],
-                      {"long_name": "site-mean power of mean-removed V on sliding windows"}),
+            "power": (
+                ("window", "subset"),
+                ds["rolling_power"].values[0],
+                {"long_name": "site-mean power of mean-removed V on sliding windows"},
+            ),
             "window_alpha": (("window",), sched.alpha(tm)),
             "window_down": (("window",), (tm <= t_turn).astype(np.int8)),
             "site_onset_time": (("y", "x"), ds["onset_time"].values[0]),
@@ -479,8 +602,13 @@ def lattice_task(a: dict) -> xr.Dataset:
             "controlled": (("y", "x"), tis.controlled.astype(np.int8)),
         },
         coords={"window_time": ("window", tm), "subset": ["controlled", "uncontrolled", "all"]},
-        attrs={"m": int(a["m"]), "sigma": float(a["sigma"]), "t_turn": float(t_turn),
-               "wall_s": float(ds.attrs["wall_s"]), "site_steps": int(ds.attrs["site_steps"])},
+        attrs={
+            "m": int(a["m"]),
+            "sigma": float(a["sigma"]),
+            "t_turn": float(t_turn),
+            "wall_s": float(ds.attrs["wall_s"]),
+            "site_steps": int(ds.attrs["site_steps"]),
+        },
     )
 
 
@@ -492,9 +620,13 @@ def lattice_static_task(a: dict) -> xr.Dataset:
     cfg = _lattice_config(a, int(a["static_steps"]), 0.0)
     tis = _lattice_tissue(a, cfg)
     res = critical_gain_bisection(tis, cfg, 0.0, float(a["hi"]), float(a["tol"]))
-    return xr.Dataset({"alpha_c_static": ((), float(res.alpha_c)),
-                       "alpha_c_static_lo": ((), float(res.bracket[0]))},
-                      attrs={"m": int(a["m"]), "status": res.status})
+    return xr.Dataset(
+        {
+            "alpha_c_static": ((), float(res.alpha_c)),
+            "alpha_c_static_lo": ((), float(res.bracket[0])),
+        },
+        attrs={"m": int(a["m"]), "status": res.status},
+    )
 
 
 # --------------------------------------------------------------------------- figure computes
@@ -512,19 +644,39 @@ ROLLING_3D = (1000, 250)
 #: Lattice onset criterion: the per-site floor matters with sigma = 0.05 (floor amplitude ~0.03),
 #: so each site's threshold is max(1e-2, 3 x its median block amplitude over the first 10 blocks of
 #: the ramp, i.e. 300 time units at alpha ~ alpha0). The developed oscillation has amplitude ~0.4.
-LATTICE_CRITERION = dict(window=30.0, threshold=1e-2, k=3, baseline_blocks=10, baseline_factor=3.0)
+LATTICE_CRITERION = {
+    "window": 30.0,
+    "threshold": 1e-2,
+    "k": 3,
+    "baseline_blocks": 10,
+    "baseline_factor": 3.0,
+}
 #: Site-mean power level that separates quiescent (noise floor ~6e-4 at sigma = 0.05, ~1e-7 without)
 #: from oscillating (~8e-2) lattices; used for the lattice onset/offset on the power curve.
 P_LATTICE = 1e-2
 
 
 def _base(sc: Scale, rate: float, sigma: float = 0.0, **kw) -> dict:
-    return dict(dict(rate=float(rate), alpha_min=0.0, sigma=float(sigma), seed=sc.seed, stop="onset",
-                     record_stride=0, rolling=None, criterion={}, dt=DT), **kw)
+    return dict(
+        {
+            "rate": float(rate),
+            "alpha_min": 0.0,
+            "sigma": float(sigma),
+            "seed": sc.seed,
+            "stop": "onset",
+            "record_stride": 0,
+            "rolling": None,
+            "criterion": {},
+            "dt": DT,
+        },
+        **kw,
+    )
 
 
 def _predicted(alpha0: float, rate: float, floor: float = 0.0) -> float:
-    return predicted_onset(float(alpha0), float(rate), CellParams(), N_P, GAMMA, VT, alpha_floor=floor)
+    return predicted_onset(
+        float(alpha0), float(rate), CellParams(), N_P, GAMMA, VT, alpha_floor=floor
+    )
 
 
 def _ref_stop(ac: float, alpha0: float, rate: float) -> float:
@@ -539,7 +691,9 @@ def compute_3a(profile: Profile, ctx: RunContext) -> xr.Dataset:
     sc = scale(profile)
     th = single_cell_theory()
     base = _base(sc, sc.r_main, stop=None, alpha_min=sc.alpha_min, record_stride=2)
-    run = _cell_runs(ctx, "fig 3a", base, [sc.alpha0_main]).isel(member=0)
+    run = _run_groups(ctx, "fig 3a", [_cell_tasks("fig 3a", base, [sc.alpha0_main])])[0][0].isel(
+        member=0
+    )
     v = run["V"].values
     t = run["time"].values
     on = np.full((len(SENS_THRESHOLDS), len(SENS_K)), np.nan)
@@ -548,8 +702,16 @@ def compute_3a(profile: Profile, ctx: RunContext) -> xr.Dataset:
     for i, thr in enumerate(SENS_THRESHOLDS):
         for j, k in enumerate(SENS_K):
             res = detect_onset(v, DT, OnsetCriterion(threshold=thr, k=k), stride=2, t0=float(t[0]))
-            on[i, j] = sched.alpha(np.nan_to_num(res.onset_time)) if np.isfinite(res.onset_time) else np.nan
-            off[i, j] = sched.alpha(np.nan_to_num(res.offset_time)) if np.isfinite(res.offset_time) else np.nan
+            on[i, j] = (
+                sched.alpha(np.nan_to_num(res.onset_time))
+                if np.isfinite(res.onset_time)
+                else np.nan
+            )
+            off[i, j] = (
+                sched.alpha(np.nan_to_num(res.offset_time))
+                if np.isfinite(res.offset_time)
+                else np.nan
+            )
     return xr.Dataset(
         {
             "V": (("time",), v, {"long_name": "membrane potential V"}),
@@ -563,25 +725,40 @@ def compute_3a(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "sens_offset_alpha": (("threshold", "k"), off),
         },
         coords={"time": t, "threshold": list(SENS_THRESHOLDS), "k": list(SENS_K)},
-        attrs={"profile": profile.name, "alpha0": sc.alpha0_main, "rate": sc.r_main,
-               "alpha_min": sc.alpha_min, **th},
+        attrs={
+            "profile": profile.name,
+            "alpha0": sc.alpha0_main,
+            "rate": sc.r_main,
+            "alpha_min": sc.alpha_min,
+            **th,
+        },
     )
 
 
 def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
     """Fig. 3b (power against alpha for several alpha0) and the delay-vs-theory r-scan."""
-    from ..runtime import Task, run_tasks
+    from ..runtime import Task
 
     sc = scale(profile)
     th = single_cell_theory()
     ac = th["alpha_c"]
     base = _base(sc, sc.r_main, stop=None, alpha_min=sc.alpha_min, rolling=list(ROLLING_3B))
-    ramps = _cell_runs(ctx, "fig 3b ramps", base, list(sc.alpha0_3b))
-    scans = [_cell_runs(ctx, f"fig 3b r={r:g}", _base(sc, r), list(sc.alpha0_scan)) for r in sc.rates]
-    ref_tasks = [Task(reference_task, {"alpha0": sc.alpha0_main, "rate": float(r),
-                                       "alpha_stop": _ref_stop(ac, sc.alpha0_main, r), "criterion": {}},
-                      name=f"reference r={r:g}") for r in sc.rates]
-    refs = run_tasks(ref_tasks, ctx, label="fig 3b reference")
+    groups = [_cell_tasks("fig 3b ramps", base, list(sc.alpha0_3b))]
+    groups += [_cell_tasks(f"fig 3b r={r:g}", _base(sc, r), list(sc.alpha0_scan)) for r in sc.rates]
+    ref_tasks = [
+        Task(
+            reference_task,
+            {
+                "alpha0": sc.alpha0_main,
+                "rate": float(r),
+                "alpha_stop": _ref_stop(ac, sc.alpha0_main, r),
+                "criterion": {},
+            },
+            name=f"reference r={r:g}",
+        )
+        for r in sc.rates
+    ]
+    (ramps, *scans), refs = _run_groups(ctx, "fig 3b", groups, ref_tasks)
     pred = np.array([_predicted(a0, sc.r_main) for a0 in sc.alpha0_scan])
     scan_on = np.stack([s["onset_alpha"].values for s in scans])
     ds = xr.Dataset(
@@ -590,51 +767,104 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "window_alpha": (("ramp", "window"), ramps["window_alpha"].values),
             "ramp_onset_alpha": (("ramp",), ramps["onset_alpha"].values),
             "ramp_offset_alpha": (("ramp",), ramps["offset_alpha"].values),
-            "scan_onset_alpha": (("rate", "alpha0"), scan_on, {"long_name": "measured alpha_onset (engine)"}),
+            "scan_onset_alpha": (
+                ("rate", "alpha0"),
+                scan_on,
+                {"long_name": "measured alpha_onset (engine)"},
+            ),
             "predicted_onset_alpha": (("alpha0",), pred, {"long_name": "Eq. (7) integral balance"}),
-            "ber_onset_alpha": (("alpha0",), 2 * ac - np.asarray(sc.alpha0_scan),
-                                {"long_name": "Baer-Erneux-Rinzel limit 2 alpha_c - alpha0"}),
-            "ref_onset_alpha": (("rate", "formulation"), np.stack([r["ref_onset_alpha"].values for r in refs]),
-                                {"long_name": f"reference integrator, alpha0 = {sc.alpha0_main}"}),
+            "ber_onset_alpha": (
+                ("alpha0",),
+                2 * ac - np.asarray(sc.alpha0_scan),
+                {"long_name": "Baer-Erneux-Rinzel limit 2 alpha_c - alpha0"},
+            ),
+            "ref_onset_alpha": (
+                ("rate", "formulation"),
+                np.stack([r["ref_onset_alpha"].values for r in refs]),
+                {"long_name": f"reference integrator, alpha0 = {sc.alpha0_main}"},
+            ),
         },
-        coords={"ramp_alpha0": ("ramp", list(sc.alpha0_3b)), "window_time": ramps["window_time"].values,
-                "rate": list(sc.rates), "alpha0": list(sc.alpha0_scan), "formulation": ["plain", "shifted"]},
-        attrs={"profile": profile.name, "rate_ramps": sc.r_main, "alpha_min": sc.alpha_min,
-               "alpha0_reference": sc.alpha0_main, "rolling_window_steps": ROLLING_3B[0], **th},
+        coords={
+            "ramp_alpha0": ("ramp", list(sc.alpha0_3b)),
+            "window_time": ramps["window_time"].values,
+            "rate": list(sc.rates),
+            "alpha0": list(sc.alpha0_scan),
+            "formulation": ["plain", "shifted"],
+        },
+        attrs={
+            "profile": profile.name,
+            "rate_ramps": sc.r_main,
+            "alpha_min": sc.alpha_min,
+            "alpha0_reference": sc.alpha0_main,
+            "rolling_window_steps": ROLLING_3B[0],
+            **th,
+        },
     )
     # accumulated decay before alpha_c in e-folds: (1/r) int_{alpha_c}^{alpha0} |q| dalpha
     ga = np.linspace(ac, max(sc.alpha0_scan), 400)
     qa = np.abs(q_of_alpha(ga, CellParams(), N_P, GAMMA, VT))
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (qa[1:] + qa[:-1]) * np.diff(ga))])
     debt = np.interp(np.asarray(sc.alpha0_scan), ga, cum)
-    ds["decay_efolds"] = (("rate", "alpha0"), debt[None, :] / np.asarray(sc.rates)[:, None],
-                          {"long_name": "(1/r) int_{alpha_c}^{alpha0} |q| dalpha (e-folds of decay before alpha_c)"})
+    ds["decay_efolds"] = (
+        ("rate", "alpha0"),
+        debt[None, :] / np.asarray(sc.rates)[:, None],
+        {"long_name": "(1/r) int_{alpha_c}^{alpha0} |q| dalpha (e-folds of decay before alpha_c)"},
+    )
     return ds
 
 
 def compute_3c(profile: Profile, ctx: RunContext) -> xr.Dataset:
     """Fig. 3c: (Delta alpha)^2 against ln sigma, fit, R^2, Berglund--Gentz slope, round-off grid."""
-    from ..runtime import Task, run_tasks
+    from ..runtime import Task
 
     sc = scale(profile)
     th = single_cell_theory()
     ac = th["alpha_c"]
     sig_all = list(sc.sigmas) + [s for s in sc.sigmas_roundoff if s not in sc.sigmas]
-    rows = []
+    groups = []
     for s in sig_all:
         n = sc.n_real if s in sc.sigmas else sc.n_real_roundoff
-        n = 2 if s == 0.0 else n  # sigma = 0: every member is the same deterministic run (2 checks it)
-        run = _cell_runs(ctx, f"fig 3c sigma={s:g}", _base(sc, sc.r_3c, sigma=s), sc.alpha0_3c, n_members=n,
-                         batch=sc.batch)
-        rows.append(run["onset_alpha"].values)
+        n = (
+            2 if s == 0.0 else n
+        )  # sigma = 0: every member is the same deterministic run (2 checks it)
+        groups.append(
+            _cell_tasks(
+                f"fig 3c sigma={s:g}",
+                _base(sc, sc.r_3c, sigma=s),
+                sc.alpha0_3c,
+                n_members=n,
+                batch=sc.batch,
+            )
+        )
+    ref_task = Task(
+        reference_task,
+        {
+            "alpha0": sc.alpha0_3c,
+            "rate": float(sc.r_3c),
+            "alpha_stop": _ref_stop(ac, sc.alpha0_3c, sc.r_3c),
+            "criterion": {},
+        },
+        name=f"reference r={sc.r_3c:g}",
+    )
+    runs, (ref,) = _run_groups(ctx, "fig 3c", groups, [ref_task])
+    rows = [run["onset_alpha"].values for run in runs]
     nmax = max(len(r) for r in rows)
     onset = np.full((len(sig_all), nmax), np.nan)
     for i, r in enumerate(rows):
         onset[i, : len(r)] = r
     ds = xr.Dataset(
-        {"onset_alpha": (("sigma", "realisation"), onset, {"long_name": "alpha_onset per realisation"})},
-        coords={"sigma": sig_all, "realisation": np.arange(nmax),
-                "in_fit": ("sigma", [s in sc.sigmas for s in sig_all])},
+        {
+            "onset_alpha": (
+                ("sigma", "realisation"),
+                onset,
+                {"long_name": "alpha_onset per realisation"},
+            )
+        },
+        coords={
+            "sigma": sig_all,
+            "realisation": np.arange(nmax),
+            "in_fit": ("sigma", [s in sc.sigmas for s in sig_all]),
+        },
     )
     ds = _shift_stats(ds, ac)
     fit = ds.sel(sigma=[s for s in sig_all if s in sc.sigmas])
@@ -643,19 +873,30 @@ def compute_3c(profile: Profile, ctx: RunContext) -> xr.Dataset:
     ok = np.isfinite(y)
     slope, icpt = np.polyfit(x[ok], y[ok], 1) if ok.sum() >= 2 else (np.nan, np.nan)
     yhat = icpt + slope * x[ok]
-    r2 = 1.0 - np.sum((y[ok] - yhat) ** 2) / np.sum((y[ok] - y[ok].mean()) ** 2) if ok.sum() >= 3 else np.nan
+    r2 = (
+        1.0 - np.sum((y[ok] - yhat) ** 2) / np.sum((y[ok] - y[ok].mean()) ** 2)
+        if ok.sum() >= 3
+        else np.nan
+    )
     bg = berglund_gentz_slope(sc.r_3c, th["dq_dalpha"])
     d2_det = float(ds["delta2"].sel(sigma=0.0)) if 0.0 in sig_all else np.nan
-    ref = run_tasks([Task(reference_task, {"alpha0": sc.alpha0_3c, "rate": float(sc.r_3c),
-                                           "alpha_stop": _ref_stop(ac, sc.alpha0_3c, sc.r_3c), "criterion": {}},
-                          name=f"reference r={sc.r_3c:g}")], ctx, label="fig 3c reference")[0]
     d2_ref = (ref["ref_onset_alpha"].values - ac) ** 2
-    ds["ref_delta2"] = (("formulation",), d2_ref, {"long_name": "(alpha_onset - alpha_c)^2, reference integrator"})
+    ds["ref_delta2"] = (
+        ("formulation",),
+        d2_ref,
+        {"long_name": "(alpha_onset - alpha_c)^2, reference integrator"},
+    )
     ds = ds.assign_coords(formulation=["plain", "shifted"])
     ds.attrs = {
-        "profile": profile.name, "alpha0": sc.alpha0_3c, "rate": sc.r_3c, **th,
-        "fit_slope": float(slope), "fit_intercept": float(icpt), "fit_r2": float(r2),
-        "bg_slope": float(bg), "delta2_deterministic": d2_det,
+        "profile": profile.name,
+        "alpha0": sc.alpha0_3c,
+        "rate": sc.r_3c,
+        **th,
+        "fit_slope": float(slope),
+        "fit_intercept": float(icpt),
+        "fit_r2": float(r2),
+        "bg_slope": float(bg),
+        "delta2_deterministic": d2_det,
         "sigma_eff": effective_noise(d2_det, float(icpt), float(slope)),
         "sigma_eff_shifted": effective_noise(float(d2_ref[1]), float(icpt), float(slope)),
         "alpha_onset_predicted": _predicted(sc.alpha0_3c, sc.r_3c),
@@ -674,8 +915,11 @@ def _shift_stats(ds: xr.Dataset, ac: float) -> xr.Dataset:
         delta_alpha=(d.dims, d.values, {"long_name": "Delta alpha = <alpha_onset> - alpha_c"}),
         onset_sd=(sd.dims, sd.values, {"long_name": "SD of alpha_onset over realisations"}),
         delta2=(d.dims, (d**2).values, {"long_name": "(Delta alpha)^2"}),
-        delta2_err=(d.dims, (2 * np.abs(d) * sd).values,
-                    {"long_name": "error bar of (Delta alpha)^2: 2 |Delta alpha| SD (propagated SD)"}),
+        delta2_err=(
+            d.dims,
+            (2 * np.abs(d) * sd).values,
+            {"long_name": "error bar of (Delta alpha)^2: 2 |Delta alpha| SD (propagated SD)"},
+        ),
     )
 
 
@@ -698,24 +942,57 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
 
     sc = scale(profile)
     common = {"L": sc.L, "D": 1.0, "nc": 0.7, "seed": sc.seed, "dt": DT}
-    static = run_tasks([Task(lattice_static_task, dict(common, m=m, static_steps=sc.static_steps,
-                                                       hi=sc.alpha0_3d, tol=sc.static_tol), name=f"static m={m}")
-                        for m in range(sc.n_real_3d)], ctx, label="fig 3d static alpha_c")
+    static = run_tasks(
+        [
+            Task(
+                lattice_static_task,
+                dict(common, m=m, static_steps=sc.static_steps, hi=sc.alpha0_3d, tol=sc.static_tol),
+                name=f"static m={m}",
+            )
+            for m in range(sc.n_real_3d)
+        ],
+        ctx,
+        label="fig 3d static alpha_c",
+    )
     sigmas = (0.0, sc.sigma_3d)
     crit = dict(LATTICE_CRITERION, t_start=sc.t_burn_3d)
-    tasks = [Task(lattice_task, dict(common, m=m, sigma=s, rate=sc.r_3d, alpha0=sc.alpha0_3d,
-                                     alpha_min=sc.alpha_min_3d, t_burn=sc.t_burn_3d, rolling=list(ROLLING_3D),
-                                     stride=5, criterion=crit), name=f"lattice sigma={s:g} m={m}")
-             for s in sigmas for m in range(sc.n_real_3d)]
+    tasks = [
+        Task(
+            lattice_task,
+            dict(
+                common,
+                m=m,
+                sigma=s,
+                rate=sc.r_3d,
+                alpha0=sc.alpha0_3d,
+                alpha_min=sc.alpha_min_3d,
+                t_burn=sc.t_burn_3d,
+                rolling=list(ROLLING_3D),
+                stride=5,
+                criterion=crit,
+            ),
+            name=f"lattice sigma={s:g} m={m}",
+        )
+        for s in sigmas
+        for m in range(sc.n_real_3d)
+    ]
     res = run_tasks(tasks, ctx, label="fig 3d lattice")
     M = sc.n_real_3d
     sched = lattice_schedule(sc.alpha0_3d, sc.r_3d, sc.alpha_min_3d, sc.t_burn_3d)
-    power = np.stack([np.stack([res[i * M + m]["power"].values for m in range(M)]) for i in range(2)])
+    power = np.stack(
+        [np.stack([res[i * M + m]["power"].values for m in range(M)]) for i in range(2)]
+    )
     t = res[0]["window_time"].values
     down = res[0]["window_down"].values.astype(bool)
-    site_on = np.stack([np.stack([res[i * M + m]["site_onset_time"].values for m in range(M)]) for i in range(2)])
-    site_on_a = np.stack([np.stack([res[i * M + m]["site_onset_alpha"].values for m in range(M)]) for i in range(2)])
-    site_off_a = np.stack([np.stack([res[i * M + m]["site_offset_alpha"].values for m in range(M)]) for i in range(2)])
+    site_on = np.stack(
+        [np.stack([res[i * M + m]["site_onset_time"].values for m in range(M)]) for i in range(2)]
+    )
+    site_on_a = np.stack(
+        [np.stack([res[i * M + m]["site_onset_alpha"].values for m in range(M)]) for i in range(2)]
+    )
+    site_off_a = np.stack(
+        [np.stack([res[i * M + m]["site_offset_alpha"].values for m in range(M)]) for i in range(2)]
+    )
     lat_on = np.full((2, M), np.nan)
     lat_off = np.full((2, M), np.nan)
     for i in range(2):
@@ -729,19 +1006,39 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "site_onset_time": (("sigma", "realisation", "y", "x"), site_on),
             "site_onset_alpha": (("sigma", "realisation", "y", "x"), site_on_a),
             "site_offset_alpha": (("sigma", "realisation", "y", "x"), site_off_a),
-            "lattice_onset_time": (("sigma", "realisation"), lat_on,
-                                   {"long_name": f"site-mean power > {P_LATTICE:g} for 3 windows (decreasing branch)"}),
+            "lattice_onset_time": (
+                ("sigma", "realisation"),
+                lat_on,
+                {"long_name": f"site-mean power > {P_LATTICE:g} for 3 windows (decreasing branch)"},
+            ),
             "lattice_onset_alpha": (("sigma", "realisation"), alpha_at(sched, lat_on)),
             "lattice_offset_alpha": (("sigma", "realisation"), alpha_at(sched, lat_off)),
-            "alpha_c_static": (("realisation",), np.array([float(s["alpha_c_static"]) for s in static]),
-                               {"long_name": "static alpha_c of the same tissue (bisection, no noise)"}),
+            "alpha_c_static": (
+                ("realisation",),
+                np.array([float(s["alpha_c_static"]) for s in static]),
+                {"long_name": "static alpha_c of the same tissue (bisection, no noise)"},
+            ),
         },
-        coords={"sigma": list(sigmas), "realisation": np.arange(M), "window_time": t,
-                "subset": ["controlled", "uncontrolled", "all"]},
-        attrs={"profile": profile.name, "L": sc.L, "D": 1.0, "nc": 0.7, "rate": sc.r_3d, "alpha0": sc.alpha0_3d,
-               "alpha_min": sc.alpha_min_3d, "t_burn": sc.t_burn_3d, "t_turn": float(sched.times[2]),
-               "p_lattice": P_LATTICE, "criterion": str(crit),
-               "wall_s": float(sum(r.attrs.get("wall_s", 0.0) for r in res))},
+        coords={
+            "sigma": list(sigmas),
+            "realisation": np.arange(M),
+            "window_time": t,
+            "subset": ["controlled", "uncontrolled", "all"],
+        },
+        attrs={
+            "profile": profile.name,
+            "L": sc.L,
+            "D": 1.0,
+            "nc": 0.7,
+            "rate": sc.r_3d,
+            "alpha0": sc.alpha0_3d,
+            "alpha_min": sc.alpha_min_3d,
+            "t_burn": sc.t_burn_3d,
+            "t_turn": float(sched.times[2]),
+            "p_lattice": P_LATTICE,
+            "criterion": str(crit),
+            "wall_s": float(sum(r.attrs.get("wall_s", 0.0) for r in res)),
+        },
     )
     return ds
 
@@ -762,21 +1059,27 @@ def claims_3a(ds: xr.Dataset) -> list[dict[str, str]]:
     spread = float(np.nanmax(np.abs(sens.where(sens["threshold"] < 0.05).values - on)))
     spread01 = float(np.nanmax(np.abs(sens.sel(threshold=0.1).values - on)))
     r = ds.attrs["rate"]
-    rows = [_row(
-        "the onset is delayed past alpha_c (slow passage)",
-        f"r={r:g}, alpha0={ds.attrs['alpha0']:g}: alpha_c={ac:.4f}, alpha_onset={on:.4f}, delay alpha_c-alpha_onset="
-        f"{delay:.4f}; detector thresholds 1e-4..1e-2 and k = 1..10 move alpha_onset by <= {spread:.4f} "
-        f"(threshold 0.1, near the cycle's own amplitude: by {spread01:.4f}); "
-        f"Eq. (7) predicts {float(ds['alpha_onset_predicted']):.4f}",
-        bool(np.isfinite(delay) and delay > 3 * spread and delay > 0) if np.isfinite(on) else None,
-    )]
+    rows = [
+        _row(
+            "the onset is delayed past alpha_c (slow passage)",
+            f"r={r:g}, alpha0={ds.attrs['alpha0']:g}: alpha_c={ac:.4f}, alpha_onset={on:.4f}, delay alpha_c-alpha_onset="
+            f"{delay:.4f}; detector thresholds 1e-4..1e-2 and k = 1..10 move alpha_onset by <= {spread:.4f} "
+            f"(threshold 0.1, near the cycle's own amplitude: by {spread01:.4f}); "
+            f"Eq. (7) predicts {float(ds['alpha_onset_predicted']):.4f}",
+            bool(np.isfinite(delay) and delay > 3 * spread and delay > 0)
+            if np.isfinite(on)
+            else None,
+        )
+    ]
     lag = off - ac
-    rows.append(_row(
-        "delay is one-directional (offset ≈ alpha_c)",
-        f"alpha_offset - alpha_c = {lag:+.4f} vs alpha_c - alpha_onset = {delay:.4f} (ratio {abs(lag) / delay:.2f}); "
-        f"the offset lag shrinks like sqrt(r) (the limit cycle decays at rate |q| ~ |q'|(alpha - alpha_c))",
-        bool(abs(lag) < 0.35 * delay) if np.isfinite(off) and np.isfinite(delay) else None,
-    ))
+    rows.append(
+        _row(
+            "delay is one-directional (offset ≈ alpha_c)",
+            f"alpha_offset - alpha_c = {lag:+.4f} vs alpha_c - alpha_onset = {delay:.4f} (ratio {abs(lag) / delay:.2f}); "
+            f"the offset lag shrinks like sqrt(r) (the limit cycle decays at rate |q| ~ |q'|(alpha - alpha_c))",
+            bool(abs(lag) < 0.35 * delay) if np.isfinite(off) and np.isfinite(delay) else None,
+        )
+    )
     return rows
 
 
@@ -790,18 +1093,23 @@ def claims_3b(ds: xr.Dataset) -> list[dict[str, str]]:
         on = ds["scan_onset_alpha"].sel(rate=r).values
         rel = (ac - on) / excess - 1.0
         dev_by_rate[float(r)] = float(np.nanmax(np.abs(rel)))
-        parts.append(f"r={r:g}: (alpha_c-alpha_onset)/(alpha0-alpha_c) = "
-                     + ", ".join(f"{x:.2f}" for x in (ac - on) / excess))
+        parts.append(
+            f"r={r:g}: (alpha_c-alpha_onset)/(alpha0-alpha_c) = "
+            + ", ".join(f"{x:.2f}" for x in (ac - on) / excess)
+        )
     ref = ds["ref_onset_alpha"]
     rmin = float(ds["rate"].min())
     ef = ds["decay_efolds"].sel(rate=rmin).values
-    txt = (f"alpha0 = {', '.join(f'{x:g}' for x in a0)}; " + "; ".join(parts)
-           + f". At r={rmin:g} the mode must decay by {ef.min():.0f}-{ef.max():.0f} e-folds before alpha_c, "
-           f"below float64 round-off (~37 e-folds from O(1)): the delay is capped, not r-independent. "
-           f"Reference integrator at alpha0={ds.attrs['alpha0_reference']:g}, r={rmin:g}: plain coordinates "
-           f"alpha_onset={float(ref.sel(rate=rmin, formulation='plain')):.4f}, shifted to the moving equilibrium "
-           f"(round-off ~1e-5 smaller) {float(ref.sel(rate=rmin, formulation='shifted')):.4f}, BER "
-           f"{2 * ac - ds.attrs['alpha0_reference']:.4f}")
+    txt = (
+        f"alpha0 = {', '.join(f'{x:g}' for x in a0)}; "
+        + "; ".join(parts)
+        + f". At r={rmin:g} the mode must decay by {ef.min():.0f}-{ef.max():.0f} e-folds before alpha_c, "
+        f"below float64 round-off (~37 e-folds from O(1)): the delay is capped, not r-independent. "
+        f"Reference integrator at alpha0={ds.attrs['alpha0_reference']:g}, r={rmin:g}: plain coordinates "
+        f"alpha_onset={float(ref.sel(rate=rmin, formulation='plain')):.4f}, shifted to the moving equilibrium "
+        f"(round-off ~1e-5 smaller) {float(ref.sel(rate=rmin, formulation='shifted')):.4f}, BER "
+        f"{2 * ac - ds.attrs['alpha0_reference']:.4f}"
+    )
     ok = dev_by_rate[rmin] < 0.15
     return [_row("alpha_c − alpha_onset ≈ alpha0 − alpha_c as r → 0", txt, ok)]
 
@@ -809,29 +1117,44 @@ def claims_3b(ds: xr.Dataset) -> list[dict[str, str]]:
 def claims_3c(ds: xr.Dataset) -> list[dict[str, str]]:
     a = ds.attrs
     sig = ds["sigma"].values[ds["in_fit"].values]
-    rows = [_row(
-        "(Delta alpha)^2 is linear in log sigma",
-        f"sigma = {sig.min():.0e}..{sig.max():.0e} ({np.log10(sig.max() / sig.min()):.0f} decades), "
-        f"{int(ds['n_onset'].max())} realisations per sigma, r={a['rate']:g}: fitted slope d(Delta alpha)^2/d ln sigma = "
-        f"{a['fit_slope']:.3e}, R^2 = {a['fit_r2']:.3f}; Berglund-Gentz -2r/|q'(alpha_c)| = {a['bg_slope']:.3e} "
-        f"(ratio {a['fit_slope'] / a['bg_slope']:.2f})",
-        bool(a["fit_r2"] >= 0.9) if np.isfinite(a["fit_r2"]) else None,
-    )]
-    rows.append(_row(
-        "slope of (Delta alpha)^2 against ln sigma equals the stochastic-Hopf prediction -2r/|q'(alpha_c)|",
-        f"fit {a['fit_slope']:.3e} vs predicted {a['bg_slope']:.3e}",
-        bool(abs(a["fit_slope"] / a["bg_slope"] - 1) < 0.3) if np.isfinite(a["fit_slope"]) else None,
-    ))
+    rows = [
+        _row(
+            "(Delta alpha)^2 is linear in log sigma",
+            f"sigma = {sig.min():.0e}..{sig.max():.0e} ({np.log10(sig.max() / sig.min()):.0f} decades), "
+            f"{int(ds['n_onset'].max())} realisations per sigma, r={a['rate']:g}: fitted slope d(Delta alpha)^2/d ln sigma = "
+            f"{a['fit_slope']:.3e}, R^2 = {a['fit_r2']:.3f}; Berglund-Gentz -2r/|q'(alpha_c)| = {a['bg_slope']:.3e} "
+            f"(ratio {a['fit_slope'] / a['bg_slope']:.2f})",
+            bool(a["fit_r2"] >= 0.9) if np.isfinite(a["fit_r2"]) else None,
+        )
+    ]
+    rows.append(
+        _row(
+            "slope of (Delta alpha)^2 against ln sigma equals the stochastic-Hopf prediction -2r/|q'(alpha_c)|",
+            f"fit {a['fit_slope']:.3e} vs predicted {a['bg_slope']:.3e}",
+            bool(abs(a["fit_slope"] / a["bg_slope"] - 1) < 0.3)
+            if np.isfinite(a["fit_slope"])
+            else None,
+        )
+    )
     if np.isfinite(a.get("delta2_deterministic", np.nan)):
-        rows.append(_row(
-            "without noise the delay is set by Eq. (7) (deterministic slow passage)",
-            f"sigma=0: (Delta alpha)^2 = {a['delta2_deterministic']:.3e}, i.e. alpha_onset = "
-            f"{a['alpha_c'] - math.sqrt(a['delta2_deterministic']):.4f} vs Eq. (7) {a['alpha_onset_predicted']:.4f}; "
-            f"the fitted noise law meets it at sigma_eff = {a['sigma_eff']:.1e} (float64 round-off acting as noise); "
-            f"in shifted coordinates the delay grows to (Delta alpha)^2 = {float(ds['ref_delta2'][1]):.3e} "
-            f"(sigma_eff = {a['sigma_eff_shifted']:.1e})",
-            bool(abs(a["alpha_c"] - math.sqrt(a["delta2_deterministic"]) - a["alpha_onset_predicted"]) < 0.01),
-        ))
+        rows.append(
+            _row(
+                "without noise the delay is set by Eq. (7) (deterministic slow passage)",
+                f"sigma=0: (Delta alpha)^2 = {a['delta2_deterministic']:.3e}, i.e. alpha_onset = "
+                f"{a['alpha_c'] - math.sqrt(a['delta2_deterministic']):.4f} vs Eq. (7) {a['alpha_onset_predicted']:.4f}; "
+                f"the fitted noise law meets it at sigma_eff = {a['sigma_eff']:.1e} (float64 round-off acting as noise); "
+                f"in shifted coordinates the delay grows to (Delta alpha)^2 = {float(ds['ref_delta2'][1]):.3e} "
+                f"(sigma_eff = {a['sigma_eff_shifted']:.1e})",
+                bool(
+                    abs(
+                        a["alpha_c"]
+                        - math.sqrt(a["delta2_deterministic"])
+                        - a["alpha_onset_predicted"]
+                    )
+                    < 0.01
+                ),
+            )
+        )
     return rows
 
 
@@ -842,20 +1165,39 @@ def claims_3d(ds: xr.Dataset) -> list[dict[str, str]]:
     delay = np.nanmean(ac[None, :] - on, axis=1)
     width = np.nanmean(off - on, axis=1)
     s = ds["sigma"].values
-    txt = (f"L={ds.attrs['L']}, r={ds.attrs['rate']:g}, {ds.sizes['realisation']} realisations; static alpha_c "
-           f"(bisection, same tissues) = {np.nanmean(ac):.3f}; lattice onset (site-mean power > {ds.attrs['p_lattice']:g}) "
-           f"delay alpha_c - alpha_onset: sigma=0: {delay[0]:.3f}, sigma={s[1]:g}: {delay[1]:.3f}; "
-           f"hysteresis width alpha_offset - alpha_onset: {width[0]:.3f} vs {width[1]:.3f}")
-    ok = bool(delay[1] < 0.3 * delay[0] and width[1] < 0.5 * width[0]) if np.all(np.isfinite(delay)) else None
+    txt = (
+        f"L={ds.attrs['L']}, r={ds.attrs['rate']:g}, {ds.sizes['realisation']} realisations; static alpha_c "
+        f"(bisection, same tissues) = {np.nanmean(ac):.3f}; lattice onset (site-mean power > {ds.attrs['p_lattice']:g}) "
+        f"delay alpha_c - alpha_onset: sigma=0: {delay[0]:.3f}, sigma={s[1]:g}: {delay[1]:.3f}; "
+        f"hysteresis width alpha_offset - alpha_onset: {width[0]:.3f} vs {width[1]:.3f}"
+    )
+    ok = (
+        bool(delay[1] < 0.3 * delay[0] and width[1] < 0.5 * width[0])
+        if np.all(np.isfinite(delay))
+        else None
+    )
     return [_row("noise removes the hysteresis on the lattice", txt, ok)]
 
 
 # --------------------------------------------------------------------------- CLI entry
 
 
-def run_slow_passage(alpha0: float, rate: float, sigma: float = 0.0, realizations: int = 1, *,
-                     alpha_min: float | None = None, seed: int = 0, criterion: OnsetCriterion | None = None,
-                     batch: int = 50) -> dict:
+#: Hold at alpha0 after the ramp back up (CLI): at fast rates the oscillation outlives the ramp
+#: (the offset lags alpha_c by ~sqrt(2 r ln(a/a_th) / |q'|), 0.09 at r = 1e-3).
+T_AFTER_CLI = 500.0
+
+
+def run_slow_passage(
+    alpha0: float,
+    rate: float,
+    sigma: float = 0.0,
+    realizations: int = 1,
+    *,
+    alpha_min: float | None = None,
+    seed: int = 0,
+    criterion: OnsetCriterion | None = None,
+    batch: int = 50,
+) -> dict:
     """One isolated cell (or ``realizations`` noisy ones) down from alpha0 at ``rate`` and back up.
 
     ``alpha_min`` defaults to max(0, min(Eq. 7 onset, alpha_c - 0.05) - 0.05), below both the
@@ -864,12 +1206,18 @@ def run_slow_passage(alpha0: float, rate: float, sigma: float = 0.0, realization
     """
     if not (np.isfinite(rate) and rate > 0):
         raise ParameterError("rate", "> 0", rate)
-    if isinstance(realizations, bool) or not isinstance(realizations, (int, np.integer)) or realizations < 1:
+    if (
+        isinstance(realizations, bool)
+        or not isinstance(realizations, (int, np.integer))
+        or realizations < 1
+    ):
         raise ParameterError("realizations", "an integer >= 1", realizations)
     th = single_cell_theory()
     ac = th["alpha_c"]
     if not alpha0 > ac:
-        raise ParameterError("alpha0", f"> alpha_c = {ac:.6g} (the ramp starts on the stable side)", alpha0)
+        raise ParameterError(
+            "alpha0", f"> alpha_c = {ac:.6g} (the ramp starts on the stable side)", alpha0
+        )
     pred = _predicted(alpha0, rate)
     if alpha_min is None:
         lo = min(pred if np.isfinite(pred) else 0.0, ac - 0.05)
@@ -878,14 +1226,34 @@ def run_slow_passage(alpha0: float, rate: float, sigma: float = 0.0, realization
     on, off = [], []
     for i0 in range(0, realizations, batch):
         n = min(batch, realizations - i0)
-        ds = cell_task({"alpha0": [float(alpha0)] * n, "rate": float(rate), "alpha_min": float(alpha_min),
-                        "sigma": float(sigma), "member0": i0, "seed": int(seed), "stop": None,
-                        "record_stride": 0, "rolling": None, "criterion": crit.to_dict(), "dt": DT})
+        ds = cell_task(
+            {
+                "alpha0": [float(alpha0)] * n,
+                "rate": float(rate),
+                "alpha_min": float(alpha_min),
+                "sigma": float(sigma),
+                "member0": i0,
+                "seed": int(seed),
+                "stop": None,
+                "record_stride": 0,
+                "rolling": None,
+                "criterion": crit.to_dict(),
+                "dt": DT,
+                "t_after": T_AFTER_CLI,
+            }
+        )
         on += ds["onset_alpha"].values.tolist()
         off += ds["offset_alpha"].values.tolist()
-    return {"alpha_c": ac, "alpha_onset": on, "alpha_onset_predicted": pred,
-            "alpha_offset": float(np.nanmean(off)) if np.isfinite(off).any() else float("nan"),
-            "alpha_offset_all": off, "alpha_min": float(alpha_min), "rate": float(rate), "sigma": float(sigma)}
+    return {
+        "alpha_c": ac,
+        "alpha_onset": on,
+        "alpha_onset_predicted": pred,
+        "alpha_offset": float(np.nanmean(off)) if np.isfinite(off).any() else float("nan"),
+        "alpha_offset_all": off,
+        "alpha_min": float(alpha_min),
+        "rate": float(rate),
+        "sigma": float(sigma),
+    }
 
 
 # --------------------------------------------------------------------------- registry
@@ -902,12 +1270,32 @@ def _lazy(name):
 
 
 FIGURES = {
-    "3a": FigureSpec("3a", "Slow passage through the Hopf point: V(t) of one cell, alpha ramped down and up",
-                     compute_3a, _lazy("plot_3a"), claims_3a),
-    "3b": FigureSpec("3b", "Hysteresis: sliding-window power of V against alpha for several alpha0; delay vs theory",
-                     compute_3b, _lazy("plot_3b"), claims_3b),
-    "3c": FigureSpec("3c", "Noise shortens the delay: (Delta alpha)^2 against log sigma",
-                     compute_3c, _lazy("plot_3c"), claims_3c),
-    "3d": FigureSpec("3d", "Hysteresis on the lattice (n_c = 0.7, D = 1) with and without noise",
-                     compute_3d, _lazy("plot_3d"), claims_3d),
+    "3a": FigureSpec(
+        "3a",
+        "Slow passage through the Hopf point: V(t) of one cell, alpha ramped down and up",
+        compute_3a,
+        _lazy("plot_3a"),
+        claims_3a,
+    ),
+    "3b": FigureSpec(
+        "3b",
+        "Hysteresis: sliding-window power of V against alpha for several alpha0; delay vs theory",
+        compute_3b,
+        _lazy("plot_3b"),
+        claims_3b,
+    ),
+    "3c": FigureSpec(
+        "3c",
+        "Noise shortens the delay: (Delta alpha)^2 against log sigma",
+        compute_3c,
+        _lazy("plot_3c"),
+        claims_3c,
+    ),
+    "3d": FigureSpec(
+        "3d",
+        "Hysteresis on the lattice (n_c = 0.7, D = 1) with and without noise",
+        compute_3d,
+        _lazy("plot_3d"),
+        claims_3d,
+    ),
 }
