@@ -44,6 +44,9 @@ def _register() -> None:
     from . import cell as _cell
 
     _cell.register(app)
+    from . import noise as _noise
+
+    _noise.register(app)
 
 
 _register()

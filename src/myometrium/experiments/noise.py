@@ -1,0 +1,423 @@
+"""Fig. 2c (control effort over the (n_c, alpha) plane) and Fig. 2d (wave-cluster CCDFs near the
+phase boundary), the stochastic results of Sec. 3.1, at D = 1 and sigma = 0.05.
+
+What each figure dataset holds
+------------------------------
+* **2c** ``mu_bar`` (nc, alpha, realisation): the control effort of Eq. (4) over the window
+  (T_eq, T] of noisy runs on a grid; ``mu_bar_mean`` its mean over realisations, ``f_o_mean`` the
+  fraction of sites whose power exceeds p_th (with noise every site fluctuates, so f_o is ~1
+  everywhere and is kept only as a diagnostic). The deterministic boundary ``alpha_c_mean``
+  (nc_boundary) comes from :func:`myometrium.experiments.phase_boundary.boundary` (same L, same
+  tissues); ``mu_bar_boundary`` (nc_boundary) is the effort measured *on* the boundary, at
+  alpha = alpha_c(n_c) + delta, which is what "a strategy with large n_c and low alpha costs less"
+  compares.
+* **2d** for every n_c of the boundary that some alpha suppresses, M noisy runs at
+  alpha = alpha_c(n_c; D = 1) + delta (delta = 0.01 as in the paper; alpha_c is the realisation
+  mean, as the paper's curve), wave clusters counted over (T_eq, T] by
+  :class:`~myometrium.analysis.wave_clusters.WaveClusterObserver` for several activity thresholds
+  at once; pooled size histograms ``size_count`` (nc, activity_threshold, size) and per-curve
+  power-law tail fits (``tail_alpha``, ``tail_sigma``, ``tail_xmin``, ``tail_n``, likelihood
+  ratios ``R_lognormal``/``p_lognormal``/``R_exponential``/``p_exponential``). Sizes C are numbers
+  of site-time points at the integration step (dt = 0.1). ``alpha_c_own`` holds each realisation's
+  own deterministic alpha_c, so one can see which runs sit below their own boundary.
+
+Scales (``Profile``; L follows the phase boundary's profile so that alpha_c is the one of the same
+lattice and the same tissue realisations)
+----------------------------------------------------------------------------------------------
+* ``tiny``: L = 8; 2c on n_c in {0.3, 0.7, 1.0} x alpha in {0, 0.2, 0.4}, 1,000 steps; 2d with 1
+  realisation of 3,000 steps -- seconds.
+* ``quick``: L = 24; 2c on n_c = 0.1 .. 1.0 (step 0.1) x alpha = 0 .. 0.8 (step 0.05), 170 points,
+  1 realisation each, T = 4,000 steps (400 time units, T_eq = 200); 2d with M = 4 realisations of
+  20,000 steps (T_eq = 4,000, so 1,600 time units of clusters per run) per n_c, thresholds
+  {0.03, 0.04, 0.05, 0.06, 0.08}. About 4e8 + 2.3e8 site-steps: 1.5-3 minutes on 2 cores, plus the
+  boundary (shared with Fig. 2a and cached in the store).
+* ``paper``: L = 64 and the paper's window, T = 2^15 time units = 327,680 steps (T_eq = T/2);
+  2c on n_c = 0.1 .. 1.0 (step 0.1) x alpha = 0 .. 0.8 (step 0.05), 1 realisation per point (the
+  paper does not state its number); 2d with M = 10 realisations per n_c (as the boundary).
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.1, Eq. (4), Fig. 2c-d.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import xarray as xr
+
+from ..analysis.tails import fit_power_law_tail
+from ..analysis.wave_clusters import DEFAULT_TAU_MEAN, DEFAULT_THRESHOLD, WaveClusterObserver
+from ..errors import ParameterError
+from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from .base import FigureSpec, Profile, RunContext
+
+__all__ = ["FIGURES", "Scale", "scale", "effort_task", "cluster_task", "effort_map", "clusters_near_boundary",
+           "compute_2c", "compute_2d", "boundary_alpha"]
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Sizes of one profile (all of it enters the task keys)."""
+
+    L: int
+    nc_grid: tuple[float, ...]
+    alpha_grid: tuple[float, ...]
+    M_effort: int
+    steps_effort: int
+    eq_effort: int
+    M_clusters: int
+    steps_clusters: int
+    eq_clusters: int
+    thresholds: tuple[float, ...] = (0.03, 0.04, 0.05, 0.06, 0.08)
+    threshold: float = DEFAULT_THRESHOLD
+    tau_mean: float = DEFAULT_TAU_MEAN
+    sigma: float = 0.05
+    D: float = 1.0
+    dt: float = 0.1
+    delta: float = 0.01
+    seed: int = 20260101  # the phase boundary's seed: realisation m is the same tissue in both
+
+
+def _grid(lo: float, hi: float, step: float) -> tuple[float, ...]:
+    return tuple(float(x) for x in np.round(np.arange(lo, hi + 0.5 * step, step), 10))
+
+
+def scale(profile: Profile) -> Scale:
+    """The :class:`Scale` of ``profile`` (see the module docstring)."""
+    from . import phase_boundary as pb
+
+    pbs = pb.scale(profile)
+    return profile.pick(
+        Scale(L=pbs.L, nc_grid=(0.3, 0.7, 1.0), alpha_grid=(0.0, 0.2, 0.4), M_effort=1, steps_effort=1000,
+              eq_effort=500, M_clusters=1, steps_clusters=3000, eq_clusters=1000,
+              thresholds=(0.04, 0.05, 0.06), seed=pbs.seed),
+        Scale(L=pbs.L, nc_grid=_grid(0.1, 1.0, 0.1), alpha_grid=_grid(0.0, 0.8, 0.05), M_effort=1,
+              steps_effort=4000, eq_effort=2000, M_clusters=4, steps_clusters=20_000, eq_clusters=4000,
+              seed=pbs.seed),
+        Scale(L=pbs.L, nc_grid=_grid(0.1, 1.0, 0.1), alpha_grid=_grid(0.0, 0.8, 0.05), M_effort=1,
+              steps_effort=327_680, eq_effort=163_840, M_clusters=10, steps_clusters=327_680,
+              eq_clusters=163_840, seed=pbs.seed),
+    )
+
+
+def _config(a: dict) -> SimulationConfig:
+    return SimulationConfig(
+        tissue=TissueParams(L=int(a["L"]), D=float(a["D"]), nc=float(a["nc"])),
+        control=ControlParams(alpha=float(a["alpha"])),
+        noise=NoiseParams(sigma=float(a["sigma"])),
+        integration=IntegrationParams(dt=float(a["dt"]), steps=int(a["steps"]), equilibration=int(a["eq"])),
+        seed=int(a["seed"]),
+        members=int(a["M"]),
+    )
+
+
+# ----------------------------------------------------------------------------- tasks
+
+
+def effort_task(a: dict) -> xr.Dataset:
+    """mu_bar (Eq. 4) and f_o of M noisy realisations at one (n_c, alpha) (one runtime task).
+
+    ``a``: L, D, nc, alpha, sigma, dt, steps, eq, seed, M. Realisation k is member k of the run:
+    tissue from ``(seed, k)`` (the phase boundary's realisation k) and noise key ``(seed, k)``, the
+    same at every grid point (common random numbers: the map is smooth in alpha and n_c).
+    """
+    from ..engine import simulate
+
+    cfg = _config(a)
+    ds = simulate(cfg)
+    return xr.Dataset(
+        {
+            "mu_bar": (("realisation",), ds["mu_bar"].values, {"long_name": "control effort (Eq. 4)"}),
+            "f_o": (("realisation",), ds["f_o"].values, {"long_name": "fraction of sites with p_i > p_th"}),
+        },
+        coords={"realisation": np.arange(cfg.members)},
+        attrs={"wall_s": float(ds.attrs["wall_s"]), "site_steps": int(ds.attrs["site_steps"])},
+    )
+
+
+def cluster_task(a: dict) -> xr.Dataset:
+    """Wave-cluster size histograms of realisation ``m`` at (n_c, alpha) (one runtime task).
+
+    ``a``: L, D, nc, alpha, sigma, dt, steps, eq, seed, m, thresholds, tau_mean. Returns
+    ``size_value``/``size_count`` (activity_threshold, k): the distinct sizes and their counts
+    (0-padded), ``n_clusters`` and ``active_points`` per threshold, ``mu_bar`` and ``f_o``.
+    """
+    from ..engine import simulate
+
+    b = dict(a, M=1)
+    cfg = _config(b)
+    m = int(a["m"])
+    obs = WaveClusterObserver(tuple(float(t) for t in a["thresholds"]), tau_mean=float(a["tau_mean"]))
+    ds = simulate(cfg, member_ids=[m], observers=[obs])
+    ths = ds["activity_threshold"].values
+    vals, cnts = [], []
+    for k in range(ths.size):
+        n = int(ds["wave_n_clusters"].values[0, k])
+        u, c = np.unique(ds["wave_cluster_size"].values[0, k, :n], return_counts=True)
+        vals.append(u)
+        cnts.append(c)
+    width = max([v.size for v in vals] + [1])
+    V = np.zeros((ths.size, width), dtype=np.int64)
+    C = np.zeros((ths.size, width), dtype=np.int64)
+    for k in range(ths.size):
+        V[k, : vals[k].size] = vals[k]
+        C[k, : cnts[k].size] = cnts[k]
+    return xr.Dataset(
+        {
+            "size_value": (("activity_threshold", "k"), V),
+            "size_count": (("activity_threshold", "k"), C),
+            "n_clusters": (("activity_threshold",), ds["wave_n_clusters"].values[0]),
+            "active_points": (("activity_threshold",), ds["wave_active_points"].values[0]),
+            "mu_bar": ((), float(ds["mu_bar"].values[0])),
+            "f_o": ((), float(ds["f_o"].values[0])),
+            "window_frames": ((), int(ds["wave_window_frames"].values[0])),
+        },
+        coords={"activity_threshold": ths},
+        attrs={"wall_s": float(ds.attrs["wall_s"]), "site_steps": int(ds.attrs["site_steps"])},
+    )
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+def _run(tasks, ctx: RunContext, label: str):
+    from ..runtime import run_tasks
+
+    return run_tasks(tasks, ctx, label=label)
+
+
+def _common(sc: Scale) -> dict:
+    return {"L": sc.L, "D": sc.D, "sigma": sc.sigma, "dt": sc.dt, "seed": sc.seed}
+
+
+def effort_map(
+    profile: Profile,
+    ctx: RunContext,
+    *,
+    nc_grid=None,
+    alpha_grid=None,
+    sigma: float | None = None,
+    L: int | None = None,
+    M: int | None = None,
+    steps: int | None = None,
+) -> xr.Dataset:
+    """mu_bar over the (n_c, alpha) grid (one task per grid point, M realisations in each).
+
+    Returns ``mu_bar`` (nc, alpha, realisation), ``mu_bar_mean``, ``mu_bar_sd``, ``f_o_mean``.
+    Overrides default to the profile's :class:`Scale`.
+    """
+    from ..runtime import Task
+
+    sc = scale(profile)
+    ncs = tuple(float(x) for x in (sc.nc_grid if nc_grid is None else nc_grid))
+    als = tuple(float(x) for x in (sc.alpha_grid if alpha_grid is None else alpha_grid))
+    if not ncs or not als:
+        raise ParameterError("grid", "non-empty n_c and alpha grids", (len(ncs), len(als)))
+    base = _common(sc)
+    if sigma is not None:
+        base["sigma"] = float(sigma)
+    if L is not None:
+        base["L"] = int(L)
+    steps = sc.steps_effort if steps is None else int(steps)
+    eq = sc.eq_effort if steps == sc.steps_effort else steps // 2
+    M = sc.M_effort if M is None else int(M)
+    tasks = [Task(effort_task, dict(base, nc=nc, alpha=al, steps=steps, eq=eq, M=M), name=f"effort nc={nc} a={al}")
+             for nc in ncs for al in als]
+    res = _run(tasks, ctx, "effort map")
+    it = iter(res)
+    ds = xr.concat([xr.concat([next(it) for _ in als], dim="alpha") for _ in ncs], dim="nc")
+    ds = ds.assign_coords(nc=list(ncs), alpha=list(als))
+    ds = ds.assign(
+        mu_bar_mean=ds["mu_bar"].mean("realisation"),
+        mu_bar_sd=ds["mu_bar"].std("realisation", ddof=1) if M > 1 else ds["mu_bar"].mean("realisation") * np.nan,
+        f_o_mean=ds["f_o"].mean("realisation"),
+    )
+    ds["mu_bar_mean"].attrs = {"long_name": "control effort mu_bar (Eq. 4), mean over realisations"}
+    ds.attrs = {"L": base["L"], "D": sc.D, "sigma": base["sigma"], "steps": steps, "equilibration": eq, "M": M,
+                "dt": sc.dt, "seed": sc.seed, "profile": profile.name}
+    return ds
+
+
+def boundary_alpha(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """alpha_c(n_c; D = 1) of the phase-boundary experiment, renamed onto ``nc_boundary``."""
+    from . import phase_boundary as pb
+
+    b = pb.boundary(profile, ctx, D=1.0)
+    out = xr.Dataset(
+        {"alpha_c_mean": ("nc_boundary", b["alpha_c_mean"].values,
+                          {"long_name": "deterministic phase boundary alpha_c(n_c; D=1), realisation mean"}),
+         "alpha_c_sd": ("nc_boundary", b["alpha_c_sd"].values),
+         "alpha_c_real": (("realisation_boundary", "nc_boundary"), b["alpha_c"].values)},
+        coords={"nc_boundary": b["nc"].values.astype(float)},
+        attrs={"boundary_L": int(b.attrs["L"]), "boundary_steps": int(b.attrs["steps"])},
+    )
+    return out
+
+
+def compute_2c(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """Fig. 2c: the effort map, the deterministic boundary, and mu_bar on the boundary."""
+    from ..runtime import Task
+
+    sc = scale(profile)
+    ds = effort_map(profile, ctx)
+    bd = boundary_alpha(profile, ctx)
+    ok = np.isfinite(bd["alpha_c_mean"].values)
+    ncs_b = bd["nc_boundary"].values[ok]
+    acs = bd["alpha_c_mean"].values[ok]
+    base = _common(sc)
+    tasks = [Task(effort_task, dict(base, nc=float(nc), alpha=float(round(ac + sc.delta, 10)), steps=sc.steps_effort,
+                                    eq=sc.eq_effort, M=max(sc.M_effort, 2)), name=f"effort on boundary nc={nc}")
+             for nc, ac in zip(ncs_b, acs)]
+    res = _run(tasks, ctx, "effort on the boundary") if tasks else []
+    mb = np.full(bd.sizes["nc_boundary"], np.nan)
+    mb_sd = np.full(bd.sizes["nc_boundary"], np.nan)
+    idx = np.flatnonzero(ok)
+    for i, r in zip(idx, res):
+        mb[i] = float(r["mu_bar"].mean())
+        mb_sd[i] = float(r["mu_bar"].std(ddof=1)) if r.sizes["realisation"] > 1 else np.nan
+    out = ds.merge(bd).assign(
+        mu_bar_boundary=("nc_boundary", mb, {"long_name": "mu_bar at alpha = alpha_c(n_c) + delta"}),
+        mu_bar_boundary_sd=("nc_boundary", mb_sd),
+    )
+    out.attrs.update(delta=sc.delta, M_boundary_effort=max(sc.M_effort, 2))
+    return out
+
+
+def clusters_near_boundary(
+    profile: Profile,
+    ctx: RunContext,
+    *,
+    nc_values=None,
+    thresholds=None,
+    alpha_ref: str = "mean",
+) -> xr.Dataset:
+    """Fig. 2d data: pooled wave-cluster size histograms and tail fits per (n_c, threshold).
+
+    Parameters
+    ----------
+    nc_values : sequence, optional
+        Subset of the boundary's n_c grid (default: all n_c with a finite alpha_c).
+    thresholds : sequence, optional
+        Activity thresholds (default the profile's).
+    alpha_ref : {"mean", "realisation"}
+        ``"mean"`` (paper): alpha = mean alpha_c(n_c) + delta for every realisation;
+        ``"realisation"``: each realisation at its own alpha_c^(m) + delta (only for m < M of the
+        boundary).
+    """
+    from ..runtime import Task
+
+    if alpha_ref not in ("mean", "realisation"):
+        raise ParameterError("alpha_ref", "'mean' or 'realisation'", alpha_ref)
+    sc = scale(profile)
+    ths = tuple(float(t) for t in (sc.thresholds if thresholds is None else thresholds))
+    if sc.threshold not in ths:
+        ths = tuple(sorted(ths + (sc.threshold,)))
+    bd = boundary_alpha(profile, ctx)
+    ncb = bd["nc_boundary"].values
+    acm = bd["alpha_c_mean"].values
+    finite = [float(n) for n, a in zip(ncb, acm) if math.isfinite(a)]
+    ncs = finite if nc_values is None else [float(n) for n in nc_values]
+    for n in ncs:
+        if not any(abs(n - f) < 1e-9 for f in finite):
+            raise ParameterError("nc_values", f"values of the boundary grid with a finite alpha_c: {finite}", n)
+    if not ncs:
+        raise ParameterError("nc", "at least one n_c of the boundary that some alpha suppresses", finite)
+    Mb = bd.sizes["realisation_boundary"]
+    M = sc.M_clusters if alpha_ref == "mean" else min(sc.M_clusters, Mb)
+    base = _common(sc)
+    tasks, alphas, own = [], np.zeros((len(ncs), M)), np.full((len(ncs), M), np.nan)
+    for i, nc in enumerate(ncs):
+        j = int(np.argmin(np.abs(ncb - nc)))
+        for m in range(M):
+            own[i, m] = bd["alpha_c_real"].values[m, j] if m < Mb else np.nan
+            ref = acm[j] if alpha_ref == "mean" else own[i, m]
+            al = float(round(ref + sc.delta, 10))
+            alphas[i, m] = al
+            tasks.append(Task(cluster_task, dict(base, nc=nc, alpha=al, steps=sc.steps_clusters, eq=sc.eq_clusters,
+                                                 m=m, thresholds=list(ths), tau_mean=sc.tau_mean),
+                              name=f"clusters nc={nc} m={m}"))
+    res = _run(tasks, ctx, "wave clusters")
+    it = iter(res)
+    per = [[next(it) for _ in range(M)] for _ in ncs]
+
+    # pool realisations: one histogram per (nc, threshold) on a common padded axis
+    pooled_v, pooled_c = {}, {}
+    for i in range(len(ncs)):
+        for k, th in enumerate(ths):
+            vs = np.concatenate([r["size_value"].values[k] for r in per[i]])
+            cs = np.concatenate([r["size_count"].values[k] for r in per[i]])
+            keep = cs > 0
+            u, inv = np.unique(vs[keep], return_inverse=True)
+            pooled_v[i, k] = u
+            pooled_c[i, k] = np.bincount(inv, weights=cs[keep], minlength=u.size).astype(np.int64)
+    width = max([v.size for v in pooled_v.values()] + [1])
+    SV = np.zeros((len(ncs), len(ths), width), dtype=np.int64)
+    SC = np.zeros_like(SV)
+    fits = {k: np.full((len(ncs), len(ths)), np.nan) for k in
+            ("tail_alpha", "tail_sigma", "tail_xmin", "tail_n", "tail_ks", "R_lognormal", "p_lognormal",
+             "R_exponential", "p_exponential")}
+    for (i, k), u in pooled_v.items():
+        SV[i, k, : u.size] = u
+        SC[i, k, : u.size] = pooled_c[i, k]
+        f = fit_power_law_tail(np.repeat(u, pooled_c[i, k]), rng=1000 * i + k)
+        for name, val in (("tail_alpha", f.alpha), ("tail_sigma", f.sigma), ("tail_xmin", f.xmin),
+                          ("tail_n", f.n_tail if f.ok else np.nan), ("tail_ks", f.ks),
+                          ("R_lognormal", f.vs_lognormal[0]), ("p_lognormal", f.vs_lognormal[1]),
+                          ("R_exponential", f.vs_exponential[0]), ("p_exponential", f.vs_exponential[1])):
+            fits[name][i, k] = val
+    dims2 = ("nc", "activity_threshold")
+    data = {
+        "size_value": (("nc", "activity_threshold", "size"), SV,
+                       {"long_name": "distinct wave-cluster sizes C (site-time points), 0-padded"}),
+        "size_count": (("nc", "activity_threshold", "size"), SC, {"long_name": "number of clusters of that size"}),
+        "n_clusters": (dims2, np.array([[sum(int(r["n_clusters"].values[k]) for r in per[i])
+                                         for k in range(len(ths))] for i in range(len(ncs))])),
+        "alpha": (("nc", "realisation"), alphas, {"long_name": "control gain of the run"}),
+        "alpha_c_own": (("nc", "realisation"), own,
+                        {"long_name": "deterministic alpha_c of the realisation's own tissue"}),
+        "mu_bar": (("nc", "realisation"), np.array([[float(r["mu_bar"]) for r in row] for row in per])),
+        "f_o": (("nc", "realisation"), np.array([[float(r["f_o"]) for r in row] for row in per])),
+        "alpha_c_mean": ("nc", [float(acm[int(np.argmin(np.abs(ncb - n)))]) for n in ncs]),
+    }
+    for name, arr in fits.items():
+        data[name] = (dims2, arr)
+    ds = xr.Dataset(data, coords={"nc": ncs, "activity_threshold": list(ths), "realisation": np.arange(M)})
+    ds.attrs = {"L": sc.L, "D": sc.D, "sigma": sc.sigma, "delta": sc.delta, "steps": sc.steps_clusters,
+                "equilibration": sc.eq_clusters, "dt": sc.dt, "tau_mean": sc.tau_mean, "threshold": sc.threshold,
+                "alpha_ref": alpha_ref, "M": M, "seed": sc.seed, "profile": profile.name,
+                "window_frames": int(per[0][0]["window_frames"])}
+    return ds
+
+
+def compute_2d(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """Fig. 2d: CCDFs of wave-cluster sizes at alpha_c(n_c) + 0.01 with tail fits and thresholds."""
+    return clusters_near_boundary(profile, ctx)
+
+
+# ----------------------------------------------------------------------------- registry
+
+
+def _lazy(name):
+    def f(ds):
+        from ..plotting import noise as P
+
+        return getattr(P, name)(ds)
+
+    f.__name__ = name
+    return f
+
+
+FIGURES = {
+    "2c": FigureSpec("2c", "Control effort mu_bar over (n_c, alpha) at D = 1, sigma = 0.05, with alpha_c(n_c)",
+                     compute_2c, _lazy("plot_2c"), _lazy("claims_2c"), depends=("2a",)),
+    "2d": FigureSpec("2d", "CCDF of wave-cluster sizes at alpha_c(n_c) + 0.01, sigma = 0.05, with tail fits",
+                     compute_2d, _lazy("plot_2d"), _lazy("claims_2d"), depends=("2a",)),
+}
+
+
+def scale_dict(profile: Profile) -> dict:
+    """The profile's scale as a plain dict (for reports)."""
+    return asdict(scale(profile))

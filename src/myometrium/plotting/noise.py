@@ -1,0 +1,237 @@
+"""Figures 2c and 2d (Dataset -> Figure) and the report rows of their claims.
+
+``plot_2c``/``claims_2c`` read :func:`myometrium.experiments.noise.compute_2c`'s Dataset,
+``plot_2d``/``claims_2d`` that of :func:`~myometrium.experiments.noise.compute_2d`.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.1, Fig. 2c-d.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import xarray as xr
+from scipy import stats
+
+from ..analysis.tails import ccdf
+from .common import new_figure
+
+__all__ = ["plot_2c", "plot_2d", "claims_2c", "claims_2d", "pooled_sizes"]
+
+HOLDS, FAILS, NA = "holds", "does not hold", "not measurable at this scale"
+
+
+def _row(claim: str, measured: str, verdict: str) -> dict[str, str]:
+    return {"claim": claim, "measured": measured, "verdict": verdict}
+
+
+def pooled_sizes(ds: xr.Dataset, nc: float, threshold: float) -> np.ndarray:
+    """All wave-cluster sizes of one Fig. 2d curve (expanded from the stored histogram)."""
+    d = ds.sel(nc=nc, activity_threshold=threshold, method="nearest")
+    v, c = d["size_value"].values, d["size_count"].values
+    keep = c > 0
+    return np.repeat(v[keep], c[keep])
+
+
+# ------------------------------------------------------------------------------- plots
+
+
+def plot_2c(ds: xr.Dataset):
+    """Filled contours of mu_bar over (n_c, alpha), the deterministic alpha_c(n_c) as a white dashed line."""
+    fig, ax = new_figure(width=3.8, height=3.0)
+    nc, al = ds["nc"].values, ds["alpha"].values
+    z = ds["mu_bar_mean"].transpose("alpha", "nc").values
+    if nc.size >= 2 and al.size >= 2:
+        cs = ax.contourf(nc, al, z, levels=14, cmap="viridis")
+    else:  # a degenerate grid: show the points
+        cs = ax.scatter(np.repeat(nc, al.size), np.tile(al, nc.size), c=z.T.ravel(), cmap="viridis")
+    cb = fig.colorbar(cs, ax=ax)
+    cb.set_label(r"$\bar\mu$ (Eq. 4)")
+    if "alpha_c_mean" in ds:
+        ncb, ac = ds["nc_boundary"].values, ds["alpha_c_mean"].values
+        ok = np.isfinite(ac)
+        ax.plot(ncb[ok], ac[ok], ls="--", color="white", lw=1.8, label=r"$\alpha_c(n_c; D=1)$")
+        ax.legend(loc="upper right", labelcolor="white", frameon=False)
+    ax.set_xlim(nc.min(), nc.max())
+    ax.set_ylim(al.min(), al.max())
+    ax.set_xlabel(r"$n_c$")
+    ax.set_ylabel(r"$\alpha$")
+    a = ds.attrs
+    ax.set_title(f"D={a.get('D')}, sigma={a.get('sigma')}, L={a.get('L')}, T={a.get('steps')} steps", fontsize=8)
+    return fig
+
+
+def plot_2d(ds: xr.Dataset):
+    """Left: CCDF P(C >= x) per n_c at the main threshold with the fitted power-law tails.
+    Right: fitted tail exponent against the activity threshold, one line per n_c."""
+    fig, (ax, bx) = new_figure(ncols=2, width=3.3, height=2.8)
+    th = float(ds.attrs.get("threshold", ds["activity_threshold"].values[0]))
+    th = float(ds["activity_threshold"].sel(activity_threshold=th, method="nearest"))
+    for nc in ds["nc"].values:
+        s = pooled_sizes(ds, nc, th)
+        if s.size == 0:
+            continue
+        x, p = ccdf(s)
+        line, = ax.loglog(x, p, drawstyle="steps-post", label=f"$n_c$={nc:g}")
+        f = ds.sel(nc=nc, activity_threshold=th)
+        a, xmin = float(f["tail_alpha"]), float(f["tail_xmin"])
+        if math.isfinite(a) and math.isfinite(xmin):
+            p0 = float(np.mean(s >= xmin))
+            xx = np.geomspace(xmin, x.max(), 30)
+            ax.loglog(xx, p0 * (xx / xmin) ** (1.0 - a), ls=":", color=line.get_color(), lw=1.2)
+    ax.set_xlabel("wave-cluster size $C$ (site-steps)")
+    ax.set_ylabel(r"$P(C \geq x)$")
+    ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)", fontsize=8)
+    ax.legend(fontsize=7, loc="lower left")
+    ths = ds["activity_threshold"].values
+    for nc in ds["nc"].values:
+        d = ds.sel(nc=nc)
+        bx.errorbar(ths, d["tail_alpha"].values, yerr=d["tail_sigma"].values, marker="o", ms=3, capsize=2,
+                    label=f"$n_c$={nc:g}")
+    bx.set_xlabel("activity threshold")
+    bx.set_ylabel(r"tail exponent $\alpha$ ($P(C)\sim C^{-\alpha}$)")
+    bx.legend(fontsize=7)
+    bx.set_title(f"L={ds.attrs.get('L')}, M={ds.sizes.get('realisation')}, T={ds.attrs.get('steps')}", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------------------------- claims
+
+
+def _increments(z: np.ndarray, axis: int) -> tuple[int, int]:
+    d = np.diff(z, axis=axis)
+    ok = np.isfinite(d)
+    return int(np.sum(d[ok] > 0)), int(ok.sum())
+
+
+def claims_2c(ds: xr.Dataset) -> list[dict[str, str]]:
+    rows = []
+    z = ds["mu_bar_mean"].transpose("nc", "alpha").values
+    al = ds["alpha"].values
+    pos_a, n_a = _increments(z, axis=1)
+    zz = z[:, al > 0]  # at alpha = 0 mu_bar = 0 for every n_c
+    pos_n, n_n = _increments(zz, axis=0)
+    if n_a and n_n:
+        fa, fn = pos_a / n_a, pos_n / n_n
+        lo = float(np.nanmin(z[:, al > 0])) if (al > 0).any() else math.nan
+        verdict = HOLDS if min(fa, fn) >= 0.9 else (FAILS if min(fa, fn) < 0.6 else
+                                                   f"{HOLDS} mostly ({min(fa, fn):.0%} of steps)")
+        rows.append(_row("mu_bar grows with alpha and n_c",
+                         f"grid steps with mu_bar increasing: along alpha {pos_a}/{n_a} ({fa:.0%}), along n_c "
+                         f"{pos_n}/{n_n} ({fn:.0%}); mu_bar from {lo:.2e} to {float(np.nanmax(z)):.2e}",
+                         verdict))
+    else:
+        rows.append(_row("mu_bar grows with alpha and n_c", "grid too small", NA))
+    if "mu_bar_boundary" in ds:
+        ncb = ds["nc_boundary"].values
+        mb = ds["mu_bar_boundary"].values
+        ac = ds["alpha_c_mean"].values
+        ok = np.isfinite(mb)
+        if ok.sum() >= 2:
+            n_, m_, a_ = ncb[ok], mb[ok], ac[ok]
+            rho = float(stats.spearmanr(n_, m_).statistic) if ok.sum() >= 3 else float(np.sign(m_[-1] - m_[0]))
+            ratio = m_[-1] / m_[0]
+            txt = ", ".join(f"n_c={n:g} (alpha={a:.3f}): {m:.2e}" for n, a, m in zip(n_, a_, m_))
+            verdict = HOLDS if (ratio < 1 and rho < 0) else FAILS
+            rows.append(_row("near the boundary large n_c / low alpha costs less than small n_c / high alpha",
+                             f"mu_bar at alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}: {txt}; "
+                             f"largest/smallest n_c ratio {ratio:.2f}, Spearman rho(n_c, mu_bar) = {rho:.2f}",
+                             verdict))
+        else:
+            rows.append(_row("near the boundary large n_c / low alpha costs less than small n_c / high alpha",
+                             f"fewer than 2 n_c with a finite alpha_c (L={ds.attrs.get('L')})", NA))
+    return rows
+
+
+def _main_threshold(ds: xr.Dataset) -> float:
+    th = float(ds.attrs.get("threshold", ds["activity_threshold"].values[0]))
+    return float(ds["activity_threshold"].sel(activity_threshold=th, method="nearest"))
+
+
+def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
+    rows = []
+    th = _main_threshold(ds)
+    nc = ds["nc"].values
+    d = ds.sel(activity_threshold=th)
+    a, s = d["tail_alpha"].values, d["tail_sigma"].values
+    ok = np.isfinite(a)
+    note = f"L={ds.attrs.get('L')}, M={ds.sizes.get('realisation')}, T={ds.attrs.get('steps')} steps"
+    below = ""
+    if "alpha_c_own" in ds:
+        own, alp = ds["alpha_c_own"].values, ds["alpha"].values
+        k = int(np.sum(np.isfinite(own) & (alp < own)))
+        if k:
+            below = f"; {k} of {int(np.isfinite(own).sum())} runs sit below their own deterministic alpha_c"
+    # heavier tails for smaller n_c: exponent increases with n_c, and a model-free CCDF value
+    claim = "CCDF tails are heavier for smaller n_c"
+    if ok.sum() >= 2:
+        pooled = np.concatenate([pooled_sizes(ds, n, th) for n in nc])
+        cstar = float(np.quantile(pooled, 0.99)) if pooled.size else math.nan
+        pc = np.array([np.mean(pooled_sizes(ds, n, th) >= cstar) if pooled_sizes(ds, n, th).size else np.nan
+                       for n in nc])
+        n_ok, a_ok = nc[ok], a[ok]
+        rho = float(stats.spearmanr(n_ok, a_ok).statistic) if ok.sum() >= 3 else float(np.sign(a_ok[-1] - a_ok[0]))
+        okp = np.isfinite(pc)
+        rho_p = float(stats.spearmanr(nc[okp], pc[okp]).statistic) if okp.sum() >= 3 else \
+            float(np.sign(pc[okp][-1] - pc[okp][0])) if okp.sum() == 2 else math.nan
+        gap = (a_ok[-1] - a_ok[0]) / math.hypot(s[ok][-1], s[ok][0]) if np.isfinite(s[ok][[0, -1]]).all() else math.nan
+        txt = ", ".join(f"n_c={n:g}: {x:.2f}+-{e:.2f}" for n, x, e in zip(n_ok, a_ok, s[ok]))
+        txt_p = ", ".join(f"{n:g}: {p:.3g}" for n, p in zip(nc, pc))
+        if rho > 0 and rho_p < 0 and gap > 2:
+            verdict = HOLDS
+        elif rho > 0 or rho_p < 0:
+            verdict = f"{HOLDS} partly"
+        else:
+            verdict = FAILS
+        rows.append(_row(claim, f"threshold {th:g}: tail exponents {txt} (Spearman rho(n_c, alpha) = {rho:.2f}, "
+                                f"largest vs smallest n_c {gap:.1f} sigma); P(C >= {cstar:.0f}) by n_c: {txt_p} "
+                                f"(rho = {rho_p:.2f}); {note}{below}", verdict))
+    else:
+        rows.append(_row(claim, f"fewer than 2 fittable curves ({note})", NA))
+    # approximately power law
+    claim = "tails approximately power law"
+    if ok.any():
+        Re, pe, Rl, pl = (d[v].values for v in ("R_exponential", "p_exponential", "R_lognormal", "p_lognormal"))
+        good = (Re > 0) & (pe < 0.1) & ~((Rl < 0) & (pl < 0.1))
+        beats_exp = (Re > 0) & (pe < 0.1)
+        ln_better = (Rl < 0) & (pl < 0.1)
+        txt = "; ".join(f"n_c={n:g}: xmin={xm:g}, n_tail={nt:.0f}, vs exp R={re:.0f} (p={p1:.1g}), "
+                        f"vs lognormal R={rl:.1f} (p={p2:.2g})"
+                        for n, xm, nt, re, p1, rl, p2, o in zip(nc, d["tail_xmin"].values, d["tail_n"].values,
+                                                                 Re, pe, Rl, pl, ok) if o)
+        k, n = int(good[ok].sum()), int(ok.sum())
+        if k == n:
+            verdict = HOLDS
+        elif beats_exp[ok].all():
+            verdict = (f"{HOLDS} partly: heavy-tailed (exponential rejected at every n_c) but a lognormal fits "
+                       f"significantly better at {int(ln_better[ok].sum())}/{n} n_c")
+        elif k == 0:
+            verdict = FAILS
+        else:
+            verdict = f"{HOLDS} at {k}/{n} n_c"
+        rows.append(_row(claim, f"threshold {th:g}: {txt}", verdict))
+    else:
+        rows.append(_row(claim, f"no fittable curve ({note})", NA))
+    # threshold dependence
+    ths = ds["activity_threshold"].values
+    if ths.size >= 2:
+        A = ds["tail_alpha"].transpose("nc", "activity_threshold").values
+        txt = "; ".join(f"n_c={n:g}: " + ", ".join(f"{x:.2f}" for x in A[i]) for i, n in enumerate(nc))
+        orders = []
+        for k in range(ths.size):
+            okk = np.isfinite(A[:, k])
+            if okk.sum() >= 3:
+                orders.append(float(stats.spearmanr(nc[okk], A[okk, k]).statistic))
+            elif okk.sum() == 2:
+                orders.append(float(np.sign(A[okk, k][-1] - A[okk, k][0])))
+        kept = sum(r > 0 for r in orders)
+        verdict = (HOLDS if orders and kept == len(orders) else NA if not orders else
+                   f"{HOLDS} at {kept}/{len(orders)} thresholds" if kept else FAILS)
+        rows.append(_row("heavier tails at smaller n_c persist across activity thresholds (the exponents "
+                         "themselves move with the threshold)",
+                         f"tail exponent at thresholds {', '.join(f'{t:g}' for t in ths)}: {txt}", verdict))
+    return rows
