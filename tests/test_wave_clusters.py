@@ -189,3 +189,39 @@ def test_observer_matches_offline_on_recorded_run():
         assert int(ds.wave_window_frames[b]) == 800
     # a real run must produce clusters at the lower threshold, otherwise the comparison is vacuous
     assert cluster_sizes_from(ds, threshold=0.05).size > 5
+
+
+def test_cli_clusters_and_effort_map_match_direct_runs(capsys):
+    import json
+
+    from myometrium.analysis.tails import fit_power_law_tail
+    from myometrium.cli import main
+    from myometrium.engine import simulate
+    from myometrium.params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+
+    # clusters: the JSON must describe the same run as a direct simulate + observer (steps/5 warm-up)
+    assert main(["clusters", "--nc", "0.5", "--alpha", "0.1", "--sigma", "0.05", "--steps", "1500", "--L", "8",
+                 "--threshold", "0.05", "--tau-mean", "20", "--seed", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    cfg = SimulationConfig(tissue=TissueParams(L=8, nc=0.5), control=ControlParams(alpha=0.1),
+                           noise=NoiseParams(sigma=0.05), integration=IntegrationParams(steps=1500, equilibration=300),
+                           seed=4)
+    ds = simulate(cfg, observers=[WaveClusterObserver(0.05, tau_mean=20.0)])
+    s = cluster_sizes_from(ds)
+    assert s.size > 5 and out["n_clusters"] == s.size
+    assert out["sizes_summary"]["max"] == s.max() and out["sizes_summary"]["total_active"] == s.sum()
+    f = fit_power_law_tail(s)
+    assert out["tail"]["xmin"] == f.xmin and out["tail"]["alpha"] == pytest.approx(f.alpha, rel=1e-12)
+    assert set(out["tail"]) >= {"alpha", "xmin", "vs_lognormal", "vs_exponential"}
+
+    # effort-map: mu_bar of each grid point is the engine's Eq. (4) for member 0 of that config
+    assert main(["effort-map", "--L", "8", "--nc-grid", "0.5,1.0", "--alpha-grid", "0.1", "--steps", "400",
+                 "--seed", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for i, nc in enumerate((0.5, 1.0)):
+        c = SimulationConfig(tissue=TissueParams(L=8, nc=nc), control=ControlParams(alpha=0.1),
+                             noise=NoiseParams(sigma=0.05), integration=IntegrationParams(steps=400, equilibration=200),
+                             seed=2)
+        assert out["mu_bar"][i][0] == pytest.approx(float(simulate(c)["mu_bar"][0]), rel=1e-12)
+    assert main(["clusters", "--nc", "1.3", "--json"]) == 2
+    assert main(["effort-map", "--alpha-grid", "0.5:0.1:0.1", "--json"]) == 2
