@@ -73,6 +73,10 @@ def test_closed_form_characteristic_polynomial_matches_eigenvalues():
     J = mc.jacobian(x, 0.4, cell, 1.3, 0.7)
     # np.poly builds the polynomial from numerically computed eigenvalues: agreement to ~1e-13
     np.testing.assert_allclose(mc.char_poly(x, 0.4, cell, 1.3, 0.7), np.poly(J), atol=1e-12)
+    # the hand-expanded coefficients equal the polynomial products of char_poly_split
+    p0, r = mc.char_poly_split(x[0], cell, 1.3, 0.7)
+    full = p0 + 0.4 * np.r_[r, 0.0, 0.0]
+    np.testing.assert_allclose(mc.char_poly(x, 0.4, cell, 1.3, 0.7), full[::-1], atol=1e-14)
 
 
 @pytest.mark.parametrize("Cr,n_p", [(1.0, 1.0), (1.0, 0.7), (0.5, 1.0), (2.0, 0.8), (0.1, 2.0), (0.25, 1.6)])
@@ -177,3 +181,41 @@ def test_q_of_alpha_vectorised_and_onset_balance():
         predicted_onset(a_c - 0.01)
     with pytest.raises(ParameterError):
         predicted_onset(a_c + 0.1, rate=-1.0)
+
+
+def test_cli_cell_hopf_json(capsys):
+    import json
+
+    from myometrium.cli import main
+
+    assert main(["cell", "hopf", "--Cr", "1", "--np", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "critical"
+    assert out["alpha_c"] == pytest.approx(critical_gain().alpha_c, abs=1e-12)
+    assert set(out["fixed_point"]) == {"V", "g", "Vp", "mu"}
+    assert out["fixed_point"]["mu"] == pytest.approx(out["alpha_c"] * out["fixed_point"]["V"], rel=1e-12)
+    assert main(["cell", "hopf", "--np", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "no_control_needed" and out["alpha_c"] is None
+    assert main(["cell", "hopf", "--np", "-1", "--json"]) == 2  # bad input: exit 2, one line on stderr
+    assert "n_p must be" in capsys.readouterr().err
+
+
+def test_fig_A1_tiny_compute_plot_claims(tmp_path):
+    from myometrium.experiments.base import Profile, RunContext
+    from myometrium.experiments.single_cell import FIGURES
+    from myometrium.plotting.common import save_figure
+
+    ctx = RunContext(out=tmp_path, executor="serial", progress=False)
+    spec = FIGURES["A1"]
+    ds = spec.compute(Profile("tiny"), ctx)
+    assert ds.alpha_c.shape == (8, 8)
+    crit = ds.status.values == 0
+    assert np.isfinite(ds.alpha_c.values[crit]).all() and np.isnan(ds.alpha_c.values[~crit]).all()
+    rows = spec.claims(ds)
+    assert [r["verdict"] for r in rows] == ["holds"] * 4
+    png, pdf = save_figure(spec.plot(ds), tmp_path, "A1")
+    assert png.stat().st_size > 10_000 and pdf.stat().st_size > 5_000
+    # the store makes a rerun free: same numbers back
+    ds2 = spec.compute(Profile("tiny"), ctx)
+    np.testing.assert_array_equal(ds2.alpha_c.values, ds.alpha_c.values)

@@ -121,3 +121,41 @@ def test_jitcdde_scan_brackets_the_prediction():
     # and the engine's scan of the same delays finds the same bracket
     sim = delay_margin_simulated(alpha, taus, refine=0, T=2000.0)
     assert taus[k - 1] <= sim <= taus[k]
+
+
+def test_cli_delay_margin_json(capsys):
+    import json
+
+    from myometrium.cli import main
+
+    assert main(["cell", "delay-margin", "--alpha", "1.0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    tau, th = delay_margin(1.0)
+    assert out == {"alpha": 1.0, "tau_max": pytest.approx(tau, abs=1e-12), "theta": pytest.approx(th, abs=1e-12),
+                   "tau_max_simulated": None}
+    assert main(["cell", "delay-margin", "--alpha", "2", "--np", "0.5", "--simulate", "--json"]) == 2
+
+
+def test_fig_A2_plot_and_claims_on_theory_points(tmp_path):
+    import xarray as xr
+
+    from myometrium.analysis.delay import delay_margin_curve
+    from myometrium.plotting.common import save_figure
+    from myometrium.plotting.single_cell import claims_A2, plot_A2
+
+    a_c = critical_gain().alpha_c
+    a = np.linspace(1.001 * a_c, 5.0, 80)
+    t, th = delay_margin_curve(a)
+    pts = np.array([0.5, 2.0])
+    tp = delay_margin_curve(pts)[0]
+    ds = xr.Dataset(
+        {"tau_max": (("alpha",), t), "theta": (("alpha",), th), "tau_sim": (("alpha_sim",), tp + 0.01),
+         "tau_sim_res": (("alpha_sim",), [0.0125, 0.0125]), "tau_theory_at_sim": (("alpha_sim",), tp)},
+        coords={"alpha": a, "alpha_sim": pts}, attrs={"alpha_c": a_c, "dt": 0.05, "T": 3000.0},
+    )
+    rows = claims_A2(ds)
+    assert [r["verdict"] for r in rows] == ["holds", "holds"]
+    bad = ds.assign(tau_sim=ds.tau_sim + 0.1)  # off by more than the resolution: the claim must fail
+    assert claims_A2(bad)[1]["verdict"] == "does not hold"
+    png, _ = save_figure(plot_A2(ds), tmp_path, "A2")
+    assert png.stat().st_size > 10_000

@@ -89,3 +89,19 @@ def test_alpha_c_two_cell_is_a_hopf_point_and_decreases_with_coverage():
     assert alpha_c_two_cell(1.0, 0.5, n_p=0.0) == 0.0
     with pytest.raises(ParameterError):
         alpha_c_two_cell(1.0, 1.5)
+
+
+def test_cli_meanfield_hopf_json(capsys):
+    import json
+
+    from myometrium.cli import main
+
+    assert main(["meanfield", "hopf", "--D", "1", "--nc", "0.7", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["np"] == DEFAULT_NP
+    assert out["alpha_c"] == pytest.approx(alpha_c_two_cell(1.0, 0.7), abs=1e-12)
+    assert main(["meanfield", "hopf", "--D", "1", "--nc", "0.7", "--np", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["alpha_c"] == pytest.approx(alpha_c_two_cell(1.0, 0.7, n_p=1.0))
+    assert main(["meanfield", "hopf", "--D", "1", "--nc", "0", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["alpha_c"] is None  # NaN -> null: no Hopf point
+    assert main(["meanfield", "hopf", "--D", "1", "--nc", "1.5", "--json"]) == 2

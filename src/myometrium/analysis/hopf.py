@@ -184,23 +184,29 @@ def critical_gain(
 
 
 def hurwitz_determinants(
-    alpha: float, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0, gamma: float = 1.0, VT: float = 0.0
-) -> dict[str, float]:
+    alpha, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0, gamma: float = 1.0, VT: float = 0.0
+) -> dict[str, float | np.ndarray]:
     """Coefficients a1..a4 of det(lambda I - J) and the Hurwitz determinants Delta_2, Delta_3 (SI A1).
 
     Stability <=> a1 > 0, Delta_2 = a1 a2 - a3 > 0, Delta_3 = a1 a2 a3 - a3^2 - a1^2 a4 > 0, a4 > 0.
+    Scalar ``alpha`` gives floats, an array of gains gives arrays.
     """
-    x = controlled_fixed_point(float(alpha), cell, n_p, VT)
-    _, a1, a2, a3, a4 = char_poly(x, float(alpha), cell, n_p, gamma)
-    return {
+    a = np.asarray(alpha, dtype=float)
+    x = controlled_fixed_points(a.ravel(), cell, n_p, VT)
+    cp = char_poly(x, a.ravel(), cell, n_p, gamma)
+    a1, a2, a3, a4 = (cp[:, k].reshape(a.shape) for k in range(1, 5))
+    out = {
         "a1": a1, "a2": a2, "a3": a3, "a4": a4,
         "Delta2": a1 * a2 - a3,
         "Delta3": a1 * a2 * a3 - a3**2 - a1**2 * a4,
     }
+    if a.ndim == 0:
+        out = {k: float(v) for k, v in out.items()}
+    return out
 
 
-def _rh_stable(h: dict[str, float]) -> bool:
-    return h["a1"] > 0 and h["a3"] > 0 and h["a4"] > 0 and h["Delta2"] > 0 and h["Delta3"] > 0
+def _rh_stable(h: dict) -> np.ndarray:
+    return (h["a1"] > 0) & (h["a3"] > 0) & (h["a4"] > 0) & (h["Delta2"] > 0) & (h["Delta3"] > 0)
 
 
 def critical_gain_routh_hurwitz(
@@ -223,15 +229,15 @@ def critical_gain_routh_hurwitz(
     """
     _check_alpha_max(alpha_max)
     grid = _alpha_grid(alpha_max, n_grid)
-    hs = [hurwitz_determinants(a, cell, n_p, gamma, VT) for a in grid]
-    st = np.array([_rh_stable(h) for h in hs])
+    hs = hurwitz_determinants(grid, cell, n_p, gamma, VT)
+    st = _rh_stable(hs)
     if not st[-1]:
         return HopfResult(np.nan, "not_stabilisable", controlled_fixed_point(alpha_max, cell, n_p, VT))
     bad = np.flatnonzero(~st)
     if bad.size == 0:
         return HopfResult(np.nan, "no_control_needed", controlled_fixed_point(0.0, cell, n_p, VT))
     i = int(bad[-1])
-    key = "Delta3" if hs[i]["Delta3"] <= 0 < hs[i + 1]["Delta3"] else "a4"
+    key = "Delta3" if hs["Delta3"][i] <= 0 < hs["Delta3"][i + 1] else "a4"
     a_c = optimize.brentq(
         lambda a: hurwitz_determinants(a, cell, n_p, gamma, VT)[key], grid[i], grid[i + 1], xtol=xtol,
         rtol=4 * np.finfo(float).eps,

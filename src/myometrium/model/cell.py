@@ -198,10 +198,10 @@ def controlled_fixed_point(
 
     For the paper's parameters the fixed point is unique (see :func:`fixed_points`); where several
     exist (other A, omega) we take the one nearest the target, the branch that the control creates
-    and keeps (it is the only one left as alpha -> infinity). Shape (4,).
+    and keeps (it is the only one left as alpha -> infinity). Shape (4,). Computed by
+    :func:`controlled_fixed_points` (the same roots as :func:`fixed_points`, faster).
     """
-    fps = fixed_points(alpha, cell, n_p, VT)
-    return fps[int(np.argmin(np.abs(fps[:, 0] - VT)))]
+    return controlled_fixed_points(_check_alpha(alpha), cell, n_p, VT)[0]
 
 
 def controlled_fixed_points(
@@ -296,16 +296,40 @@ def char_poly_split(
 
 
 def char_poly(
-    state, alpha: float, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0, gamma: float = 1.0
+    state, alpha, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0, gamma: float = 1.0
 ) -> np.ndarray:
     """Coefficients (1, a1, a2, a3, a4) of det(lambda I - J) = l^4 + a1 l^3 + a2 l^2 + a3 l + a4.
 
-    Closed form (see :func:`char_poly_split`), used by the Routh--Hurwitz test of SI A1.
+    Closed form of :func:`char_poly_split` expanded by hand: with s = (-a, eps, c, gamma),
+    a = f_V(V) - n_p C_r, c = K + C_r, and e_k the elementary symmetric polynomials of s,
+
+        a1 = e1
+        a2 = e2 + eps - n_p C_r^2 + gamma alpha
+        a3 = e3 + eps (c + gamma) - n_p C_r^2 (eps + gamma) + gamma alpha (eps + c)
+        a4 = e4 + eps c gamma - n_p C_r^2 eps gamma + gamma alpha eps c
+
+    Vectorised: ``state`` of shape (..., 4) and ``alpha`` broadcastable give (..., 5). Used by the
+    Routh--Hurwitz test of SI A1.
     """
-    V = float(np.asarray(state, dtype=float)[0])
-    p0, r = char_poly_split(V, cell, n_p, gamma)
-    full = P.polyadd(p0, alpha * np.concatenate([r, np.zeros(len(p0) - len(r))]))
-    return full[::-1].copy()
+    x = np.asarray(state, dtype=float)
+    V = x[..., 0]
+    alpha = np.asarray(alpha, dtype=float)
+    c_ = cell
+    a = f_V(V, c_) - n_p * c_.Cr
+    eps, c, g = c_.eps, c_.K + c_.Cr, gamma
+    s1, s2, s3, s4 = -a, eps, c, g
+    e1 = s1 + s2 + s3 + s4
+    e2 = s1 * s2 + s1 * s3 + s1 * s4 + s2 * s3 + s2 * s4 + s3 * s4
+    e3 = s1 * s2 * s3 + s1 * s2 * s4 + s1 * s3 * s4 + s2 * s3 * s4
+    e4 = s1 * s2 * s3 * s4
+    q = n_p * c_.Cr**2
+    ga = g * alpha
+    a1 = e1
+    a2 = e2 + eps - q + ga
+    a3 = e3 + eps * (c + g) - q * (eps + g) + ga * (eps + c)
+    a4 = e4 + eps * c * g - q * eps * g + ga * eps * c
+    a1, a2, a3, a4 = np.broadcast_arrays(a1, a2, a3, a4)
+    return np.stack([np.ones_like(a1), a1, a2, a3, a4], axis=-1)
 
 
 def steady_state_error(
