@@ -43,11 +43,15 @@ def plot_sentinel(ds: xr.Dataset, metric: str = "avgpower"):
     with style():
         fig, axes = new_figure(2, 2, width=3.4, height=2.6)
         ax = axes.ravel()
+        # distinct markers and dashes: the three curves often coincide (e.g. AUC = 1)
+        styles = (("o", "-"), ("s", "--"), ("^", ":"))
         for j, s in enumerate(("controlled", "uncontrolled", "all")):
             a = ds["auc"].sel(metric=metric, subset=s).values
             f = ds["fnr_at_fpr"].sel(metric=metric, subset=s).values
-            ax[0].plot(ncs, a, "o-", color=OKABE_ITO[j], label=_SUBSET_LABEL[s])
-            ax[1].plot(ncs, f, "o-", color=OKABE_ITO[j], label=_SUBSET_LABEL[s])
+            mk, ls = styles[j]
+            kw = dict(color=OKABE_ITO[j], marker=mk, ls=ls, mfc="none", label=_SUBSET_LABEL[s])
+            ax[0].plot(ncs, a, **kw)
+            ax[1].plot(ncs, f, **kw)
         ax[0].axhline(0.5, color="0.6", lw=0.8, ls=":")
         ax[0].set(xlabel="$n_c$", ylabel="AUC", title=f"(a) AUC, {metric}", ylim=(0.0, 1.05))
         ax[1].set(xlabel="$n_c$", ylabel="FNR @ FPR < %g" % ds.attrs.get("max_fpr", 0.1),
