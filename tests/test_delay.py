@@ -9,7 +9,11 @@ from scipy import optimize
 from myometrium.analysis.delay import delay_margin, delay_margin_simulated, delay_oscillates
 from myometrium.analysis.hopf import critical_gain
 from myometrium.model.cell import controlled_fixed_point
-from myometrium.model.delay import characteristic_function, characteristic_function_det, delay_matrices
+from myometrium.model.delay import (
+    characteristic_function,
+    characteristic_function_det,
+    delay_matrices,
+)
 from myometrium.params import CellParams
 
 ALPHA = 1.0  # well above alpha_c = 0.216; tau_max = 2.029 (period 2 pi/theta ~ 10)

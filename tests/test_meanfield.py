@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import optimize
 
-from myometrium.analysis.hopf import critical_gain, spectral_abscissa
+from myometrium.analysis.hopf import critical_gain
 from myometrium.analysis.meanfield import (
     DEFAULT_NP,
     alpha_c_two_cell,
@@ -45,7 +45,7 @@ def test_fixed_point_solves_the_seven_equations_and_matches_fsolve():
         fps = mf.fixed_points(alpha, D, nc)
         assert fps.shape == (1, 7)  # unique for the paper's A, omega (P-matrix argument)
         np.testing.assert_allclose(mf.rhs(fps[0], alpha, D, nc), 0.0, atol=1e-12)
-        ref = optimize.fsolve(lambda s: mf.rhs(s, alpha, D, nc), np.full(7, 0.2), xtol=1e-12)
+        ref = optimize.fsolve(lambda s, a=alpha, d=D, n=nc: mf.rhs(s, a, d, n), np.full(7, 0.2), xtol=1e-12)
         np.testing.assert_allclose(fps[0], ref, atol=1e-10)
 
 

@@ -52,13 +52,13 @@ from ..params import CellParams
 from .hopf import spectral_abscissa
 
 __all__ = [
+    "P_ABS",
+    "RHO",
+    "crossing_frequencies",
     "delay_margin",
     "delay_margin_curve",
-    "crossing_frequencies",
-    "delay_oscillates",
     "delay_margin_simulated",
-    "RHO",
-    "P_ABS",
+    "delay_oscillates",
 ]
 
 _DEFAULT_CELL = CellParams()
@@ -147,7 +147,7 @@ def _simulate_cell(alpha, tau, cell, n_p, gamma, VT, dt, T, perturbation, stride
 
     x0 = controlled_fixed_point(alpha, cell, float(n_p), VT).copy()
     x0[0] += perturbation
-    steps = int(round(T / dt))
+    steps = round(T / dt)
     cfg = SimulationConfig(
         cell=cell,
         tissue=TissueParams(L=1, D=0.0, f=float(n_p), nc=1.0),
@@ -185,7 +185,7 @@ def delay_oscillates(
         raise ParameterError("n_p", "a non-negative integer (the engine's lattice carries integer n_p)", n_p)
     if tau != 0 and tau < dt:
         raise ParameterError("tau", f"0 or >= dt = {dt:g}", tau)
-    stride = max(1, int(round(0.5 / dt)))  # record every 0.5 time units: >= 20 samples per period
+    stride = max(1, round(0.5 / dt))  # record every 0.5 time units: >= 20 samples per period
     V = _simulate_cell(float(alpha), float(tau), cell, int(n_p), gamma, VT, dt, T, perturbation, stride)
     n = V.size
     w1 = V[n // 2 : (3 * n) // 4]
@@ -222,7 +222,7 @@ def delay_margin_simulated(
     taus = np.asarray(taus, dtype=float)
     if taus.ndim != 1 or taus.size < 1 or np.any(np.diff(taus) <= 0):
         raise ParameterError("taus", "a non-empty strictly increasing 1-d sequence", taus)
-    kw = dict(dt=dt, T=T, perturbation=perturbation, rho=rho, p_abs=p_abs)
+    kw = {"dt": dt, "T": T, "perturbation": perturbation, "rho": rho, "p_abs": p_abs}
     lo = None
     for tau in taus:
         osc, _ = delay_oscillates(alpha, float(tau), cell, n_p, gamma, VT, **kw)

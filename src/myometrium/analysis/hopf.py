@@ -29,17 +29,17 @@ from ..model.cell import char_poly, controlled_fixed_point, controlled_fixed_poi
 from ..params import CellParams
 
 __all__ = [
-    "HopfResult",
+    "DEFAULT_ALPHA_MAX",
     "STATUSES",
-    "spectral_abscissa",
-    "leading_eigenvalue",
-    "q_of_alpha",
+    "HopfResult",
+    "alpha_c_grid",
     "critical_gain",
     "critical_gain_routh_hurwitz",
     "hurwitz_determinants",
-    "alpha_c_grid",
+    "leading_eigenvalue",
     "predicted_onset",
-    "DEFAULT_ALPHA_MAX",
+    "q_of_alpha",
+    "spectral_abscissa",
 ]
 
 _DEFAULT_CELL = CellParams()

@@ -28,11 +28,11 @@ from ..model.meanfield import controlled_fixed_point, jacobian
 from ..params import CellParams
 
 __all__ = [
-    "DEFAULT_NP",
     "DEFAULT_ALPHA_MAX",
-    "meanfield_spectral_abscissa",
+    "DEFAULT_NP",
     "alpha_c_two_cell",
     "alpha_c_two_cell_curve",
+    "meanfield_spectral_abscissa",
 ]
 
 #: Passive cells per mean-field unit: the lattice mean f = 0.7 (see the module docstring).

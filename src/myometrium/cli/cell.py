@@ -18,7 +18,7 @@ from .common import emit_json
 
 Opt = typer.Option
 
-__all__ = ["register", "cell_app", "meanfield_app"]
+__all__ = ["cell_app", "meanfield_app", "register"]
 
 cell_app = typer.Typer(name="cell", help="Single controlled cell: Hopf threshold and delay margin (Sec. 3.1, SI A1-A2).",
                        no_args_is_help=True, add_completion=False)

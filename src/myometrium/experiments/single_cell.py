@@ -30,14 +30,20 @@ import numpy as np
 import xarray as xr
 
 from ..analysis.delay import delay_margin, delay_margin_curve, delay_margin_simulated
-from ..analysis.hopf import STATUSES, alpha_c_grid, critical_gain, critical_gain_routh_hurwitz, spectral_abscissa
+from ..analysis.hopf import (
+    STATUSES,
+    alpha_c_grid,
+    critical_gain,
+    critical_gain_routh_hurwitz,
+    spectral_abscissa,
+)
 from ..model.cell import fixed_points, steady_state_error
 from ..params import CellParams
 from ..plotting import single_cell as plots
 from ..runtime import Task, run_tasks
 from .base import FigureSpec, Profile, RunContext
 
-__all__ = ["FIGURES", "compute_A1", "compute_A2", "a1_rows_task", "a2_point_task"]
+__all__ = ["FIGURES", "a1_rows_task", "a2_point_task", "compute_A1", "compute_A2"]
 
 #: Fig. A1 axes: the oscillatory tongue of the uncontrolled cell lies at n_p Ct ~ 0.2 - 0.4
 #: (Ct = K C_r/(K + C_r)); this window shows it whole, with the stable grey on both sides.

@@ -32,16 +32,16 @@ from ..errors import ParameterError
 from ..params import CellParams
 
 __all__ = [
-    "rhs",
-    "f_V",
     "G",
     "G_prime",
-    "fixed_points",
-    "controlled_fixed_point",
-    "controlled_fixed_points",
-    "jacobian",
     "char_poly",
     "char_poly_split",
+    "controlled_fixed_point",
+    "controlled_fixed_points",
+    "f_V",
+    "fixed_points",
+    "jacobian",
+    "rhs",
     "steady_state_error",
 ]
 

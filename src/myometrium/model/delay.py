@@ -26,7 +26,7 @@ from numpy.polynomial import polynomial as P
 from ..params import CellParams
 from .cell import char_poly_split, controlled_fixed_point, jacobian
 
-__all__ = ["delay_matrices", "characteristic_function", "characteristic_function_det"]
+__all__ = ["characteristic_function", "characteristic_function_det", "delay_matrices"]
 
 _DEFAULT_CELL = CellParams()
 

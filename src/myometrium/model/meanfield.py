@@ -33,7 +33,7 @@ from ..errors import ParameterError
 from ..params import CellParams
 from .cell import _ct, _real_roots, f_V
 
-__all__ = ["N_VARS", "rhs", "fixed_points", "controlled_fixed_point", "jacobian"]
+__all__ = ["N_VARS", "controlled_fixed_point", "fixed_points", "jacobian", "rhs"]
 
 N_VARS = 7
 _DEFAULT_CELL = CellParams()

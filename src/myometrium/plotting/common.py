@@ -16,10 +16,10 @@ import matplotlib
 
 matplotlib.use("Agg", force=False)  # headless: figures are only ever written to files
 
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
 
-__all__ = ["RC", "OKABE_ITO", "style", "new_figure", "save_figure"]
+__all__ = ["OKABE_ITO", "RC", "new_figure", "save_figure", "style"]
 
 #: Okabe--Ito colour-blind-safe palette
 OKABE_ITO = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000")

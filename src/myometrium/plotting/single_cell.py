@@ -13,7 +13,7 @@ from matplotlib.colors import ListedColormap
 
 from .common import OKABE_ITO, new_figure, style
 
-__all__ = ["plot_A1", "plot_A2", "claims_A1", "claims_A2"]
+__all__ = ["claims_A1", "claims_A2", "plot_A1", "plot_A2"]
 
 _GREY = "#bdbdbd"
 _BLACK = "#303030"
