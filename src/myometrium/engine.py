@@ -174,27 +174,29 @@ def simulate(
     check_dt(dt, cfg.cell, cfg.tissue.D, n_p_all, alpha_max, cfg.control.gamma)
 
     prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, ip.vmax)
-    st = _Batch(*(np.ascontiguousarray(np.stack([t.init[i] for t in tlist])) for i in range(4)))
-    npf = np.ascontiguousarray(np.stack([t.n_p for t in tlist]).astype(np.float64))
-    ctrl = np.ascontiguousarray(np.stack([t.ctrl for t in tlist]))
+    # one padded allocation per batch holds every per-site array of every member (see kernels.lattice)
+    n_site = L * L
+    P = np.zeros((B, K.N_SLOTS, n_site + K.PAD))
+
+    def slot(i: int) -> np.ndarray:
+        return P[:, i, :n_site].reshape(B, L, L)
+
+    st = _Batch(slot(K.S_V), slot(K.S_G), slot(K.S_VP), slot(K.S_MU))
+    for i, arr in enumerate((st.V, st.g, st.Vp, st.mu)):
+        arr[:] = np.stack([t.init[i] for t in tlist])
+    slot(K.S_NP)[:] = np.stack([t.n_p for t in tlist])
+    slot(K.S_C)[:] = np.stack([t.ctrl for t in tlist])
+    vref, s1, s2, smu2 = slot(K.S_VREF), slot(K.S_S1), slot(K.S_S2), slot(K.S_SMU2)
 
     tau_steps = tau / dt
     m = int(math.ceil(tau_steps)) + 5 if tau > 0 else 1
-    hist = np.empty((B, m, L, L)) if tau > 0 else np.zeros((B, 1, 1, 1))
+    hist = np.zeros((B, m, n_site + K.PAD)) if tau > 0 else np.zeros((B, 1, 1))
     if tau > 0:
-        hist[:] = st.V[:, None]
-    ws = np.zeros((B, K.N_WORK, L, L))
-    wd = np.zeros((B, 3, L, L)) if tau > 0 else np.zeros((B, 3, 1, 1))
-    noise = np.zeros((B, L * L))
-    vref = np.zeros((B, L, L))
-    s1 = np.zeros((B, L, L))
-    s2 = np.zeros((B, L, L))
-    smu2 = np.zeros((B, L, L))
+        hist[:, :, :n_site] = st.V.reshape(B, 1, n_site)
     acc_count = np.zeros(B, dtype=np.int64)
     status = np.zeros(B, dtype=np.int64)
     bad_step = np.zeros(B, dtype=np.int64)
     bad_site = np.zeros(B, dtype=np.int64)
-    bad_val = np.zeros(B)
     active = np.ones(B, dtype=np.bool_)
     steps_done = np.zeros(B, dtype=np.int64)
 
@@ -237,9 +239,8 @@ def simulate(
             if k0 == t_eq:
                 vref[:] = st.V
             args = (
-                st.V, st.g, st.Vp, st.mu, npf, ctrl, alpha_tab(k0, n), prm, keys, active, k0, n, hist,
-                tau_steps, acc_on, vref, s1, s2, smu2, rec_stride, recV, recMu, rec_mu_on, ws, wd, noise,
-                status, bad_step, bad_site, bad_val,
+                P, L, alpha_tab(k0, n), prm, keys, active, k0, n, hist, tau_steps, acc_on,
+                rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site,
             )
             if use_rows:
                 K.advance_rows(*args, nthreads)
@@ -249,7 +250,7 @@ def simulate(
             if bad.size:
                 b = int(bad[0])
                 site = divmod(int(bad_site[b]), L)
-                raise SimulationDiverged(member_ids[b], int(bad_step[b]), site, float(bad_val[b]), ip.vmax)
+                raise SimulationDiverged(member_ids[b], int(bad_step[b]), site, float(st.V[b][site]), ip.vmax)
             steps_done[active] = k1
             if acc_on:
                 acc_count[active] += n
@@ -304,10 +305,10 @@ def simulate(
             "mu2_mean": (dims3, mu2_mean, {"long_name": "mean of mu^2 over (T_eq, T]"}),
             "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 3)", "p_th": p_th}),
             "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 4)"}),
-            "V": (dims3, st.V, {"long_name": "final membrane potential"}),
-            "g": (dims3, st.g, {"long_name": "final conductance"}),
-            "Vp": (dims3, st.Vp, {"long_name": "final passive-cell potential"}),
-            "mu": (dims3, st.mu, {"long_name": "final control"}),
+            "V": (dims3, st.V.copy(), {"long_name": "final membrane potential"}),
+            "g": (dims3, st.g.copy(), {"long_name": "final conductance"}),
+            "Vp": (dims3, st.Vp.copy(), {"long_name": "final passive-cell potential"}),
+            "mu": (dims3, st.mu.copy(), {"long_name": "final control"}),
             "controlled": (dims3, info.controlled),
             "n_p": (dims3, info.n_p),
             "steps_done": (("member",), steps_done),

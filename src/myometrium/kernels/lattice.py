@@ -50,9 +50,14 @@ if not hasattr(_cpu.CPUTargetOptions, "noalias"):
 
 _FAST = dict(cache=True, error_model="numpy", noalias=True)
 
-# workspace slots
-W_SA, W_SB, W_G, W_VP, W_MU, W_AV, W_AG, W_AVP, W_AMU = range(9)
-N_WORK = 9
+# Per-member packed buffer P[b, slot, :L*L]: every per-site array of a member is one slot of one
+# allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart
+# (a multiple of 4 kB for L >= 32) map to the same L1/L2 cache sets and the ~20 streams of an RK4
+# stage evict each other: measured 29 ns vs 5 ns per site and stage at L=64 (BENCHMARKS.md).
+(S_V, S_G, S_VP, S_MU, S_NP, S_C, S_SA, S_SB, S_SG, S_SVP, S_SMU, S_AV, S_AG, S_AVP, S_AMU,
+ S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2) = range(23)
+N_SLOTS = 23
+PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
@@ -166,21 +171,18 @@ def _stage_last(y0, y1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, 
 
 
 @njit(cache=True)
-def _rk4_rows(y0, y1, stage, V, g, Vp, mu, ws, wd, npb, cb, delayed, a0, ah, a1, prm, noise, sq):
+def _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
+              npb, cb, delayed, a0, ah, a1, prm, noise, sq):
     """Stage ``stage`` (0..3) of the RK4 step on rows [y0, y1) of one member."""
     h = prm[P_DT]
     if stage == 0:
-        _stage_first(y0, y1, V, g, Vp, mu, ws[W_SA], ws[W_G], ws[W_VP], ws[W_MU],
-                     ws[W_AV], ws[W_AG], ws[W_AVP], ws[W_AMU], npb, cb, wd[0], delayed, a0, 0.5 * h, prm)
+        _stage_first(y0, y1, V, g, Vp, mu, SA, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, D0, delayed, a0, 0.5 * h, prm)
     elif stage == 1:
-        _stage_mid(y0, y1, ws[W_SA], ws[W_SB], ws[W_G], ws[W_VP], ws[W_MU], V, g, Vp, mu,
-                   ws[W_AV], ws[W_AG], ws[W_AVP], ws[W_AMU], npb, cb, wd[1], delayed, ah, 0.5 * h, prm)
+        _stage_mid(y0, y1, SA, SB, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, 0.5 * h, prm)
     elif stage == 2:
-        _stage_mid(y0, y1, ws[W_SB], ws[W_SA], ws[W_G], ws[W_VP], ws[W_MU], V, g, Vp, mu,
-                   ws[W_AV], ws[W_AG], ws[W_AVP], ws[W_AMU], npb, cb, wd[1], delayed, ah, h, prm)
+        _stage_mid(y0, y1, SB, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, h, prm)
     else:
-        _stage_last(y0, y1, ws[W_SA], ws[W_G], ws[W_VP], ws[W_MU], V, g, Vp, mu,
-                    ws[W_AV], ws[W_AG], ws[W_AVP], ws[W_AMU], npb, cb, wd[2], delayed, a1, prm, noise, sq)
+        _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D2, delayed, a1, prm, noise, sq)
 
 
 @njit(**_FAST)
@@ -211,7 +213,8 @@ def _lagrange4(f0, f1, f2, f3, s):
 def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
     """rd[y, x] = V(t_k - tau + c h) for rows [y0, y1), by cubic interpolation on stored steps.
 
-    hist[j % m] holds V after step j for the last m steps (constant initial history for j < 0)."""
+    hist[j % m, y * L + x] holds V after step j for the last m steps (constant initial history for
+    j < 0)."""
     m = hist.shape[0]
     L = rd.shape[1]
     s = k - tau_steps + c  # fractional step index of the delayed time (<= k since tau >= h)
@@ -219,7 +222,7 @@ def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
         # constant initial history: exact, no interpolation across the kink at t = 0
         for y in range(y0, y1):
             for x in range(L):
-                rd[y, x] = hist[0, y, x]
+                rd[y, x] = hist[0, y * L + x]
         return
     j0 = int(math.floor(s)) - 1
     if j0 < 0:
@@ -233,7 +236,8 @@ def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
     i3 = (j0 + 3) % m
     for y in range(y0, y1):
         for x in range(L):
-            rd[y, x] = _lagrange4(hist[i0, y, x], hist[i1, y, x], hist[i2, y, x], hist[i3, y, x], u)
+            q = y * L + x
+            rd[y, x] = _lagrange4(hist[i0, q], hist[i1, q], hist[i2, q], hist[i3, q], u)
 
 
 @njit(cache=True)
@@ -251,7 +255,7 @@ def _finish_rows(V, mu, k, y0, y1, hist, delayed, acc_on, vref, s1, s2, smu2, pr
                 bad = y * L + x
         if delayed:
             for x in range(L):
-                hist[slot, y, x] = V[y, x]
+                hist[slot, y * L + x] = V[y, x]
         if acc_on:
             for x in range(L):
                 dv = V[y, x] - vref[y, x]
@@ -262,79 +266,97 @@ def _finish_rows(V, mu, k, y0, y1, hist, delayed, acc_on, vref, s1, s2, smu2, pr
 
 
 @njit(cache=True)
-def _member_step(
-    k, V, g, Vp, mu, npb, cb, a0, ah, a1, prm, key, hist, tau_steps, ws, wd, noise,
-    acc_on, vref, s1, s2, smu2,
-):
-    """Advance one member by one step (k -> k + 1). Returns the bad flat site or -1."""
-    L = V.shape[0]
-    sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(prm[P_DT])
-    delayed = tau_steps > 0.0
-    if delayed:
-        _fill_delayed(wd[0], hist, k, tau_steps, 0.0, 0, L)
-        _fill_delayed(wd[1], hist, k, tau_steps, 0.5, 0, L)
-        _fill_delayed(wd[2], hist, k, tau_steps, 1.0, 0, L)
-    _fill_noise(noise, key, k, sigma, 0, L * L)
-    for stage in range(4):
-        _rk4_rows(0, L, stage, V, g, Vp, mu, ws, wd, npb, cb, delayed, a0, ah, a1, prm, noise, sq)
-    return _finish_rows(V, mu, k, 0, L, hist, delayed, acc_on, vref, s1, s2, smu2, prm)
+def _record(idx, rec_stride, recV, recMu, rec_mu_on, b, kk, k0, V, mu):
+    """Store V (and mu) after global step kk when it is a multiple of ``rec_stride``."""
+    if rec_stride > 0 and kk % rec_stride == 0:
+        i = kk // rec_stride - k0 // rec_stride - 1
+        recV[b, i] = V
+        if rec_mu_on:
+            recMu[b, i] = mu
 
 
 @njit(cache=True)
-def _record(b, j, k0, rec_stride, recV, recMu, rec_mu_on, V, mu):
-    """Store V (and mu) after global step k0 + j + 1 when it is a multiple of ``rec_stride``."""
-    kk = k0 + j + 1
-    if rec_stride > 0 and kk % rec_stride == 0:
-        idx = kk // rec_stride - k0 // rec_stride - 1
-        recV[b, idx] = V
-        if rec_mu_on:
-            recMu[b, idx] = mu
+def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
+                  rec_stride, recV, recMu, rec_mu_on, out):
+    """Advance member ``b`` (packed buffer ``Pb``) by ``n`` steps; on divergence fill ``out`` =
+    (step, flat site) and return the bad V value's index flag (1), else 0."""
+    m = L * L
+    V = Pb[S_V, :m].reshape((L, L))
+    g = Pb[S_G, :m].reshape((L, L))
+    Vp = Pb[S_VP, :m].reshape((L, L))
+    mu = Pb[S_MU, :m].reshape((L, L))
+    npb = Pb[S_NP, :m].reshape((L, L))
+    cb = Pb[S_C, :m].reshape((L, L))
+    SA = Pb[S_SA, :m].reshape((L, L))
+    SB = Pb[S_SB, :m].reshape((L, L))
+    SG = Pb[S_SG, :m].reshape((L, L))
+    SVP = Pb[S_SVP, :m].reshape((L, L))
+    SMU = Pb[S_SMU, :m].reshape((L, L))
+    AV = Pb[S_AV, :m].reshape((L, L))
+    AG = Pb[S_AG, :m].reshape((L, L))
+    AVP = Pb[S_AVP, :m].reshape((L, L))
+    AMU = Pb[S_AMU, :m].reshape((L, L))
+    vref = Pb[S_VREF, :m].reshape((L, L))
+    s1 = Pb[S_S1, :m].reshape((L, L))
+    s2 = Pb[S_S2, :m].reshape((L, L))
+    smu2 = Pb[S_SMU2, :m].reshape((L, L))
+    noise = Pb[S_NOISE, :m]
+    D0 = Pb[S_D0, :m].reshape((L, L))
+    D1 = Pb[S_D1, :m].reshape((L, L))
+    D2 = Pb[S_D2, :m].reshape((L, L))
+    sigma = prm[P_SIGMA]
+    sq = sigma * math.sqrt(prm[P_DT])
+    delayed = tau_steps > 0.0
+    for j in range(n):
+        k = k0 + j
+        a0 = alpha_row[2 * j]
+        ah = alpha_row[2 * j + 1]
+        a1 = alpha_row[2 * j + 2]
+        if delayed:
+            _fill_delayed(D0, histb, k, tau_steps, 0.0, 0, L)
+            _fill_delayed(D1, histb, k, tau_steps, 0.5, 0, L)
+            _fill_delayed(D2, histb, k, tau_steps, 1.0, 0, L)
+        _fill_noise(noise, key, k, sigma, 0, m)
+        for stage in range(4):
+            _rk4_rows(0, L, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
+                      npb, cb, delayed, a0, ah, a1, prm, noise, sq)
+        bad = _finish_rows(V, mu, k, 0, L, histb, delayed, acc_on, vref, s1, s2, smu2, prm)
+        if bad >= 0:
+            out[0] = k + 1
+            out[1] = bad
+            return 1
+        _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, V, mu)
+    return 0
 
 
 @njit(parallel=True, cache=True)
-def advance_members(
-    V, g, Vp, mu, npf, ctrl, alpha_tab, prm, keys, active, k0, n, hist, tau_steps,
-    acc_on, vref, s1, s2, smu2, rec_stride, recV, recMu, rec_mu_on, ws, wd, noise,
-    status, bad_step, bad_site, bad_val,
-):
+def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
+                    rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site):
     """Advance every active member by ``n`` steps from step ``k0``, one member per thread.
 
-    Arrays are (B, L, L) except ``alpha_tab`` (B, 2n + 1) with alpha at half steps of this chunk,
-    ``hist`` (B, m, L, L), ``ws`` (B, 9, L, L), ``wd`` (B, 3, L, L), ``noise`` (B, L*L) and the
-    recorders (B, n // rec_stride + 1, L, L). ``status`` etc. report divergence.
+    ``P`` is the packed (B, N_SLOTS, L*L + PAD) buffer, ``alpha_tab`` (B, 2n + 1) holds alpha at the
+    half steps of this chunk, ``hist`` (B, m, L*L + PAD) the delay ring buffer, the recorders are
+    (B, n // rec_stride + 1, L, L). ``status``/``bad_step``/``bad_site`` report divergence.
     """
-    B = V.shape[0]
+    B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:
             continue
-        for j in range(n):
-            k = k0 + j
-            bad = _member_step(
-                k, V[b], g[b], Vp[b], mu[b], npf[b], ctrl[b],
-                alpha_tab[b, 2 * j], alpha_tab[b, 2 * j + 1], alpha_tab[b, 2 * j + 2],
-                prm, keys[b], hist[b], tau_steps, ws[b], wd[b], noise[b],
-                acc_on, vref[b], s1[b], s2[b], smu2[b],
-            )
-            if bad >= 0:
-                status[b] = STATUS_DIVERGED
-                bad_step[b] = k + 1
-                bad_site[b] = bad
-                bad_val[b] = V[b].ravel()[bad]
-                break
-            _record(b, j, k0, rec_stride, recV, recMu, rec_mu_on, V[b], mu[b])
+        out = np.zeros(2, dtype=np.int64)
+        if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
+                         rec_stride, recV, recMu, rec_mu_on, out):
+            status[b] = STATUS_DIVERGED
+            bad_step[b] = out[0]
+            bad_site[b] = out[1]
 
 
 @njit(parallel=True, cache=True)
-def advance_rows(
-    V, g, Vp, mu, npf, ctrl, alpha_tab, prm, keys, active, k0, n, hist, tau_steps,
-    acc_on, vref, s1, s2, smu2, rec_stride, recV, recMu, rec_mu_on, ws, wd, noise,
-    status, bad_step, bad_site, bad_val, nblocks,
-):
+def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
+                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, nblocks):
     """Same contract as :func:`advance_members`, for few large members: the rows of each stage are
     split into ``nblocks`` blocks run on separate threads (members are processed one after another)."""
-    B = V.shape[0]
-    L = V.shape[1]
+    B = P.shape[0]
+    m = L * L
     sigma = prm[P_SIGMA]
     sq = sigma * math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
@@ -342,6 +364,31 @@ def advance_rows(
     for b in range(B):
         if not active[b] or status[b] != STATUS_OK:
             continue
+        Pb = P[b]
+        histb = hist[b]
+        V = Pb[S_V, :m].reshape((L, L))
+        g = Pb[S_G, :m].reshape((L, L))
+        Vp = Pb[S_VP, :m].reshape((L, L))
+        mu = Pb[S_MU, :m].reshape((L, L))
+        npb = Pb[S_NP, :m].reshape((L, L))
+        cb = Pb[S_C, :m].reshape((L, L))
+        SA = Pb[S_SA, :m].reshape((L, L))
+        SB = Pb[S_SB, :m].reshape((L, L))
+        SG = Pb[S_SG, :m].reshape((L, L))
+        SVP = Pb[S_SVP, :m].reshape((L, L))
+        SMU = Pb[S_SMU, :m].reshape((L, L))
+        AV = Pb[S_AV, :m].reshape((L, L))
+        AG = Pb[S_AG, :m].reshape((L, L))
+        AVP = Pb[S_AVP, :m].reshape((L, L))
+        AMU = Pb[S_AMU, :m].reshape((L, L))
+        vref = Pb[S_VREF, :m].reshape((L, L))
+        s1 = Pb[S_S1, :m].reshape((L, L))
+        s2 = Pb[S_S2, :m].reshape((L, L))
+        smu2 = Pb[S_SMU2, :m].reshape((L, L))
+        noise = Pb[S_NOISE, :m]
+        D0 = Pb[S_D0, :m].reshape((L, L))
+        D1 = Pb[S_D1, :m].reshape((L, L))
+        D2 = Pb[S_D2, :m].reshape((L, L))
         for j in range(n):
             k = k0 + j
             a0 = alpha_tab[b, 2 * j]
@@ -351,23 +398,22 @@ def advance_rows(
                 y0 = (t * L) // nblocks
                 y1 = ((t + 1) * L) // nblocks
                 if delayed:
-                    _fill_delayed(wd[b, 0], hist[b], k, tau_steps, 0.0, y0, y1)
-                    _fill_delayed(wd[b, 1], hist[b], k, tau_steps, 0.5, y0, y1)
-                    _fill_delayed(wd[b, 2], hist[b], k, tau_steps, 1.0, y0, y1)
-                _fill_noise(noise[b], keys[b], k, sigma, y0 * L, y1 * L)
-                _rk4_rows(y0, y1, 0, V[b], g[b], Vp[b], mu[b], ws[b], wd[b], npf[b], ctrl[b], delayed,
-                          a0, ah, a1, prm, noise[b], sq)
+                    _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
+                    _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
+                    _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
+                _fill_noise(noise, keys[b], k, sigma, y0 * L, y1 * L)
+                _rk4_rows(y0, y1, 0, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
+                          npb, cb, delayed, a0, ah, a1, prm, noise, sq)
             for stage in range(1, 4):
                 for t in prange(nblocks):
                     y0 = (t * L) // nblocks
                     y1 = ((t + 1) * L) // nblocks
-                    _rk4_rows(y0, y1, stage, V[b], g[b], Vp[b], mu[b], ws[b], wd[b], npf[b], ctrl[b],
-                              delayed, a0, ah, a1, prm, noise[b], sq)
+                    _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
+                              D0, D1, D2, npb, cb, delayed, a0, ah, a1, prm, noise, sq)
             for t in prange(nblocks):
                 y0 = (t * L) // nblocks
                 y1 = ((t + 1) * L) // nblocks
-                bads[t] = _finish_rows(V[b], mu[b], k, y0, y1, hist[b], delayed, acc_on, vref[b],
-                                       s1[b], s2[b], smu2[b], prm)
+                bads[t] = _finish_rows(V, mu, k, y0, y1, histb, delayed, acc_on, vref, s1, s2, smu2, prm)
             bad = -1
             for t in range(nblocks):
                 if bads[t] >= 0 and bad < 0:
@@ -376,6 +422,5 @@ def advance_rows(
                 status[b] = STATUS_DIVERGED
                 bad_step[b] = k + 1
                 bad_site[b] = bad
-                bad_val[b] = V[b].ravel()[bad]
                 break
-            _record(b, j, k0, rec_stride, recV, recMu, rec_mu_on, V[b], mu[b])
+            _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, V, mu)
