@@ -284,6 +284,11 @@ def test_evaluate_classifier_layout():
     assert float(ev["auc"].sel(metric="maxpeak", subset="all")) == pytest.approx(
         roc_auc_score(np.r_[np.ones(30), np.zeros(30)], np.r_[p, q]), abs=1e-14)
     assert float(ev["fnr_at_fpr"].sel(metric="maxpeak", subset="all")) == fnr_at_fpr(p, q)
+    # the stored ROC curve: at FPR <= f the best TPR; its value just below 0.1 is 1 - FNR@FPR<0.1
+    roc = ev["roc_tpr"].sel(metric="maxpeak", subset="all")
+    fpr, tpr, _ = sk_roc_curve(np.r_[np.ones(30), np.zeros(30)], np.r_[p, q])
+    assert float(roc.sel(fpr=0.5)) == pytest.approx(tpr[fpr <= 0.5].max())
+    assert float(roc.sel(fpr=0.09)) == pytest.approx(1 - fnr_at_fpr(p, q))  # 30 negatives: < 0.1 <=> <= 2/30
 
 
 # ----------------------------------------------------------------------------- ewstools

@@ -64,6 +64,7 @@ __all__ = [
     "kendall_null_sf",
     "kendall_threshold",
     "roc_curve",
+    "roc_on_grid",
     "auc",
     "fnr_at_fpr",
     "evaluate_classifier",
@@ -743,6 +744,14 @@ def fnr_at_fpr(pos, neg, max_fpr: float = 0.1) -> float:
     return float(1.0 - tpr[ok].max())
 
 
+def roc_on_grid(pos, neg, fpr_grid: np.ndarray) -> np.ndarray:
+    """The ROC step curve sampled on ``fpr_grid``: the largest TPR reachable with FPR <= f."""
+    fpr, tpr, _ = roc_curve(pos, neg)
+    if np.isnan(fpr).any():
+        return np.full(np.shape(fpr_grid), np.nan)
+    return np.array([tpr[fpr <= f + 1e-12].max() for f in np.asarray(fpr_grid, float)])
+
+
 def evaluate_classifier(
     tau: xr.DataArray,
     class_dim: str = "cls",
@@ -750,6 +759,7 @@ def evaluate_classifier(
     negative: str = "null",
     member_dim: str = "member",
     max_fpr: float = 0.1,
+    fpr_grid: np.ndarray | None = None,
 ) -> xr.Dataset:
     """AUC and FNR @ FPR < ``max_fpr`` of the sentinel for every remaining coordinate.
 
@@ -759,10 +769,14 @@ def evaluate_classifier(
         tau_K scores with dimensions ``class_dim`` (labels ``positive`` / ``negative``),
         ``member_dim`` and any others (metric, subset, nc, ...), which are kept.
 
+    fpr_grid : array, optional
+        FPR values at which the ROC curve is stored (default 0, 0.01, ..., 1).
+
     Returns
     -------
     xarray.Dataset
-        ``auc`` and ``fnr_at_fpr`` over the other dimensions.
+        ``auc`` and ``fnr_at_fpr`` over the other dimensions, and the ROC curve ``roc_tpr``
+        (..., fpr) sampled on ``fpr_grid`` (:func:`roc_on_grid`).
 
     References
     ----------
@@ -781,6 +795,15 @@ def evaluate_classifier(
     kw = dict(input_core_dims=[[member_dim], [member_dim]], vectorize=True)
     a = xr.apply_ufunc(_auc, pos, neg, **kw)
     f = xr.apply_ufunc(_fnr, pos, neg, **kw)
+    grid = np.round(np.linspace(0.0, 1.0, 101), 12) if fpr_grid is None else np.asarray(fpr_grid, float)
+
+    def _roc(p, n):
+        return roc_on_grid(p, n, grid)
+
+    r = xr.apply_ufunc(_roc, pos, neg, input_core_dims=[[member_dim], [member_dim]],
+                       output_core_dims=[["fpr"]], vectorize=True)
+    r = r.assign_coords(fpr=grid)
     a.attrs = {"long_name": "area under the ROC curve of the tau_K sentinel"}
     f.attrs = {"long_name": f"false-negative rate at FPR < {max_fpr:g}", "max_fpr": max_fpr}
-    return xr.Dataset({"auc": a, "fnr_at_fpr": f})
+    r.attrs = {"long_name": "ROC curve: largest TPR with FPR <= fpr"}
+    return xr.Dataset({"auc": a, "fnr_at_fpr": f, "roc_tpr": r})

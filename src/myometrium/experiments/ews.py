@@ -21,7 +21,7 @@ Profiles
     those of the paper; 16 members per class; n_c in {0.5, 0.7, 0.9} (grid points of the quick
     phase boundary).
 ``tiny``
-    L = 8, N_burn = 100, N_ramp = 1,500, N_win = 256, stride 64, 4 members per class, n_c in
+    L = 8, N_burn = 500, N_ramp = 1,500, N_win = 256, stride 64, 4 members per class, n_c in
     {0.2, 0.7} (the tiny phase boundary's grid): seconds, for the end-to-end test.
 
 Choices the paper leaves open (parameters of :class:`EwsSetup`)
@@ -140,7 +140,7 @@ class EwsSetup:
 def setup_for(profile: Profile) -> EwsSetup:
     """The :class:`EwsSetup` of a profile (module docstring)."""
     return profile.pick(
-        tiny=EwsSetup(L=8, ncs=(0.2, 0.7), members=4, n_burn=100, n_ramp=1_500, window=256, stride=64),
+        tiny=EwsSetup(L=8, ncs=(0.2, 0.7), members=4, n_burn=500, n_ramp=1_500, window=256, stride=64),
         quick=EwsSetup(L=16, ncs=(0.5, 0.7, 0.9), members=16, n_burn=500, n_ramp=10_000,
                        window=1_024, stride=128),
         paper=EwsSetup(),
@@ -330,14 +330,14 @@ def evaluate(ens: xr.Dataset, W: int | None = None, max_fpr: float = 0.1) -> xr.
     -------
     xarray.Dataset
         ``ens`` plus ``tau`` (nc, cls, member, metric, subset), ``auc`` and ``fnr_at_fpr``
-        (nc, metric, subset); ``attrs["W"]``.
+        (nc, metric, subset), the ROC curve ``roc_tpr`` (nc, metric, subset, fpr); ``attrs["W"]``.
     """
     setup_W = _ramp_windows(ens)
     if W is None:
         W = setup_W
     tau = sentinel_tau(ens["ews"], W=W, dim="window")
     ev = evaluate_classifier(tau, class_dim="cls", max_fpr=max_fpr)
-    out = ens.assign(tau=tau, auc=ev["auc"], fnr_at_fpr=ev["fnr_at_fpr"])
+    out = ens.assign(tau=tau, auc=ev["auc"], fnr_at_fpr=ev["fnr_at_fpr"], roc_tpr=ev["roc_tpr"])
     out.attrs = {**ens.attrs, "W": int(W), "max_fpr": max_fpr}
     return out
 
