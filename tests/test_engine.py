@@ -289,3 +289,21 @@ def test_fast_normals_equal_libm_box_muller_and_are_standard_normal():
     np.testing.assert_allclose(fast, libm, rtol=0, atol=1e-11)
     assert stats.kstest(fast, "norm").pvalue > 1e-3
     assert abs(np.corrcoef(fast[0::2], fast[1::2])[0, 1]) < 5 / np.sqrt(fast.size / 2)
+
+
+def test_memory_does_not_grow_with_steps():
+    """Peak Python-heap allocation of a run with streaming observers is the same for 2,000 and
+    20,000 steps (within 10%): nothing is kept per step unless a recorder is asked for."""
+    import tracemalloc
+
+    def peak(steps):
+        cfg = _cfg(L=16, steps=steps, sigma=0.02, members=2)
+        tracemalloc.start()
+        simulate(cfg, observers=[RollingPower(window=512, step=256, reduce="subsets")])
+        _, pk = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return pk
+
+    peak(500)  # warm caches (compiled code, imports)
+    small, large = peak(2_000), peak(20_000)
+    assert large < 1.1 * small + 200_000, (small, large)
