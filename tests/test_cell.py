@@ -115,11 +115,19 @@ def test_alpha_c_grid_matches_pointwise():
 
 
 def _late_early_var(alpha, T=2000.0):
-    """Reference integration with SciPy (LSODA-free RK45, tight tolerances) from the perturbed fixed point."""
+    """Reference integration with SciPy's DOP853 (tight tolerances) of Eq. (5), written out here
+    independently of :func:`myometrium.model.cell.rhs`, from the perturbed fixed point."""
+    A, om, eps, K, VpR, Cr, n_p, gam = 3.0, 0.2, 0.08, 0.25, 1.5, 1.0, 1.0, 1.0
+
+    def f(_t, s):
+        V, g, Vp, mu = s
+        return [A * V * (V - om) * (1 - V) - g + n_p * Cr * (Vp - V) - mu, eps * (V - g),
+                K * (VpR - Vp) - Cr * (Vp - V), gam * (alpha * V - mu)]
+
     x0 = mc.controlled_fixed_point(alpha).copy()
     x0[0] += 1e-3
     t = np.linspace(0, T, 4001)
-    sol = solve_ivp(lambda _t, s: mc.rhs(s, alpha), (0, T), x0, t_eval=t, rtol=1e-9, atol=1e-12)
+    sol = solve_ivp(f, (0, T), x0, t_eval=t, rtol=1e-9, atol=1e-12, method="DOP853")
     V = sol.y[0]
     n = V.size
     return np.var(V[3 * n // 4 :]), np.var(V[n // 2 : 3 * n // 4])
