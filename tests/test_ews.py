@@ -108,6 +108,13 @@ def test_window_metrics_subset_reductions_and_paper_power():
     np.testing.assert_allclose(m0[0, 2], x.var(axis=1).mean(), rtol=1e-12)
     # an empty subset (n_c = 1) gives NaN, not an error
     assert np.isnan(window_metrics(x, np.ones(10, bool))[:, 1]).all()
+    # a cell constant up to round-off has no standardised spectrum: NaN, left out of avg/max peak
+    x2 = x.copy()
+    x2[0] = 0.37 + 1e-17 * rng.normal(size=128)
+    _, pk = window_cell_stats(x2)
+    assert np.isnan(pk[0]) and np.isfinite(pk[1:]).all()
+    m2 = window_metrics(x2, ctrl)
+    np.testing.assert_allclose(m2[2, 0], pk[ctrl & (np.arange(10) > 0)].mean(), rtol=1e-14)
 
 
 def test_standardised_peak_of_pure_tone_is_its_spectral_share():

@@ -148,8 +148,10 @@ class _WindowKernel:
         prep = self.prep
         N = self.N
         y = x if (owned and x.dtype == np.float64 and x.flags.c_contiguous) else np.array(x, dtype=np.float64)
+        m = np.zeros((y.shape[0], 1))
         if prep.demean or prep.detrend:
-            y -= y.mean(axis=1, keepdims=True)
+            m = y.mean(axis=1, keepdims=True)
+            y -= m
         if prep.detrend:
             # least-squares slope against centred time (the intercept is the mean removed above)
             slope = (y @ self.tc) / self.tc2
@@ -164,11 +166,13 @@ class _WindowKernel:
         peak = np.abs(X[:, 1 : N // 2 + 1]).max(axis=1) ** 2 * (2.0 / N**2)
         if prep.standardize:
             # unit-variance segment before the FFT <=> dividing |X_k|^2 by var(segment) (population
-            # variance of the tapered segment, whose mean X_0 / N is not zero). A constant segment has
+            # variance of the tapered segment, whose mean X_0 / N is not zero). A segment constant to
+            # round-off (relative spread < 1e-12, e.g. a settled cell without observation noise) has
             # no defined standardised spectrum: NaN, ignored by the subset reductions.
             var = sq - (X[:, 0].real / N) ** 2
+            floor = 1e-24 * (m[:, 0] ** 2 + sq)
             with np.errstate(divide="ignore", invalid="ignore"):
-                peak = np.where(var > 1e-300, peak / var, np.nan)
+                peak = np.where(var > floor, peak / var, np.nan)
         return power, peak
 
 
