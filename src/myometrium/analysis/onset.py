@@ -28,8 +28,9 @@ criterion. The one implemented here:
    Before the first block there is nothing to interpolate from and the block centre is used.
 
 The same state machine serves recorded series (:func:`detect_onset`) and streaming runs
-(:class:`OnsetObserver`, an :class:`~myometrium.observers.AbstractObserver` that keeps O(L^2) state and
-can stop a member once its onset is confirmed), so that long lattice runs keep no trajectory.
+(:class:`OnsetObserver`, an :class:`~myometrium.observers.AbstractObserver` that keeps one block of
+samples per site and can stop a member once its onset is confirmed), so that long lattice runs keep
+no trajectory.
 
 References
 ----------

@@ -25,7 +25,13 @@ What each figure dataset holds
   1e-13, and 0) whose onsets show the effective noise level of the float64 integration.
 * **3d** the lattice (n_c = 0.7, D = 1): site-mean rolling power against alpha down and back up,
   with and without noise (sigma = 0.05, the paper's noise level of Sec. 3.1), per-site onset
-  times on the decreasing branch, per-realisation static alpha_c by bisection on the same tissue.
+  times on the decreasing branch, per-realisation static alpha_c by bisection on the same tissue
+  (``analysis.phase_boundary.critical_gain_bisection``: the static reference of exactly the tissue
+  that is ramped, rather than the ensemble boundary). The ramp starts at alpha0 = 0.30 (quick) /
+  0.40 (paper), safely right of the boundary (the L = 16 tissues have alpha_c = 0.04..0.12; the
+  mean-field / single-cell threshold is 0.216), after 1000 time units at alpha0 that let the random
+  initial state decay; it goes down to alpha = 0 (alpha >= 0 is physical), holds there 200 time
+  units (a deterministic onset delayed past alpha = 0 happens during the hold) and goes back up.
 
 Why the BER limit fails at small r in double precision (measured in 3b/3c)
 ---------------------------------------------------------------------------
@@ -39,8 +45,8 @@ Scales (``Profile``)
 --------------------
 * ``tiny``: r = 1e-3 everywhere, few members, L = 8 lattice: seconds.
 * ``quick``: 3a/3b at the paper's r = 1e-5 (single cells are cheap), 3c at r = 1e-5 with 30
-  realisations per sigma, the lattice at L = 16 and r = 1e-4 (not the paper's L = 64, r = 1e-5:
-  those take ~3e9 site-steps per realisation), 6 realisations per noise level.
+  realisations per sigma, the lattice at L = 16 and r = 5e-5 (not the paper's L = 64, r = 1e-5:
+  those take ~3e9 site-steps per realisation), 6 realisations per noise level. About 150 CPU-s.
 * ``paper``: r = 1e-5, 100 realisations per sigma, L = 64 with 20 realisations per noise level.
 
 References
@@ -97,6 +103,10 @@ __all__ = [
     "single_cell_theory",
 ]
 
+#: Version of the task outputs, part of every task's arguments (and so of its store key): bump it
+#: when a task function's output changes, so stale stored results are not reused.
+TASK_SCHEMA = 2
+
 #: The isolated cell of Sec. 3.2: n_p = 1, C_r = 1 (paper's CellParams), gamma = 1, tau = 0, V_T = 0.
 N_P = 1
 GAMMA = 1.0
@@ -127,6 +137,7 @@ class Scale:
     sigma_3d: float
     n_real_3d: int
     t_burn_3d: float
+    t_hold_3d: float  # hold at alpha_min_3d before going back up
     static_steps: int  # bisection run length for the per-realisation static alpha_c
     static_tol: float
     batch: int = 50  # members per single-cell task
@@ -139,8 +150,8 @@ def scale(profile: Profile) -> Scale:
         "alpha0_main": 0.30,
         "alpha_min": 0.10,
         "alpha0_3c": 0.30,
-        "alpha0_3d": 0.45,
-        "alpha_min_3d": 0.05,
+        "alpha_min_3d": 0.0,
+        "t_hold_3d": 200.0,
         "sigma_3d": 0.05,
         "t_burn_3d": 1000.0,
     }
@@ -157,6 +168,7 @@ def scale(profile: Profile) -> Scale:
             n_real_roundoff=2,
             L=8,
             r_3d=5e-4,
+            alpha0_3d=0.30,
             n_real_3d=1,
             static_steps=2000,
             static_tol=0.05,
@@ -173,7 +185,8 @@ def scale(profile: Profile) -> Scale:
             n_real=30,
             n_real_roundoff=10,
             L=16,
-            r_3d=1e-4,
+            r_3d=5e-5,
+            alpha0_3d=0.30,
             n_real_3d=6,
             static_steps=8000,
             static_tol=0.01,
@@ -191,6 +204,7 @@ def scale(profile: Profile) -> Scale:
             n_real_roundoff=100,
             L=64,
             r_3d=1e-5,
+            alpha0_3d=0.40,
             n_real_3d=20,
             static_steps=40_000,
             static_tol=5e-3,
@@ -368,7 +382,7 @@ def _cell_tasks(
     return [
         Task(
             cell_task,
-            dict(base, alpha0=a0[i0 : i0 + batch], member0=i0),
+            dict(base, alpha0=a0[i0 : i0 + batch], member0=i0, schema=TASK_SCHEMA),
             name=f"{label} members {i0}..",
         )
         for i0 in range(0, len(a0), batch)
@@ -556,14 +570,26 @@ def _lattice_tissue(a: dict, cfg: SimulationConfig) -> Tissue:
     return realise_tissue(cfg.tissue, member_rng(int(a["seed"]), int(a["m"]), 0))
 
 
-def lattice_schedule(alpha0: float, rate: float, alpha_min: float, t_burn: float) -> Tabulated:
+def lattice_schedule(
+    alpha0: float, rate: float, alpha_min: float, t_burn: float, t_hold: float = 0.0
+) -> Tabulated:
     """Hold alpha0 for ``t_burn`` (the small random initial state decays onto the fixed point), then
-    alpha0 - r t down to alpha_min and back up at the same rate (Eq. 6, down and up)."""
+    alpha0 - r t down to alpha_min, hold it for ``t_hold`` (a delayed onset may need alpha < 0 to
+    happen on the ramp; alpha >= 0 is physical, so it happens during the hold instead) and go back
+    up at the same rate (Eq. 6, down and up)."""
     t1 = t_burn + (alpha0 - alpha_min) / rate
-    return Tabulated(
-        times=(0.0, t_burn, t1, t1 + (alpha0 - alpha_min) / rate),
-        values=(alpha0, alpha0, alpha_min, alpha0),
+    t2 = t1 + t_hold
+    times = (
+        (0.0, t_burn, t1, t2, t2 + (alpha0 - alpha_min) / rate)
+        if t_hold > 0
+        else (0.0, t_burn, t1, t1 + (alpha0 - alpha_min) / rate)
     )
+    values = (
+        (alpha0, alpha0, alpha_min, alpha_min, alpha0)
+        if t_hold > 0
+        else (alpha0, alpha0, alpha_min, alpha0)
+    )
+    return Tabulated(times=times, values=values)
 
 
 def lattice_task(a: dict) -> xr.Dataset:
@@ -574,7 +600,11 @@ def lattice_task(a: dict) -> xr.Dataset:
     (steps), stride (onset observer), criterion.
     """
     sched = lattice_schedule(
-        float(a["alpha0"]), float(a["rate"]), float(a["alpha_min"]), float(a["t_burn"])
+        float(a["alpha0"]),
+        float(a["rate"]),
+        float(a["alpha_min"]),
+        float(a["t_burn"]),
+        float(a.get("t_hold", 0.0)),
     )
     dt = float(a["dt"])
     steps = math.ceil(sched.times[-1] / dt)
@@ -586,7 +616,7 @@ def lattice_task(a: dict) -> xr.Dataset:
     ds = simulate(cfg, tissues=tis, schedules=sched, member_ids=[int(a["m"])], observers=[rp, on])
     te = ds["window_end_time"].values
     tm = te - 0.5 * w * dt
-    t_turn = sched.times[2]
+    t_turn = sched.times[-2]  # end of the decreasing branch (including the hold at alpha_min)
     return xr.Dataset(
         {
             "power": (
@@ -596,6 +626,11 @@ def lattice_task(a: dict) -> xr.Dataset:
             ),
             "window_alpha": (("window",), sched.alpha(tm)),
             "window_down": (("window",), (tm <= t_turn).astype(np.int8)),
+            "window_ramp": (
+                ("window",),
+                (te - w * dt >= float(a["t_burn"])).astype(np.int8),
+                {"long_name": "1: window lies after the burn-in hold"},
+            ),
             "site_onset_time": (("y", "x"), ds["onset_time"].values[0]),
             "site_onset_alpha": (("y", "x"), ds["onset_alpha"].values[0]),
             "site_offset_alpha": (("y", "x"), ds["offset_alpha"].values[0]),
@@ -753,17 +788,26 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
                 "rate": float(r),
                 "alpha_stop": _ref_stop(ac, sc.alpha0_main, r),
                 "criterion": {},
+                "schema": TASK_SCHEMA,
             },
             name=f"reference r={r:g}",
         )
         for r in sc.rates
     ]
     (ramps, *scans), refs = _run_groups(ctx, "fig 3b", groups, ref_tasks)
+    # members share one run length (the longest ramp); windows after a member's own ramp ended (alpha
+    # held at alpha0) are masked so the curves stop where the ramp does
+    t_end = np.array(
+        [RampDownUp(alpha0=x, rate=sc.r_main, alpha_min=sc.alpha_min).t_end for x in sc.alpha0_3b]
+    )
+    ramp_power = np.where(
+        ramps["window_time"].values[None, :] <= t_end[:, None], ramps["power"].values, np.nan
+    )
     pred = np.array([_predicted(a0, sc.r_main) for a0 in sc.alpha0_scan])
     scan_on = np.stack([s["onset_alpha"].values for s in scans])
     ds = xr.Dataset(
         {
-            "power": (("ramp", "window"), ramps["power"].values),
+            "power": (("ramp", "window"), ramp_power),
             "window_alpha": (("ramp", "window"), ramps["window_alpha"].values),
             "ramp_onset_alpha": (("ramp",), ramps["onset_alpha"].values),
             "ramp_offset_alpha": (("ramp",), ramps["offset_alpha"].values),
@@ -843,6 +887,7 @@ def compute_3c(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "rate": float(sc.r_3c),
             "alpha_stop": _ref_stop(ac, sc.alpha0_3c, sc.r_3c),
             "criterion": {},
+            "schema": TASK_SCHEMA,
         },
         name=f"reference r={sc.r_3c:g}",
     )
@@ -941,19 +986,15 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
     from ..runtime import Task, run_tasks
 
     sc = scale(profile)
-    common = {"L": sc.L, "D": 1.0, "nc": 0.7, "seed": sc.seed, "dt": DT}
-    static = run_tasks(
-        [
-            Task(
-                lattice_static_task,
-                dict(common, m=m, static_steps=sc.static_steps, hi=sc.alpha0_3d, tol=sc.static_tol),
-                name=f"static m={m}",
-            )
-            for m in range(sc.n_real_3d)
-        ],
-        ctx,
-        label="fig 3d static alpha_c",
-    )
+    common = {"L": sc.L, "D": 1.0, "nc": 0.7, "seed": sc.seed, "dt": DT, "schema": TASK_SCHEMA}
+    static_tasks = [
+        Task(
+            lattice_static_task,
+            dict(common, m=m, static_steps=sc.static_steps, hi=sc.alpha0_3d, tol=sc.static_tol),
+            name=f"static m={m}",
+        )
+        for m in range(sc.n_real_3d)
+    ]
     sigmas = (0.0, sc.sigma_3d)
     crit = dict(LATTICE_CRITERION, t_start=sc.t_burn_3d)
     tasks = [
@@ -967,6 +1008,7 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
                 alpha0=sc.alpha0_3d,
                 alpha_min=sc.alpha_min_3d,
                 t_burn=sc.t_burn_3d,
+                t_hold=sc.t_hold_3d,
                 rolling=list(ROLLING_3D),
                 stride=5,
                 criterion=crit,
@@ -976,9 +1018,11 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
         for s in sigmas
         for m in range(sc.n_real_3d)
     ]
-    res = run_tasks(tasks, ctx, label="fig 3d lattice")
     M = sc.n_real_3d
-    sched = lattice_schedule(sc.alpha0_3d, sc.r_3d, sc.alpha_min_3d, sc.t_burn_3d)
+    # one call: the executor runs the static bisections and the ramps side by side
+    out = run_tasks(static_tasks + tasks, ctx, label="fig 3d")
+    static, res = out[:M], out[M:]
+    sched = lattice_schedule(sc.alpha0_3d, sc.r_3d, sc.alpha_min_3d, sc.t_burn_3d, sc.t_hold_3d)
     power = np.stack(
         [np.stack([res[i * M + m]["power"].values for m in range(M)]) for i in range(2)]
     )
@@ -1003,6 +1047,7 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "power": (("sigma", "realisation", "window", "subset"), power),
             "window_alpha": (("window",), res[0]["window_alpha"].values),
             "window_down": (("window",), down.astype(np.int8)),
+            "window_ramp": (("window",), res[0]["window_ramp"].values),
             "site_onset_time": (("sigma", "realisation", "y", "x"), site_on),
             "site_onset_alpha": (("sigma", "realisation", "y", "x"), site_on_a),
             "site_offset_alpha": (("sigma", "realisation", "y", "x"), site_off_a),
@@ -1034,7 +1079,8 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "alpha0": sc.alpha0_3d,
             "alpha_min": sc.alpha_min_3d,
             "t_burn": sc.t_burn_3d,
-            "t_turn": float(sched.times[2]),
+            "t_hold": sc.t_hold_3d,
+            "t_turn": float(sched.times[-2]),
             "p_lattice": P_LATTICE,
             "criterion": str(crit),
             "wall_s": float(sum(r.attrs.get("wall_s", 0.0) for r in res)),
@@ -1158,22 +1204,52 @@ def claims_3c(ds: xr.Dataset) -> list[dict[str, str]]:
     return rows
 
 
+def _site_medians(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """Per (sigma, realisation): median over sites of the onset alpha on the decreasing branch and
+    of the offset alpha (NaN where fewer than half the sites have one)."""
+    on = ds["site_onset_alpha"].values
+    t_on = ds["site_onset_time"].values
+    on = np.where(t_on <= float(ds.attrs["t_turn"]), on, np.nan)
+    off = ds["site_offset_alpha"].values
+    S = on.shape[-1] * on.shape[-2]
+    on2, off2 = on.reshape(*on.shape[:2], S), off.reshape(*off.shape[:2], S)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med_on = np.where(np.isfinite(on2).mean(-1) >= 0.5, np.nanmedian(on2, axis=-1), np.nan)
+            med_off = np.where(
+                np.isfinite(off2).mean(-1) >= 0.5, np.nanmedian(off2, axis=-1), np.nan
+            )
+    return med_on, med_off
+
+
 def claims_3d(ds: xr.Dataset) -> list[dict[str, str]]:
+    import warnings
+
     ac = ds["alpha_c_static"].values
-    on = ds["lattice_onset_alpha"].values
-    off = ds["lattice_offset_alpha"].values
-    delay = np.nanmean(ac[None, :] - on, axis=1)
-    width = np.nanmean(off - on, axis=1)
+    med_on, med_off = _site_medians(ds)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        delay = np.nanmean(ac[None, :] - med_on, axis=1)
+        width = np.nanmean(med_off - med_on, axis=1)
+        n_ok = np.isfinite(med_on).sum(axis=1)
     s = ds["sigma"].values
     txt = (
-        f"L={ds.attrs['L']}, r={ds.attrs['rate']:g}, {ds.sizes['realisation']} realisations; static alpha_c "
-        f"(bisection, same tissues) = {np.nanmean(ac):.3f}; lattice onset (site-mean power > {ds.attrs['p_lattice']:g}) "
-        f"delay alpha_c - alpha_onset: sigma=0: {delay[0]:.3f}, sigma={s[1]:g}: {delay[1]:.3f}; "
-        f"hysteresis width alpha_offset - alpha_onset: {width[0]:.3f} vs {width[1]:.3f}"
+        f"L={ds.attrs['L']}, r={ds.attrs['rate']:g}, alpha0={ds.attrs['alpha0']:g}, "
+        f"{ds.sizes['realisation']} realisations; static alpha_c (bisection, same tissues) = "
+        f"{np.nanmean(ac):.3f} +- {np.nanstd(ac):.3f}; median-site onset delay alpha_c - alpha_onset: "
+        f"sigma=0: {delay[0]:.3f} ({n_ok[0]} realisations with an onset), sigma={s[1]:g}: {delay[1]:.3f} "
+        f"({n_ok[1]}); hysteresis width alpha_offset - alpha_onset: {width[0]:.3f} vs {width[1]:.3f}. "
+        f"Without noise the onsets sit at the bottom of the ramp (alpha_min = {ds.attrs['alpha_min']:g}, "
+        f"held {ds.attrs.get('t_hold', 0):g}) or never come, so the noiseless delay is a lower bound; the "
+        f"residual delay with noise is the finite-rate stochastic delay ~ sqrt(2 r ln(1/sigma)/|q'|) of "
+        f"Fig. 3c, which vanishes only as r -> 0"
     )
     ok = (
         bool(delay[1] < 0.3 * delay[0] and width[1] < 0.5 * width[0])
-        if np.all(np.isfinite(delay))
+        if np.all(np.isfinite(delay)) and np.all(np.isfinite(width))
         else None
     )
     return [_row("noise removes the hysteresis on the lattice", txt, ok)]

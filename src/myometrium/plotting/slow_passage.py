@@ -73,11 +73,12 @@ def plot_3b(ds: xr.Dataset) -> Figure:
         for i, a0 in enumerate(ds["ramp_alpha0"].values):
             c = OKABE_ITO[i % len(OKABE_ITO)]
             al = ds["window_alpha"].values[i]
-            p = np.maximum(ds["power"].values[i], 1e-30)
-            turn = int(np.argmin(al))
+            p = ds["power"].values[i]
+            turn = int(np.nanargmin(np.where(np.isfinite(p), al, np.inf)))
             ax.semilogy(al[: turn + 1], p[: turn + 1], color=c, label=rf"$\alpha_0$ = {a0:g}")
             ax.semilogy(al[turn:], p[turn:], color=c, ls="--")
         ax.axvline(ac, color="k", ls=":", lw=0.8, label=r"static $\alpha_c$")
+        ax.set_ylim(bottom=max(1e-12, 0.1 * float(np.nanmin(ds["power"].values))))
         ax.set_xlabel(r"$\alpha$")
         ax.set_ylabel("sliding-window power of V")
         ax.set_title(rf"$r$ = {ds.attrs['rate_ramps']:g}; solid: down, dashed: up")
@@ -179,9 +180,13 @@ def plot_3d(ds: xr.Dataset) -> Figure:
     with and without noise (mean over realisations). Right: histograms of per-site onset times on
     the decreasing branch, with and without noise (Fig. 3d)."""
     with style():
-        fig, (ax, bx) = new_figure(1, 2, width=3.4, height=2.8)
+        fig, (ax, bx) = new_figure(1, 2, width=3.4, height=2.8, layout="constrained")
         al = ds["window_alpha"].values
-        down = ds["window_down"].values.astype(bool)
+        ramp = (
+            ds["window_ramp"].values.astype(bool) if "window_ramp" in ds else np.ones(al.size, bool)
+        )
+        down = ds["window_down"].values.astype(bool) & ramp
+        up = ~ds["window_down"].values.astype(bool) & ramp
         ac = ds["alpha_c_static"].values
         t_turn = float(ds.attrs["t_turn"])
         for i, s in enumerate(ds["sigma"].values):
@@ -189,7 +194,7 @@ def plot_3d(ds: xr.Dataset) -> Figure:
             p = np.maximum(ds["power"].sel(subset="all").values[i].mean(axis=0), 1e-30)
             lab = "no noise" if s == 0 else rf"$\sigma$ = {s:g}"
             ax.semilogy(al[down], p[down], color=c, label=lab)
-            ax.semilogy(al[~down], p[~down], color=c, ls="--")
+            ax.semilogy(al[up], p[up], color=c, ls="--")
             on = ds["site_onset_time"].values[i].ravel()
             on = on[np.isfinite(on) & (on <= t_turn)]
             if on.size:
@@ -206,6 +211,17 @@ def plot_3d(ds: xr.Dataset) -> Figure:
             fontsize=8,
         )
         ax.legend(fontsize=6)
+        # when the ramp crosses the mean static alpha_c, and where it turns back up
+        a0, r, tb = float(ds.attrs["alpha0"]), float(ds.attrs["rate"]), float(ds.attrs["t_burn"])
+        if np.isfinite(ac).any():
+            bx.axvline(
+                tb + (a0 - np.nanmean(ac)) / r,
+                color="k",
+                ls=":",
+                lw=0.8,
+                label=r"$\alpha(t)$ = static $\alpha_c$",
+            )
+        bx.axvline(t_turn, color="k", ls="-.", lw=0.8, label="ramp turns back up")
         bx.set_xlabel("onset time of sites (decreasing branch)")
         bx.set_ylabel("density")
         bx.set_title(f"{ds.sizes['realisation']} realisations")
