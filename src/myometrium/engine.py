@@ -162,12 +162,27 @@ def simulate(
         raise ParameterError("tau", f"0 or >= dt={dt:g} (the delay buffer interpolates between stored steps)", tau)
 
     # alpha tabulated at half steps, chunk by chunk; the stability check needs its maximum
+    # members sharing a schedule (frozen dataclasses compare by value) share one evaluation
+    uniq: dict = {}
+    sched_index = np.empty(B, dtype=np.int64)
+    uniq_list: list[AbstractSchedule] = []
+    for i, s in enumerate(slist):
+        try:
+            key = ("v", s, hash(s))
+        except TypeError:  # an unhashable user schedule: group by identity only
+            key = ("id", id(s), 0)
+        if key not in uniq:
+            uniq[key] = len(uniq_list)
+            uniq_list.append(s)
+        sched_index[i] = uniq[key]
+
     def alpha_tab(k0: int, n: int) -> np.ndarray:
         t = (k0 + 0.5 * np.arange(2 * n + 1)) * dt
-        return np.ascontiguousarray(np.stack([s.alpha(t) for s in slist]))
+        vals = np.stack([s.alpha(t) for s in uniq_list])
+        return np.ascontiguousarray(vals[sched_index])
 
     alpha_max = 0.0
-    for s in slist:
+    for s in uniq_list:
         probe = s.alpha(np.linspace(0.0, steps * dt, 2049))
         alpha_max = max(alpha_max, float(np.max(probe)))
     n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in tlist]))
