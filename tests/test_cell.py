@@ -51,7 +51,7 @@ def test_fixed_points_are_zeros_of_rhs_and_batch_agrees():
         batch = mc.controlled_fixed_points(alphas, cell, n_p, VT)
         for a, xb in zip(alphas, batch):
             fps = mc.fixed_points(a, cell, n_p, VT)
-            # A = 3, omega = 0.2: the cubic of Eq. 6 is strictly monotone, one fixed point
+            # A = 3, omega = 0.2: the cubic of Eq. 4 is strictly monotone, one fixed point
             assert fps.shape == (1, 4)
             # residual of a Newton-polished root of an O(1) cubic: rounding level
             np.testing.assert_allclose(mc.rhs(fps[0], a, cell, n_p, 1.0, VT), 0.0, atol=1e-13)
@@ -115,7 +115,7 @@ def test_alpha_c_grid_matches_pointwise():
 
 
 def _late_early_var(alpha, T=2000.0):
-    """Reference integration with SciPy's DOP853 (tight tolerances) of Eq. (5), written out here
+    """Reference integration with SciPy's DOP853 (tight tolerances) of Eq. (3), written out here
     independently of :func:`myometrium.model.cell.rhs`, from the perturbed fixed point."""
     A, om, eps, K, VpR, Cr, n_p, gam = 3.0, 0.2, 0.08, 0.25, 1.5, 1.0, 1.0, 1.0
 
@@ -171,7 +171,7 @@ def test_q_of_alpha_vectorised_and_onset_balance():
     a = np.linspace(0, 1, 7)
     np.testing.assert_allclose(q_of_alpha(a), [spectral_abscissa(x) for x in a], atol=1e-14)
     assert isinstance(q_of_alpha(0.3), float)
-    # near alpha_c, q is linear, so Eq. 7 gives the symmetric delay alpha_c - alpha_on = alpha0 - alpha_c
+    # near alpha_c, q is linear, so Eq. 8 gives the symmetric delay alpha_c - alpha_on = alpha0 - alpha_c
     # (Baer et al.) up to O(delta^2) curvature terms: delta = 0.005 -> error ~ 1e-5
     d = 0.005
     on = predicted_onset(a_c + d)

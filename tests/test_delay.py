@@ -46,7 +46,7 @@ def _root_near(lam0, tau, alpha):
 def test_hopf_conditions_hold_and_crossing_is_destabilising(alpha):
     tau, th = delay_margin(alpha)
     assert 0 < tau < np.inf and th > 0
-    # Re and Im of det[i theta I - A0 - A1 e^{-i theta tau}] vanish (SI Eq. A8)
+    # Re and Im of det[i theta I - A0 - A1 e^{-i theta tau}] vanish (SI Eq. A7)
     d = characteristic_function_det(1j * th, tau, alpha)
     assert abs(d.real) < 1e-12 and abs(d.imag) < 1e-12
     # the root on the axis moves right as tau grows (transversality): follow it to tau -+ 1%

@@ -3,9 +3,9 @@
 Theory (:func:`delay_margin`)
 -----------------------------
 The linearised DDE x' = A0 x + A1 x(t - tau) has the characteristic function
-Delta(lambda; tau) = P0(lambda) + alpha e^{-lambda tau} R(lambda) (SI Eq. A7; P0, R real polynomials,
+Delta(lambda; tau) = P0(lambda) + alpha e^{-lambda tau} R(lambda) (SI Eq. A6; P0, R real polynomials,
 :func:`myometrium.model.cell.char_poly_split`). A root crosses the imaginary axis at lambda = i theta,
-theta > 0, exactly when the two Hopf conditions (SI Eq. A8) Re Delta = Im Delta = 0 hold. We solve
+theta > 0, exactly when the two Hopf conditions (SI Eq. A7) Re Delta = Im Delta = 0 hold. We solve
 them in two decoupled steps:
 
 1. Modulus: |P0(i theta)| = alpha |R(i theta)|. H(s) = P0(s) P0(-s) - alpha^2 R(s) R(-s) is even in s,
@@ -36,7 +36,7 @@ for the default T. The first oscillating tau of the scan is then bracketed and r
 
 References
 ----------
-Ferro, Somazzi & Sornette, SI Eqs. (A5)-(A8) and Fig. A2.
+Ferro, Somazzi & Sornette, SI Eqs. (A4)-(A7) and Fig. A2.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def delay_margin(
 
     References
     ----------
-    SI Eqs. (A7)-(A8); method in the module docstring.
+    SI Eqs. (A6)-(A7); method in the module docstring.
     """
     alpha = float(alpha)
     if not np.isfinite(alpha) or alpha < 0:

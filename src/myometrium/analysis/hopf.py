@@ -9,11 +9,11 @@
   solver involved): an independent cross-check.
 * :func:`alpha_c_grid`: alpha_c over a (C_r, n_p) grid (Fig. A1).
 * :func:`predicted_onset`: the integral-balance prediction of the delayed Hopf onset for a slow
-  linear ramp (Eq. 7).
+  linear ramp (Eq. 8).
 
 References
 ----------
-Ferro, Somazzi & Sornette, Sec. 3.1 and SI A1 (Fig. A1); Sec. 3.2, Eq. (7).
+Ferro, Somazzi & Sornette, Sec. 3.1 and SI A1 (Fig. A1); Sec. 3.2, Eq. (8).
 """
 
 from __future__ import annotations
@@ -302,7 +302,7 @@ def predicted_onset(
     *,
     alpha_floor: float = 0.0,
 ) -> float:
-    """alpha_onset of the delayed (slow-passage) Hopf onset for alpha(t) = alpha0 - r t (Eq. 7).
+    """alpha_onset of the delayed (slow-passage) Hopf onset for alpha(t) = alpha0 - r t (Eq. 8).
 
     Solves the integral balance
 
@@ -315,7 +315,7 @@ def predicted_onset(
     alpha0 : float
         Start of the ramp (must exceed alpha_c).
     rate : float, optional
-        The ramp rate r > 0. Eq. (7) holds in the slow limit, where both sides carry the same factor
+        The ramp rate r > 0. Eq. (8) holds in the slow limit, where both sides carry the same factor
         1/r, so the prediction does not depend on r; ``rate`` is only validated, so that callers can
         pass the ramp they simulate.
     alpha_floor : float
@@ -328,7 +328,7 @@ def predicted_onset(
 
     References
     ----------
-    Paper, Sec. 3.2, Eq. (7); Baer et al. (1989).
+    Paper, Sec. 3.2, Eq. (8); Baer et al. (1989).
     """
     if rate is not None and (not np.isfinite(rate) or rate <= 0):
         raise ParameterError("rate", "a finite real > 0", rate)

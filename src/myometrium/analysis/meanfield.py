@@ -1,4 +1,4 @@
-"""Hopf threshold alpha_c^(2cell)(D, n_c) of the two-cell heterogeneous mean-field model (SI A9).
+"""Hopf threshold alpha_c^(2cell)(D, n_c) of the two-cell heterogeneous mean-field model (SI Eq. A8).
 
 The paper compares the lattice's system-wide onset alpha_50 with the gain at which the fixed point
 of the two-unit model (:mod:`myometrium.model.meanfield`) loses stability, max Re lambda = 0.
@@ -53,7 +53,7 @@ def meanfield_spectral_abscissa(
     gamma: float = 1.0,
     VT: float = 0.0,
 ) -> float:
-    """max Re lambda of the 7x7 Jacobian at the two-cell fixed point (SI A9)."""
+    """max Re lambda of the 7x7 Jacobian at the two-cell fixed point (SI Eq. A8)."""
     x = controlled_fixed_point(float(alpha), D, nc, cell, n_p, VT)
     return float(np.linalg.eigvals(jacobian(x, float(alpha), D, nc, cell, n_p, gamma)).real.max())
 

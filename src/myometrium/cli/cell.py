@@ -71,7 +71,7 @@ def cell_delay_margin(
     T: Annotated[float, Opt("--T", help="simulated time per tau")] = 3000.0,
     as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
 ) -> None:
-    """Maximal feedback delay tau_max(alpha) from the Hopf conditions (SI Eq. A8)."""
+    """Maximal feedback delay tau_max(alpha) from the Hopf conditions (SI Eq. A7)."""
     from ..analysis.delay import delay_margin, delay_margin_simulated
 
     if alpha < 0:

@@ -156,7 +156,7 @@ def compute_A2(profile: Profile, ctx: RunContext) -> xr.Dataset:
     tau_pts = np.array([delay_margin(a)[0] for a in pts])
     return xr.Dataset(
         {
-            "tau_max": (("alpha",), tau_th, {"long_name": "tau_max from the Hopf conditions (SI Eq. A8)"}),
+            "tau_max": (("alpha",), tau_th, {"long_name": "tau_max from the Hopf conditions (SI Eq. A7)"}),
             "theta": (("alpha",), theta, {"long_name": "Hopf frequency at tau_max"}),
             "tau_sim": (("alpha_sim",), tau_sim, {"long_name": "tau_max from engine simulation"}),
             "tau_sim_res": (("alpha_sim",), res_w, {"long_name": "final bisection bracket width"}),

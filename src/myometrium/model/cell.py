@@ -1,6 +1,6 @@
 """The single controlled cell: right-hand side, fixed points, Jacobian, characteristic polynomial.
 
-The isolated cell of Eq. (5) (the lattice of Eq. 1 with D = 0 and no noise) has state
+The isolated cell of Eq. (3) (the lattice of Eq. 1 with D = 0 and no noise) has state
 ``(V, g, Vp, mu)``::
 
     dV/dt  = A V (V - omega)(1 - V) - g + n_p C_r (Vp - V) - mu
@@ -12,14 +12,19 @@ The isolated cell of Eq. (5) (the lattice of Eq. 1 with D = 0 and no noise) has 
 (C_r, n_p) diagram of Fig. A1 use real values).
 
 At a fixed point g* = V*, mu* = alpha (V* - V_T), (K + C_r) Vp* = K VpR + C_r V*, and V* is a real
-root of the cubic of Eq. (6) (the paper's V* equation)::
+root of the cubic of Eq. (4) (the paper's V* equation)::
 
     G(V) - alpha (V - V_T) = 0,   G(V) = A V (V - omega)(1 - V) - V + n_p Ct (VpR - V),
     Ct = K C_r / (K + C_r).
 
+Equation numbers follow LaTeX's numbering of the paper source: main text (1) lattice, (2) bimodal
+gains, (3) isolated cell, (4) V* equation, (5) f_o, (6) mu_bar, (7) the ramp alpha(t), (8) the
+integral balance; SI (A1) isolated cell, (A2) f_V, (A3) Jacobian, (A4) delayed control, (A5)
+linearised DDE, (A6) characteristic equation, (A7) Hopf conditions, (A8) two-cell mean field.
+
 References
 ----------
-Ferro, Somazzi & Sornette, Eqs. (5)-(6) and the steady-state error estimate of Sec. 3.1;
+Ferro, Somazzi & Sornette, Eqs. (3)-(4) and the steady-state error estimate of Sec. 3.1;
 SI Eq. (A1) (isolated cell), Eq. (A2) (f_V) and Eq. (A3) (Jacobian).
 """
 
@@ -73,7 +78,7 @@ def f_V(V, cell: CellParams = _DEFAULT_CELL):
 
 
 def _ct(cell: CellParams) -> float:
-    """Effective passive coupling Ct = K C_r / (K + C_r) (Eq. 6); 0 when K + C_r = 0."""
+    """Effective passive coupling Ct = K C_r / (K + C_r) (Eq. 4); 0 when K + C_r = 0."""
     s = cell.K + cell.Cr
     return cell.K * cell.Cr / s if s > 0 else 0.0
 
@@ -98,7 +103,7 @@ def rhs(
     VT: float = 0.0,
     V_delayed=None,
 ) -> np.ndarray:
-    """Right-hand side of Eq. (5) for states of shape ``(..., 4)`` = (V, g, Vp, mu).
+    """Right-hand side of Eq. (3) for states of shape ``(..., 4)`` = (V, g, Vp, mu).
 
     Parameters
     ----------
@@ -108,7 +113,7 @@ def rhs(
     n_p : float
         Number (real >= 0) of passive cells attached.
     V_delayed : array_like, optional
-        V(t - tau) for the delayed control (SI Eq. A5); default: the current V (tau = 0).
+        V(t - tau) for the delayed control (SI Eq. A4); default: the current V (tau = 0).
 
     Returns
     -------
@@ -116,7 +121,7 @@ def rhs(
 
     References
     ----------
-    Paper Eq. (5); SI Eq. (A1) and the delayed law (A5).
+    Paper Eq. (3); SI Eq. (A1) and the delayed law (A4).
     """
     x = np.asarray(state, dtype=float)
     if x.shape[-1] != 4:
@@ -132,7 +137,7 @@ def rhs(
 
 
 def _vstar_poly(alpha: float, cell: CellParams, n_p: float, VT: float) -> np.ndarray:
-    """Coefficients (increasing powers) of G(V) - alpha (V - V_T), the cubic of Eq. (6)."""
+    """Coefficients (increasing powers) of G(V) - alpha (V - V_T), the cubic of Eq. (4)."""
     c, ct = cell, _ct(cell)
     return np.array(
         [
@@ -172,7 +177,7 @@ def fixed_points(
 ) -> np.ndarray:
     """All fixed points (V*, g*, Vp*, mu*) of the controlled cell at gain ``alpha``.
 
-    V* runs over every real root of the cubic of Eq. (6); the other coordinates follow from
+    V* runs over every real root of the cubic of Eq. (4); the other coordinates follow from
     g* = V*, mu* = alpha (V* - V_T), (K + C_r) Vp* = K VpR + C_r V*.
 
     Returns
@@ -183,7 +188,7 @@ def fixed_points(
 
     References
     ----------
-    Paper Eq. (6) and the relations above it.
+    Paper Eq. (4) and the relations above it.
     """
     alpha = _check_alpha(alpha)
     n_p = _check_np(n_p)
@@ -215,7 +220,7 @@ def controlled_fixed_points(
     a = np.atleast_1d(np.asarray(alphas, dtype=float)).ravel()
     n_p = _check_np(n_p)
     c, ct = cell, _ct(cell)
-    # monic cubic V^3 + b2 V^2 + b1 V + b0 (divide Eq. 6 by -A)
+    # monic cubic V^3 + b2 V^2 + b1 V + b0 (divide Eq. 4 by -A)
     b2 = np.full_like(a, -(1.0 + c.omega))
     b1 = (c.A * c.omega + 1.0 + n_p * ct + a) / c.A
     b0 = -(n_p * ct * c.VpR + a * VT) / c.A
@@ -242,7 +247,7 @@ def jacobian(
     n_p: float = 1.0,
     gamma: float = 1.0,
 ) -> np.ndarray:
-    """Analytic Jacobian of Eq. (5) at ``state`` (tau = 0), SI Eq. (A3)::
+    """Analytic Jacobian of Eq. (3) at ``state`` (tau = 0), SI Eq. (A3)::
 
         [[f_V(V) - n_p C_r, -1,   n_p C_r,    -1    ],
          [eps,              -eps, 0,          0     ],
@@ -279,8 +284,8 @@ def char_poly_split(
         P0(l) = (l - a)(l + eps)(l + c)(l + gamma) + eps (l + c)(l + gamma) - n_p C_r^2 (l + eps)(l + gamma)
         R(l)  = gamma (l + eps)(l + c),     a = f_V(V) - n_p C_r,  c = K + C_r.
 
-    With the delayed control of SI Eq. (A5) the characteristic function of the linearised DDE is
-    P0(l) + alpha e^{-l tau} R(l) (SI Eq. A7): only the V -> mu entry carries the delay.
+    With the delayed control of SI Eq. (A4) the characteristic function of the linearised DDE is
+    P0(l) + alpha e^{-l tau} R(l) (SI Eq. A6): only the V -> mu entry carries the delay.
     """
     c = cell
     a = float(f_V(V, c)) - n_p * c.Cr
@@ -351,7 +356,7 @@ def steady_state_error(
 
     References
     ----------
-    Paper, Sec. 3.1, steady-state error estimate below Eq. (6).
+    Paper, Sec. 3.1, steady-state error estimate below Eq. (4).
     """
     a = np.atleast_1d(np.asarray(alpha, dtype=float))
     exact = np.array([controlled_fixed_point(float(x), cell, n_p, VT)[0] - VT for x in a])

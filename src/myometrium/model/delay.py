@@ -1,12 +1,12 @@
 """Linearisation of the single cell with delayed control (SI "Control in the presence of observation delay").
 
-With d mu/dt = gamma (alpha (V(t - tau) - V_T) - mu) (SI Eq. A5) the perturbation
-x = (dV, dg, dVp, dmu) of the fixed point obeys the linear DDE (SI Eq. A6)
+With d mu/dt = gamma (alpha (V(t - tau) - V_T) - mu) (SI Eq. A4) the perturbation
+x = (dV, dg, dVp, dmu) of the fixed point obeys the linear DDE (SI Eq. A5)
 
     x'(t) = A0 x(t) + A1 x(t - tau),
 
 where A0 is the Jacobian of SI Eq. (A3) with its gamma alpha entry removed and A1 holds only that
-entry. Its characteristic function is (SI Eq. A7)
+entry. Its characteristic function is (SI Eq. A6)
 
     Delta(lambda; tau) = det[lambda I - A0 - A1 e^{-lambda tau}] = P0(lambda) + alpha e^{-lambda tau} R(lambda),
 
@@ -15,7 +15,7 @@ depend on tau.
 
 References
 ----------
-Ferro, Somazzi & Sornette, SI Eqs. (A5)-(A8).
+Ferro, Somazzi & Sornette, SI Eqs. (A4)-(A7).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def delay_matrices(
     VT: float = 0.0,
     state=None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(A0, A1) of the linearised DDE (SI Eq. A6) at the controlled fixed point (or at ``state``)."""
+    """(A0, A1) of the linearised DDE (SI Eq. A5) at the controlled fixed point (or at ``state``)."""
     x = controlled_fixed_point(alpha, cell, n_p, VT) if state is None else np.asarray(state, dtype=float)
     J = jacobian(x, alpha, cell, n_p, gamma)
     A1 = np.zeros((4, 4))
@@ -58,7 +58,7 @@ def characteristic_function(
     gamma: float = 1.0,
     VT: float = 0.0,
 ):
-    """Delta(lambda; tau) = P0(lambda) + alpha e^{-lambda tau} R(lambda) (SI Eq. A7), vectorised in lambda."""
+    """Delta(lambda; tau) = P0(lambda) + alpha e^{-lambda tau} R(lambda) (SI Eq. A6), vectorised in lambda."""
     V = controlled_fixed_point(alpha, cell, n_p, VT)[0]
     p0, r = char_poly_split(V, cell, n_p, gamma)
     lam = np.asarray(lam, dtype=complex)

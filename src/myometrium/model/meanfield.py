@@ -21,7 +21,7 @@ the mean passive load f = 0.7 (see :mod:`myometrium.analysis.meanfield`).
 
 References
 ----------
-Ferro, Somazzi & Sornette, SI Eq. (A9) and Sec. "Robust control onset estimator".
+Ferro, Somazzi & Sornette, SI Eq. (A8) and Sec. "Robust control onset estimator".
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def rhs(
     gamma: float = 1.0,
     VT: float = 0.0,
 ) -> np.ndarray:
-    """Right-hand side of SI Eq. (A9) for states of shape (..., 7)."""
+    """Right-hand side of SI Eq. (A8) for states of shape (..., 7)."""
     x = np.asarray(state, dtype=float)
     if x.shape[-1] != N_VARS:
         raise ParameterError("state", "an array whose last axis has length 7", x.shape)
@@ -104,7 +104,7 @@ def fixed_points(
     n_p: float = 0.7,
     VT: float = 0.0,
 ) -> np.ndarray:
-    """All fixed points of SI Eq. (A9), shape (k, 7), sorted by V1.
+    """All fixed points of SI Eq. (A8), shape (k, 7), sorted by V1.
 
     At rest g_i = V_i, Vp_i = (K VpR + C_r V_i)/(K + C_r), mu1 = alpha (V1 - V_T), and (V1, V2) solve
 
@@ -169,7 +169,7 @@ def jacobian(
     n_p: float = 0.7,
     gamma: float = 1.0,
 ) -> np.ndarray:
-    """Analytic 7x7 Jacobian of SI Eq. (A9) at ``state`` (shape (..., 7) -> (..., 7, 7))."""
+    """Analytic 7x7 Jacobian of SI Eq. (A8) at ``state`` (shape (..., 7) -> (..., 7, 7))."""
     x = np.asarray(state, dtype=float)
     V1, V2 = x[..., 0], x[..., 4]
     c = cell

@@ -59,7 +59,7 @@ def plot_A2(ds: xr.Dataset):
         ax.fill_between(a, 0, t, color="#b7e4c7", alpha=0.8, lw=0, label="stable")
         ax.fill_between(a, t, top, color="salmon", alpha=0.45, lw=0, label="sustained oscillations")
         ax.axvspan(0, a_c, color="salmon", alpha=0.45, lw=0)
-        ax.plot(a, t, color="#c0392b", lw=1.6, label=r"Hopf boundary (SI Eq. A8)")
+        ax.plot(a, t, color="#c0392b", lw=1.6, label=r"Hopf boundary (SI Eq. A7)")
         ax.errorbar(ds.alpha_sim.values, ds.tau_sim.values, yerr=ds.tau_sim_res.values / 2, fmt="o",
                     color=OKABE_ITO[0], mfc="none", ms=5, capsize=2, label="simulation (engine)")
         ax.axvline(a_c, color="0.3", lw=0.8, ls="--")
