@@ -1,0 +1,25 @@
+"""Running experiments: tasks, executors (process pool, Dask) and the result store.
+
+>>> from myometrium.runtime import Task, run_tasks
+>>> results = run_tasks([Task(fn, args, name="...") for args in sweep], ctx, label="fig 2a")
+
+See :mod:`myometrium.runtime.executors` and :mod:`myometrium.runtime.store`.
+"""
+
+from .executors import EXECUTORS, Task, TaskFailed, run_tasks, shutdown
+from .log import get_logger
+from .store import ResultStore, canonical_json, read_netcdf, task_key, write_netcdf
+
+__all__ = [
+    "Task",
+    "run_tasks",
+    "shutdown",
+    "TaskFailed",
+    "EXECUTORS",
+    "ResultStore",
+    "task_key",
+    "canonical_json",
+    "read_netcdf",
+    "write_netcdf",
+    "get_logger",
+]

@@ -1,0 +1,413 @@
+"""One task interface, three ways to run it: in process, on a local process pool, on Dask.
+
+A :class:`Task` is a picklable pure function of its arguments, ``fn(args) -> xarray.Dataset``.
+:func:`run_tasks` looks every task up in the result store (``ctx.out/store``), runs the missing ones
+on the executor named by ``ctx.executor`` and saves each result the moment it arrives, so a run
+killed at any point resumes where it stopped. The returned Datasets are always read back from the
+store, so a result is the same object whether it was computed now or in an earlier run; and since
+a task's seeds are among its arguments, the numbers do not depend on the executor, the number of
+workers or the order in which tasks finish.
+
+Executors
+---------
+``"serial"``
+    In this process, one task after another (numba keeps all its threads).
+``"local"`` (default)
+    A :class:`concurrent.futures.ProcessPoolExecutor` of ``ctx.workers`` processes started with
+    the ``spawn`` method (forking a process that has started numba's threading layer is unsafe).
+    Each worker runs numba with one thread, so ``workers`` processes use ``workers`` cores.
+    With ``workers <= 1``, or a single missing task, the task runs in this process instead.
+``"dask"``
+    A :class:`distributed.Client` on ``ctx.scheduler`` (an existing cluster; its workers must have
+    this package installed) or on a :class:`distributed.LocalCluster` of ``ctx.dask_local`` worker
+    processes with one thread each. Workers of an existing cluster send their results back to
+    this process, which writes the store (they need no shared file system).
+
+Pool and LocalCluster workers share this machine's file system and write their results into the
+store themselves, in parallel (a NetCDF write costs ~0.1 s of HDF5 bookkeeping, which would
+otherwise serialise in this process).
+
+The pool or cluster is kept in ``ctx.extra`` and reused by later calls with the same context;
+:func:`shutdown` closes it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any
+
+import xarray as xr
+
+from ..errors import MyometriumError, ParameterError
+from .log import get_logger
+from .store import ResultStore, canonical, fn_name, task_key
+
+__all__ = ["Task", "run_tasks", "shutdown", "TaskFailed", "EXECUTORS"]
+
+EXECUTORS = ("serial", "local", "dask")
+
+#: environment given to worker processes so that numerical libraries use one thread each
+_ONE_THREAD_ENV = {
+    "NUMBA_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """A unit of work: ``fn(args) -> xarray.Dataset``.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function (so that it pickles by reference), pure in ``args``: any seed it
+        uses must be in ``args``.
+    args : object
+        A frozen dataclass, a parameter object with ``to_dict``, or a JSON-able value (dicts,
+        lists, numbers, strings). Its canonical JSON enters the store key.
+    name : str
+        A label for logs and the progress bar.
+    """
+
+    fn: Callable[[Any], xr.Dataset]
+    args: Any
+    name: str = ""
+    _key: list = field(default_factory=list, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        fn_name(self.fn)  # refuses lambdas and nested functions
+
+    @property
+    def key(self) -> str:
+        """The store key (see :func:`myometrium.runtime.store.task_key`)."""
+        if not self._key:
+            self._key.append(task_key(self.fn, self.args))
+        return self._key[0]
+
+    @property
+    def label(self) -> str:
+        return self.name or fn_name(self.fn).rsplit(".", 1)[-1]
+
+
+class TaskFailed(RuntimeError):
+    """A task raised in a worker; carries the worker's traceback as text."""
+
+    def __init__(self, name: str, key: str, exc_type: str, message: str, tb: str) -> None:
+        self.name, self.key, self.exc_type, self.message, self.tb = name, key, exc_type, message, tb
+        super().__init__(f"task {name!r} ({key[:12]}) failed: {exc_type}: {message}\n{tb}")
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    ok: bool
+    ds: xr.Dataset | None  # the result as read back from the store (None if not saved here)
+    wall_s: float
+    saved: bool = False
+    exc_type: str = ""
+    message: str = ""
+    tb: str = ""
+    user_error: bool = False
+
+
+def _set_threads(nthreads: int | None) -> None:
+    if not nthreads:
+        return
+    import numba
+
+    numba.set_num_threads(max(1, min(int(nthreads), numba.config.NUMBA_NUM_THREADS)))
+
+
+def _meta(task: Task, label: str, executor: str) -> dict[str, Any]:
+    return {"fn": fn_name(task.fn), "args": canonical(task.args), "name": task.name,
+            "label": label, "executor": executor}
+
+
+def _execute(task: Task, nthreads: int | None = None, store_root: str | None = None,
+             meta: dict[str, Any] | None = None) -> _Outcome:
+    """Run one task where it lands (worker side).
+
+    With ``store_root`` the worker writes the result into the store itself (workers that share
+    the file system save in parallel) and returns it as read back from the file; without, it
+    returns the Dataset for the caller to save. Exceptions come back as text, because the
+    package's error types do not all survive pickling.
+    """
+    _set_threads(nthreads)  # numba's thread count is per calling thread: set it here
+    t0 = time.perf_counter()
+    try:
+        ds = task.fn(task.args)
+        if not isinstance(ds, xr.Dataset):
+            raise TypeError(f"task function {fn_name(task.fn)} returned {type(ds).__name__}, not a Dataset")
+        ds = ds.load()
+    except Exception as exc:  # noqa: BLE001 - reported to the caller, which re-raises
+        return _Outcome(False, None, time.perf_counter() - t0, False, type(exc).__name__, str(exc),
+                        traceback.format_exc(), isinstance(exc, MyometriumError))
+    wall = time.perf_counter() - t0
+    if store_root is None:
+        return _Outcome(True, ds, wall)
+    store = ResultStore(store_root)
+    store.save(task.key, ds, {**(meta or {}), "wall_s": wall})
+    return _Outcome(True, store.load(task.key), wall, saved=True)
+
+
+def _init_worker() -> None:
+    os.environ.update(_ONE_THREAD_ENV)
+    _set_threads(1)
+
+
+# --------------------------------------------------------------------------------------------
+# pools
+
+
+def _local_pool(ctx) -> ProcessPoolExecutor:
+    key = ("_pool", int(ctx.workers))
+    pool = ctx.extra.get(key)
+    if pool is None:
+        for k in [k for k in ctx.extra if isinstance(k, tuple) and k[0] == "_pool"]:
+            ctx.extra.pop(k).shutdown(wait=True)
+        pool = ProcessPoolExecutor(
+            max_workers=int(ctx.workers),
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+        )
+        ctx.extra[key] = pool
+    return pool
+
+
+def _dask_client(ctx):
+    client = ctx.extra.get("_dask_client")
+    if client is not None:
+        return client
+    from distributed import Client, LocalCluster
+
+    if ctx.scheduler:
+        client = Client(ctx.scheduler)
+    else:
+        n = int(ctx.dask_local or ctx.workers or 1)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            env=dict(_ONE_THREAD_ENV),
+        )
+        ctx.extra["_dask_cluster"] = cluster
+        client = Client(cluster)
+    ctx.extra["_dask_client"] = client
+    return client
+
+
+def shutdown(ctx) -> None:
+    """Close the process pool and the Dask client/cluster that :func:`run_tasks` kept in ``ctx``."""
+    for k in [k for k in ctx.extra if isinstance(k, tuple) and k[0] == "_pool"]:
+        ctx.extra.pop(k).shutdown(wait=True, cancel_futures=True)
+    client = ctx.extra.pop("_dask_client", None)
+    if client is not None:
+        client.close()
+    cluster = ctx.extra.pop("_dask_cluster", None)
+    if cluster is not None:
+        cluster.close()
+
+
+# --------------------------------------------------------------------------------------------
+# progress
+
+
+class _Bar:
+    def __init__(self, label: str, total: int, done: int, enabled: bool) -> None:
+        self.p = None
+        if not enabled or total == 0:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.p = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("tasks"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+        )
+        self.p.start()
+        self.t = self.p.add_task(label or "tasks", total=total, completed=done)
+
+    def advance(self) -> None:
+        if self.p is not None:
+            self.p.advance(self.t)
+
+    def close(self) -> None:
+        if self.p is not None:
+            self.p.stop()
+
+
+# --------------------------------------------------------------------------------------------
+# the entry point
+
+
+def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
+    """Results of ``tasks``, in order, computing only those not already in the store.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+    ctx : myometrium.experiments.RunContext
+        ``ctx.store_dir`` is the store, ``ctx.out/myometrium.log`` the log; ``ctx.executor``,
+        ``ctx.workers``, ``ctx.scheduler``, ``ctx.dask_local`` choose the executor (module
+        docstring); ``ctx.progress`` turns the progress bar on or off.
+    label : str
+        Name of this batch in the progress bar and the log.
+
+    Returns
+    -------
+    list of xarray.Dataset
+        One per task, read back from the store.
+
+    Raises
+    ------
+    ParameterError
+        Unknown executor or a bad worker count.
+    MyometriumError
+        A task raised one (bad parameters, diverged simulation); on the pool and Dask the message
+        names the task. Results that completed before are kept in the store.
+    TaskFailed
+        A task raised any other exception in a worker process.
+    """
+    executor = ctx.executor
+    if ctx.scheduler or ctx.dask_local:
+        executor = "dask"
+    if executor not in EXECUTORS:
+        raise ParameterError("executor", f"one of {EXECUTORS}", executor)
+    if executor == "local" and (isinstance(ctx.workers, bool) or int(ctx.workers) < 1):
+        raise ParameterError("workers", "an integer >= 1", ctx.workers)
+    tasks = list(tasks)
+    for t in tasks:
+        if not isinstance(t, Task):
+            raise TypeError(f"run_tasks takes Task objects; got {type(t).__name__}")
+    store = ResultStore(ctx.store_dir)
+    log = get_logger(ctx.out)
+    keys = [t.key for t in tasks]
+    missing: dict[str, Task] = {}
+    for t, k in zip(tasks, keys):
+        if k not in missing and not store.has(k):
+            missing[k] = t
+    n_unique = len(set(keys))
+    n_cached = n_unique - len(missing)
+    stats = ctx.extra.setdefault("task_stats", {"computed": 0, "cached": 0, "task_wall_s": 0.0})
+    stats["cached"] += n_cached
+    if executor == "local" and (int(ctx.workers) <= 1 or len(missing) <= 1):
+        executor = "serial"
+    log.info("%s: %d tasks (%d distinct, %d in store, %d to run, executor %s)",
+             label or "tasks", len(tasks), n_unique, n_cached, len(missing), executor)
+
+    bar = _Bar(label, n_unique, n_cached, bool(ctx.progress))
+    got: dict[str, xr.Dataset] = {}
+
+    def finish(task: Task, out: _Outcome) -> None:
+        if not out.saved:
+            store.save(task.key, out.ds, {**_meta(task, label, executor), "wall_s": out.wall_s})
+            got[task.key] = store.load(task.key)
+        else:
+            got[task.key] = out.ds
+        stats["computed"] += 1
+        stats["task_wall_s"] += out.wall_s
+        log.info("%s: done %s (%s) in %.2f s", label or "tasks", task.label, task.key[:12], out.wall_s)
+        bar.advance()
+
+    def fail(task: Task, out: _Outcome) -> Exception:
+        log.error("%s: task %s (%s) failed: %s: %s\n%s", label or "tasks", task.label, task.key[:12],
+                  out.exc_type, out.message, out.tb)
+        err = TaskFailed(task.label, task.key, out.exc_type, out.message, out.tb)
+        if out.user_error:
+            user = MyometriumError(f"task {task.label!r} failed: {out.message}")
+            user.__cause__ = err
+            return user
+        return err
+
+    root = str(store.root)
+    try:
+        if executor == "serial":
+            for t in missing.values():
+                t0 = time.perf_counter()
+                ds = t.fn(t.args)  # exceptions propagate unchanged
+                if not isinstance(ds, xr.Dataset):
+                    raise TypeError(f"task function {fn_name(t.fn)} returned {type(ds).__name__}, not a Dataset")
+                finish(t, _Outcome(True, ds.load(), time.perf_counter() - t0))
+        elif executor == "local":
+            subs = {k: (_execute, t, 1, root, _meta(t, label, executor)) for k, t in missing.items()}
+            _run_pool(_local_pool(ctx), missing, subs, finish, fail)
+        else:
+            # workers of a LocalCluster share this file system and save in parallel; those of a
+            # remote scheduler may not, so their results come back here to be saved
+            shared = None if ctx.scheduler else root
+            subs = {k: (_execute, t, 1, shared, _meta(t, label, executor)) for k, t in missing.items()}
+            _run_dask(_dask_client(ctx), missing, subs, finish, fail)
+    finally:
+        bar.close()
+    return [got[k] if k in got else store.load(k) for k in keys]
+
+
+def _run_pool(pool: ProcessPoolExecutor, missing: dict[str, Task], subs, finish, fail) -> None:
+    futs = {pool.submit(*subs[k]): t for k, t in missing.items()}
+    first_error: Exception | None = None
+    pending = set(futs)
+    try:
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                if f.cancelled():
+                    continue
+                out = f.result()
+                if out.ok:
+                    finish(futs[f], out)
+                elif first_error is None:
+                    first_error = fail(futs[f], out)
+                    for g in pending:  # stop starting new tasks; let running ones finish and save
+                        g.cancel()
+    except BaseException:
+        for g in futs:
+            g.cancel()
+        raise
+    if first_error is not None:
+        raise first_error
+
+
+def _run_dask(client, missing: dict[str, Task], subs, finish, fail) -> None:
+    from distributed import as_completed
+
+    futs = {}
+    for k, t in missing.items():
+        f = client.submit(*subs[k], key=f"myometrium-{k}", pure=False)
+        futs[f.key] = (f, t)
+    first_error: Exception | None = None
+    try:
+        for f in as_completed([f for f, _ in futs.values()]):
+            t = futs[f.key][1]
+            if f.cancelled():
+                continue
+            out = f.result()
+            f.release()
+            if out.ok:
+                finish(t, out)
+            elif first_error is None:
+                first_error = fail(t, out)
+                client.cancel([g for g, _ in futs.values() if not g.done()])
+    except BaseException:
+        client.cancel([g for g, _ in futs.values()])
+        raise
+    if first_error is not None:
+        raise first_error
