@@ -263,7 +263,9 @@ def alpha_c_grid(
     xarray.Dataset
         ``alpha_c`` (Cr, n_p) (NaN where no critical gain), ``status`` (Cr, n_p) as an index into
         :data:`STATUSES` (0 critical, 1 no control needed, 2 not stabilisable), ``Lambda0``, the
-        spectral abscissa at alpha = 0.
+        spectral abscissa at alpha = 0, and ``destabilised_by_control``: cells stable at alpha = 0
+        (the paper's grey, Lambda0 < 0) that weak control makes unstable on (alpha_1, alpha_c)
+        (Lambda_max is not monotone in alpha there; :func:`critical_gain` reports the upper root).
 
     References
     ----------
@@ -286,6 +288,8 @@ def alpha_c_grid(
             "alpha_c": (("Cr", "n_p"), ac, {"long_name": "critical gain alpha_c (root of Lambda_max = 0)"}),
             "status": (("Cr", "n_p"), status, {"long_name": "status index", "flag_meanings": " ".join(STATUSES)}),
             "Lambda0": (("Cr", "n_p"), lam0, {"long_name": "spectral abscissa at alpha = 0"}),
+            "destabilised_by_control": (("Cr", "n_p"), (lam0 < 0) & (status == 0),
+                                        {"long_name": "stable at alpha = 0 but unstable for some alpha > 0"}),
         },
         coords={"Cr": Cr_values, "n_p": np_values},
         attrs={"gamma": gamma, "VT": VT, "alpha_max": alpha_max, "cell": str(cell.to_dict())},

@@ -20,14 +20,18 @@ _BLACK = "#303030"
 
 
 def plot_A1(ds: xr.Dataset):
-    """Heat map of alpha_c(C_r, n_p); grey: stable at alpha = 0 (no control needed); thin white
-    contours; the paper's cell (C_r = 1, n_p = 1) marked."""
+    """Heat map of alpha_c(C_r, n_p); grey: linearly stable at alpha = 0 (no control needed, the
+    paper's convention); thin white contours; hatched: stable at alpha = 0 but destabilised by weak
+    control (alpha_c there is the upper root of Lambda_max); the paper's cell (C_r = 1, n_p = 1)
+    marked."""
     with style():
         fig, ax = new_figure(width=4.2, height=3.3)
         Cr, n_p = ds.Cr.values, ds.n_p.values
-        ac = ds.alpha_c.values.T  # (n_p, Cr): n_p on the y axis
+        lam0 = ds.Lambda0.values.T  # (n_p, Cr): n_p on the y axis
         status = ds.status.values.T
-        ax.pcolormesh(Cr, n_p, np.where(status == 1, 1.0, np.nan), cmap=ListedColormap([_GREY]),
+        ac = np.where(lam0 >= 0, ds.alpha_c.values.T, np.nan)
+        grey = lam0 < 0
+        ax.pcolormesh(Cr, n_p, np.where(grey, 1.0, np.nan), cmap=ListedColormap([_GREY]),
                       shading="nearest", rasterized=True)
         if (status == 2).any():
             ax.pcolormesh(Cr, n_p, np.where(status == 2, 1.0, np.nan), cmap=ListedColormap([_BLACK]),
@@ -37,13 +41,18 @@ def plot_A1(ds: xr.Dataset):
             lv = np.linspace(np.nanmin(ac), np.nanmax(ac), 8)[1:-1]
             cs = ax.contour(Cr, n_p, np.ma.masked_invalid(ac), levels=lv, colors="white", linewidths=0.5)
             ax.clabel(cs, fmt="%.2f", fontsize=6)
+        if "destabilised_by_control" in ds and ds.destabilised_by_control.values.any():
+            dz = ds.destabilised_by_control.values.T.astype(float)
+            ax.contourf(Cr, n_p, dz, levels=[0.5, 1.5], colors="none", hatches=["////"])
+            ax.plot([], [], color=_GREY, lw=0, marker="s", markersize=7, markeredgecolor="0.4",
+                    label="stable at $\\alpha=0$, destabilised\nby weak control (hatched)")
         fig.colorbar(m, ax=ax, label=r"$\alpha_c$")
         ax.plot([1.0], [1.0], marker="*", color=OKABE_ITO[1], markersize=9, markeredgecolor="white",
                 linestyle="none", label=rf"paper cell, $\alpha_c$={ds.attrs.get('paper_alpha_c', np.nan):.3f}")
         ax.set_xlabel(r"$C_r$")
         ax.set_ylabel(r"$n_p$")
         ax.set_title(r"Single cell: $\alpha_c$ from $\Lambda_{\max}=0$ (grey: no control needed)")
-        ax.legend(loc="upper right", fontsize=7, frameon=True)
+        ax.legend(loc="upper right", fontsize=6.5, frameon=True)
         ax.spines[["top", "right"]].set_visible(True)
     return fig
 
@@ -95,11 +104,14 @@ def claims_A1(ds: xr.Dataset) -> list[dict[str, str]]:
         bool(d.size and np.max(d) < 1e-8) if d.size else None,
     ))
     st = ds.status.values
-    frac_grey = float((st == 1).mean())
+    lam0 = ds.Lambda0.values
+    frac_grey = float((lam0 < 0).mean())
+    destab = float(ds.destabilised_by_control.values.mean()) if "destabilised_by_control" in ds else float("nan")
     rows.append(_row(
-        "part of the (C_r, n_p) plane is stable without control (grey in Fig. A1)",
-        f"{100 * frac_grey:.0f}% of the grid needs no control; {100 * (st == 0).mean():.0f}% has a critical gain; "
-        f"{100 * (st == 2).mean():.0f}% not stabilisable",
+        "part of the (C_r, n_p) plane is linearly stable without control (grey in Fig. A1)",
+        f"{100 * frac_grey:.0f}% of the grid is stable at alpha = 0 (of which {100 * destab:.1f}% of the grid is "
+        f"destabilised by weak control and restabilised above an upper alpha_c); "
+        f"{100 * (lam0 >= 0).mean():.0f}% oscillates without control; {100 * (st == 2).mean():.0f}% not stabilisable",
         0 < frac_grey < 1,
     ))
     a = ds.ss_alpha.values
