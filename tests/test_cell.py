@@ -79,12 +79,14 @@ def test_closed_form_characteristic_polynomial_matches_eigenvalues():
     np.testing.assert_allclose(mc.char_poly(x, 0.4, cell, 1.3, 0.7), full[::-1], atol=1e-14)
 
 
-@pytest.mark.parametrize("Cr,n_p", [(1.0, 1.0), (1.0, 0.7), (0.5, 1.0), (2.0, 0.8), (0.1, 2.0), (0.25, 1.6)])
+# (1.0, 1.7): stable at alpha = 0 but destabilised by weak control -- both methods take the upper root
+@pytest.mark.parametrize("Cr,n_p", [(1.0, 1.0), (1.0, 0.7), (0.5, 1.0), (2.0, 0.8), (0.1, 2.0), (0.25, 1.6), (1.0, 1.7)])
 def test_alpha_c_two_methods_agree(Cr, n_p):
     cell = CellParams(Cr=Cr)
     a = critical_gain(cell, n_p)
     b = critical_gain_routh_hurwitz(cell, n_p)
     assert a.status == b.status == "critical"
+    assert spectral_abscissa(a.alpha_c * 1.001, cell, n_p) < 0 < spectral_abscissa(a.alpha_c * 0.999, cell, n_p)
     # both refine a simple root with Brent to xtol = 1e-13: agreement far inside 1e-8
     assert abs(a.alpha_c - b.alpha_c) < 1e-8
     assert abs(spectral_abscissa(a.alpha_c, cell, n_p)) < 1e-10
