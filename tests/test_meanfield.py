@@ -49,6 +49,15 @@ def test_fixed_point_solves_the_seven_equations_and_matches_fsolve():
         np.testing.assert_allclose(fps[0], ref, atol=1e-10)
 
 
+def test_batched_fixed_points_match_scalar():
+    a = np.linspace(0.0, 5.0, 23)
+    for D, nc in [(1.0, 0.7), (0.5, 0.2), (0.7, 1.0), (1.0, 0.0)]:
+        batch = mf.controlled_fixed_points(a, D, nc)
+        ref = np.array([mf.controlled_fixed_point(x, D, nc) for x in a])
+        # two root finders (batched companion eigenvalues vs numpy polyroots), both Newton-polished
+        np.testing.assert_allclose(batch, ref, atol=1e-12)
+
+
 def test_reduces_to_single_cell_when_units_decouple():
     # alpha = 0: two identical units, symmetric rest state = the single cell's, spectrum contains it
     for D, nc in [(1.0, 0.7), (0.5, 0.3)]:

@@ -24,7 +24,7 @@ import xarray as xr
 from scipy import optimize
 
 from ..errors import ParameterError
-from ..model.meanfield import controlled_fixed_point, jacobian
+from ..model.meanfield import controlled_fixed_points, jacobian
 from ..params import CellParams
 
 __all__ = [
@@ -54,7 +54,7 @@ def meanfield_spectral_abscissa(
     VT: float = 0.0,
 ) -> float:
     """max Re lambda of the 7x7 Jacobian at the two-cell fixed point (SI Eq. A8)."""
-    x = controlled_fixed_point(float(alpha), D, nc, cell, n_p, VT)
+    x = controlled_fixed_points(float(alpha), D, nc, cell, n_p, VT)[0]
     return float(np.linalg.eigvals(jacobian(x, float(alpha), D, nc, cell, n_p, gamma)).real.max())
 
 
@@ -100,7 +100,10 @@ def alpha_c_two_cell(
     def f(a: float) -> float:
         return meanfield_spectral_abscissa(a, D, nc, n_p, cell, gamma, VT)
 
-    lam = np.array([f(a) for a in grid])
+    xs = controlled_fixed_points(grid, D, nc, cell, n_p, VT)
+    J = jacobian(xs, 0.0, D, nc, cell, n_p, gamma)
+    J[:, 3, 0] = gamma * grid
+    lam = np.linalg.eigvals(J).real.max(axis=-1)
     if lam[-1] >= 0:
         return float("nan")
     bad = np.flatnonzero(lam >= 0)

@@ -160,6 +160,55 @@ def controlled_fixed_point(
     return fps[int(np.argmin(np.abs(fps[:, 0] - VT)))]
 
 
+def controlled_fixed_points(
+    alphas,
+    D: float,
+    nc: float,
+    cell: CellParams = _DEFAULT_CELL,
+    n_p: float = 0.7,
+    VT: float = 0.0,
+) -> np.ndarray:
+    """:func:`controlled_fixed_point` for many gains at once, shape (n, 7).
+
+    For D n_c > 0 the degree-9 polynomial of :func:`fixed_points` is E0(V2) + alpha E1(V2) with
+    alpha-independent E0, E1, so all gains are solved by one batched companion-matrix eigenvalue
+    call (then Newton-polished); otherwise this loops over :func:`controlled_fixed_point`.
+    """
+    _check(D, nc)
+    a_arr = np.atleast_1d(np.asarray(alphas, dtype=float)).ravel()
+    g = _G_poly(cell, n_p)
+    a, b = D * (1.0 - nc), D * nc
+    if b <= 0:
+        return np.array([controlled_fixed_point(float(x), D, nc, cell, n_p, VT) for x in a_arr])
+    x = np.array([0.0, 1.0])
+    v1 = P.polysub(x, g / b)
+    e0 = P.polyadd(_compose(g, v1), a * P.polysub(x, v1))
+    e1 = -P.polysub(v1, [VT])
+    deg = len(e0) - 1
+    e1 = np.concatenate([e1, np.zeros(deg + 1 - len(e1))])
+    coef = e0[None, :] + a_arr[:, None] * e1[None, :]  # (n, deg + 1), increasing powers
+    lead = coef[:, -1:]
+    comp = np.zeros((a_arr.size, deg, deg))
+    comp[:, 0, :] = -(coef[:, -2::-1] / lead)
+    comp[:, np.arange(1, deg), np.arange(0, deg - 1)] = 1.0
+    r = np.linalg.eigvals(comp)
+    scale = np.maximum(1.0, np.abs(r).max(axis=1, keepdims=True))
+    real = np.abs(r.imag) <= 1e-6 * scale
+    V2c = r.real
+    V1c = P.polyval(V2c, v1)
+    dist = np.where(real, np.abs(V1c - VT), np.inf)
+    V2 = V2c[np.arange(a_arr.size), np.argmin(dist, axis=1)]
+    for _ in range(4):  # Newton polish of each selected root on its own polynomial (row-wise Horner)
+        f = np.zeros_like(V2)
+        d = np.zeros_like(V2)
+        for k in range(deg, -1, -1):
+            d = d * V2 + f
+            f = f * V2 + coef[:, k]
+        V2 = np.where(d != 0, V2 - f / np.where(d != 0, d, 1.0), V2)
+    V1 = P.polyval(V2, v1)
+    return _full_state(V1, V2, a_arr, cell, VT)
+
+
 def jacobian(
     state,
     alpha: float,
