@@ -38,6 +38,9 @@ def _register() -> None:
     from . import phase_boundary as _phase_boundary
 
     _phase_boundary.register(app)
+    from . import reproduce as _reproduce
+
+    _reproduce.register(app)
     from . import ews as _ews
 
     _ews.register(app)
