@@ -310,3 +310,53 @@ def test_effective_noise_inverts_the_fit():
     sig = 1e-16
     d2 = icpt + slope * math.log(sig)
     assert sp.effective_noise(d2, icpt, slope) == pytest.approx(sig, rel=1e-9)
+
+
+# ------------------------------------------------------------------ CLI
+
+
+def test_cli_slow_passage_json(capsys):
+    import json
+
+    from myometrium.cli import main
+
+    rc = main(
+        ["slow-passage", "--alpha0", "0.27", "--rate", "1e-3", "--realizations", "2", "--json"]
+    )
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    hr = critical_gain(CellParams(), 1.0, 1.0, 0.0)
+    assert out["alpha_c"] == pytest.approx(hr.alpha_c, abs=1e-12)
+    assert out["alpha_onset_predicted"] == pytest.approx(predicted_onset(0.27, 1e-3), abs=1e-12)
+    # sigma = 0: both realisations are the deterministic run; the onset lies past alpha_c, and the
+    # offset on the way back lies above alpha_c (the limit cycle decays only once alpha > alpha_c)
+    assert len(out["alpha_onset"]) == 2 and out["alpha_onset"][0] == out["alpha_onset"][1]
+    assert out["alpha_onset"][0] < hr.alpha_c < out["alpha_offset"]
+    assert main(["slow-passage", "--alpha0", "0.1", "--json"]) == 2  # below alpha_c: refused
+
+
+def test_decimal_reference_removes_the_roundoff_cap():
+    # uncapped (r = 1e-3): 30-digit decimal RK4 and the float64 engine give the same onset
+    base = {
+        "rate": 1e-3,
+        "alpha_min": 0.0,
+        "seed": 0,
+        "record_stride": 0,
+        "rolling": None,
+        "criterion": {},
+        "dt": DT,
+        "sigma": 0.0,
+        "member0": 0,
+        "stop": "onset",
+    }
+    eng = sp.cell_task(dict(base, alpha0=[0.27]))
+    dec = sp.reference_onset_decimal(0.27, 1e-3, 0.0, 30)
+    assert abs(dec["onset_alpha"] - float(eng["onset_alpha"][0])) < 1e-9  # same scheme, same blocks
+    # capped (r = 2.5e-4, alpha0 = 0.40: ~42 e-folds of decay before alpha_c): float64 stops short
+    # of Eq. (7), 40 digits reaches it (to the threshold term r ln(a_th / a_0) / |q|, a few 1e-3)
+    a0, r = 0.40, 2.5e-4
+    pred = predicted_onset(a0, r)
+    f64 = sp.reference_onset(a0, r, 0.0, shifted=False)["onset_alpha"]
+    d40 = sp.reference_onset_decimal(a0, r, 0.0, 40)["onset_alpha"]
+    assert f64 - pred > 0.02
+    assert abs(d40 - pred) < 5e-3

@@ -96,7 +96,9 @@ __all__ = [
     "effective_noise",
     "lattice_static_task",
     "lattice_task",
+    "precision_task",
     "reference_onset",
+    "reference_onset_decimal",
     "reference_task",
     "run_slow_passage",
     "scale",
@@ -140,6 +142,9 @@ class Scale:
     t_hold_3d: float  # hold at alpha_min_3d before going back up
     static_steps: int  # bisection run length for the per-realisation static alpha_c
     static_tol: float
+    prec_rate: float  # decimal-precision reference: ramp rate, start and digits
+    prec_alpha0: float
+    prec_digits: tuple[int, ...]
     batch: int = 50  # members per single-cell task
     seed: int = 20260303
 
@@ -172,6 +177,9 @@ def scale(profile: Profile) -> Scale:
             n_real_3d=1,
             static_steps=2000,
             static_tol=0.05,
+            prec_rate=1e-3,
+            prec_alpha0=0.27,
+            prec_digits=(17, 30),
             **common,
         ),
         Scale(
@@ -190,6 +198,9 @@ def scale(profile: Profile) -> Scale:
             n_real_3d=6,
             static_steps=8000,
             static_tol=0.01,
+            prec_rate=1e-4,
+            prec_alpha0=0.40,
+            prec_digits=(17, 30, 45, 60),
             **common,
         ),
         Scale(
@@ -208,6 +219,9 @@ def scale(profile: Profile) -> Scale:
             n_real_3d=20,
             static_steps=40_000,
             static_tol=5e-3,
+            prec_rate=1e-5,
+            prec_alpha0=0.30,
+            prec_digits=(17, 40, 70, 100),
             **common,
         ),
     )
@@ -532,6 +546,107 @@ def reference_onset(
     }
 
 
+def reference_onset_decimal(
+    alpha0: float,
+    rate: float,
+    alpha_stop: float,
+    digits: int = 60,
+    *,
+    crit: OnsetCriterion | None = None,
+    dt: float = DT,
+    cell: CellParams | None = None,
+) -> dict:
+    """Onset of one noiseless cell by the same scalar RK4 in ``digits``-digit decimal arithmetic.
+
+    The plain formulation of :func:`reference_onset` with every operation in
+    :mod:`decimal` (libmpdec, correctly rounded) at ``digits`` significant digits, so the round-off
+    that re-seeds the Hopf mode is ~10^-digits instead of ~1e-17. The fixed point of alpha0 is
+    Newton-polished in the same precision. Where the float64 onset is capped by round-off, this one
+    moves towards the integral balance Eq. (7) as ``digits`` grows (by ~ln(10) e-folds of decay per
+    digit); where it is not capped the two agree. The detector reads float(V).
+
+    Returns
+    -------
+    dict with ``onset_time``, ``onset_alpha`` (NaN if none before alpha_stop), ``steps``.
+    """
+    import decimal
+
+    cell = cell or CellParams()
+    crit = crit or OnsetCriterion()
+    with decimal.localcontext() as ctx:
+        ctx.prec = int(digits)
+        D = decimal.Decimal
+        A, om, eps, K, VpR, Cr = (
+            D(repr(float(x))) for x in (cell.A, cell.omega, cell.eps, cell.K, cell.VpR, cell.Cr)
+        )
+        one, two, half, six = D(1), D(2), D("0.5"), D(6)
+        npc = D(N_P) * Cr
+        ct = K * Cr / (K + Cr)
+        gam, vt = D(repr(GAMMA)), D(repr(VT))
+        a0, r, h = D(repr(float(alpha0))), D(repr(float(rate))), D(repr(float(dt)))
+        V = D(repr(float(controlled_fixed_point(alpha0, cell, N_P, VT)[0])))
+        for _ in range(8):  # Newton on G(V) - alpha0 (V - V_T) = 0 at this precision
+            f = A * V * (V - om) * (one - V) - V + D(N_P) * ct * (VpR - V) - a0 * (V - vt)
+            d = A * (-3 * V * V + 2 * (one + om) * V - om) - one - D(N_P) * ct - a0
+            V = V - f / d
+        y = [V, V, (K * VpR + Cr * V) / (K + Cr), a0 * (V - vt)]
+
+        def F(y, al):
+            V, g, Vp, mu = y
+            return (
+                A * V * (V - om) * (one - V) - g + npc * (Vp - V) - mu,
+                eps * (V - g),
+                K * (VpR - Vp) - Cr * (Vp - V),
+                gam * (al * (V - vt) - mu),
+            )
+
+        nblk = crit.block_steps(float(dt))
+        acc = BlockAmplitude(nblk, 1)
+        sm = SustainedRun(crit, 1)
+        buf = np.empty((nblk, 1))
+        n_max = math.ceil((alpha0 - alpha_stop) / rate / dt)
+        j = k = 0
+        while k < n_max:
+            t = k * h
+            al0, al1, al2 = a0 - r * t, a0 - r * (t + half * h), a0 - r * (t + h)
+            k1 = F(y, al0)
+            k2 = F([y[i] + half * h * k1[i] for i in range(4)], al1)
+            k3 = F([y[i] + half * h * k2[i] for i in range(4)], al1)
+            k4 = F([y[i] + h * k3[i] for i in range(4)], al2)
+            y = [y[i] + h / six * (k1[i] + two * k2[i] + two * k3[i] + k4[i]) for i in range(4)]
+            k += 1
+            buf[j, 0] = float(y[0])
+            j += 1
+            if j == nblk:
+                j = 0
+                for jb, amp in acc.push(buf):
+                    sm.step(amp, float(dt) * (1 + jb * nblk + 0.5 * (nblk - 1)))
+                if sm.phase[0] >= 1:
+                    break
+    t_on = float(sm.onset[0])
+    return {
+        "onset_time": t_on,
+        "onset_alpha": alpha0 - rate * t_on if np.isfinite(t_on) else float("nan"),
+        "steps": k,
+    }
+
+
+def precision_task(a: dict) -> xr.Dataset:
+    """:func:`reference_onset_decimal` at ``a["digits"]`` digits (``a``: alpha0, rate, alpha_stop,
+    digits, criterion)."""
+    out = reference_onset_decimal(
+        float(a["alpha0"]),
+        float(a["rate"]),
+        float(a["alpha_stop"]),
+        int(a["digits"]),
+        crit=_criterion(a),
+    )
+    return xr.Dataset(
+        {"prec_onset_alpha": ((), out["onset_alpha"]), "prec_steps": ((), out["steps"])},
+        attrs={"digits": int(a["digits"])},
+    )
+
+
 def reference_task(a: dict) -> xr.Dataset:
     """:func:`reference_onset` for one (alpha0, rate) in both formulations (``a``: alpha0, rate,
     alpha_stop, criterion)."""
@@ -794,7 +909,23 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
         )
         for r in sc.rates
     ]
-    (ramps, *scans), refs = _run_groups(ctx, "fig 3b", groups, ref_tasks)
+    prec_tasks = [
+        Task(
+            precision_task,
+            {
+                "alpha0": sc.prec_alpha0,
+                "rate": sc.prec_rate,
+                "alpha_stop": _ref_stop(ac, sc.prec_alpha0, sc.prec_rate),
+                "digits": int(dg),
+                "criterion": {},
+                "schema": TASK_SCHEMA,
+            },
+            name=f"decimal reference {dg} digits",
+        )
+        for dg in sc.prec_digits
+    ]
+    (ramps, *scans), extra = _run_groups(ctx, "fig 3b", groups, ref_tasks + prec_tasks)
+    refs, precs = extra[: len(ref_tasks)], extra[len(ref_tasks) :]
     # members share one run length (the longest ramp); windows after a member's own ramp ended (alpha
     # held at alpha0) are masked so the curves stop where the ramp does
     t_end = np.array(
@@ -827,8 +958,14 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
                 np.stack([r["ref_onset_alpha"].values for r in refs]),
                 {"long_name": f"reference integrator, alpha0 = {sc.alpha0_main}"},
             ),
+            "prec_onset_alpha": (
+                ("digits",),
+                np.array([float(p["prec_onset_alpha"]) for p in precs]),
+                {"long_name": f"decimal RK4, alpha0 = {sc.prec_alpha0}, r = {sc.prec_rate:g}"},
+            ),
         },
         coords={
+            "digits": list(sc.prec_digits),
             "ramp_alpha0": ("ramp", list(sc.alpha0_3b)),
             "window_time": ramps["window_time"].values,
             "rate": list(sc.rates),
@@ -841,6 +978,9 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
             "alpha_min": sc.alpha_min,
             "alpha0_reference": sc.alpha0_main,
             "rolling_window_steps": ROLLING_3B[0],
+            "prec_rate": sc.prec_rate,
+            "prec_alpha0": sc.prec_alpha0,
+            "prec_predicted": _predicted(sc.prec_alpha0, sc.prec_rate),
             **th,
         },
     )
@@ -1157,7 +1297,23 @@ def claims_3b(ds: xr.Dataset) -> list[dict[str, str]]:
         f"{2 * ac - ds.attrs['alpha0_reference']:.4f}"
     )
     ok = dev_by_rate[rmin] < 0.15
-    return [_row("alpha_c − alpha_onset ≈ alpha0 − alpha_c as r → 0", txt, ok)]
+    rows = [_row("alpha_c − alpha_onset ≈ alpha0 − alpha_c as r → 0", txt, ok)]
+    if "prec_onset_alpha" in ds:
+        po = ds["prec_onset_alpha"]
+        pred = float(ds.attrs["prec_predicted"])
+        dg = po["digits"].values
+        rows.append(
+            _row(
+                "the float64 cap on the delay is round-off: with more digits the onset moves to Eq. (7)",
+                f"alpha0={ds.attrs['prec_alpha0']:g}, r={ds.attrs['prec_rate']:g}, RK4 in decimal arithmetic: "
+                + ", ".join(f"{d} digits: {v:.4f}" for d, v in zip(dg, po.values))
+                + f"; Eq. (7): {pred:.4f}, BER: {2 * ac - ds.attrs['prec_alpha0']:.4f}",
+                bool(abs(float(po.values[-1]) - pred) < 0.005)
+                if np.isfinite(po.values[-1])
+                else None,
+            )
+        )
+    return rows
 
 
 def claims_3c(ds: xr.Dataset) -> list[dict[str, str]]:

@@ -95,6 +95,21 @@ def plot_3b(ds: xr.Dataset) -> Figure:
                 ms=3,
                 label=f"r = {r:g}",
             )
+        if "prec_onset_alpha" in ds:
+            xp = float(ds.attrs["prec_alpha0"]) - ac
+            yp = ac - ds["prec_onset_alpha"].values
+            bx.plot(
+                np.full(yp.size, xp),
+                yp,
+                "k*",
+                ms=5,
+                label=f"r = {ds.attrs['prec_rate']:g}, decimal RK4 (digits marked)",
+            )
+            for d, y in zip(ds["digits"].values, yp):
+                if np.isfinite(y):
+                    bx.annotate(
+                        str(int(d)), (xp, y), textcoords="offset points", xytext=(4, -2), fontsize=6
+                    )
         bx.set_xlabel(r"$\alpha_0 - \alpha_c$")
         bx.set_ylabel(r"$\alpha_c - \alpha_{\rm onset}$")
         bx.set_title("delay against theory")
