@@ -480,9 +480,13 @@ class RollingEWS(AbstractObserver):
             self._sched = s
 
     def _write(self, seg: np.ndarray) -> None:
-        # seg: (B, n, cells), n <= window - pos handled by the caller's split
+        # seg: (B, n, cells), n <= window - pos handled by the caller's split; tiled transpose into
+        # the cells-major ring (NumPy's strided assignment is ~20x slower, see kernels.ews)
+        from ..kernels.ews import transpose_into
+
         n = seg.shape[1]
-        self._buf[:, :, self._pos : self._pos + n] = seg.transpose(0, 2, 1)
+        for b in range(seg.shape[0]):
+            transpose_into(np.ascontiguousarray(seg[b]), self._buf[b], self._pos)
         self._pos = (self._pos + n) % self.window
         self._count += n
 
