@@ -381,7 +381,7 @@ class BisectionResult:
     alpha_c: float
     bracket: tuple[float, float]
     status: str
-    evaluations: list[tuple[float, float]] = field(default_factory=list)  # (alpha, f_o)
+    evaluations: list[tuple] = field(default_factory=list)  # (alpha, f_o, verdict, steps_done)
     rounds: int = 0
     site_steps: int = 0
     wall_s: float = 0.0
@@ -448,14 +448,15 @@ def critical_gain_bisection(
         raise ParameterError("k", "an integer >= 1", k)
     mode = "any" if early_stop else None
     t0 = time.perf_counter()
-    evals: list[tuple[float, float]] = []
+    evals: list[tuple] = []
     site_steps = 0
 
     def run(alphas):
         nonlocal site_steps
         r = run_gains(tissue, config, alphas, p_th=p_th, early_stop=mode, stop_kw=stop_kw)
         site_steps += r.attrs["site_steps"]
-        evals.extend(zip(map(float, alphas), map(float, r["f_o"].values)))
+        evals.extend(zip(map(float, alphas), map(float, r["f_o"].values), map(int, r["verdict"].values),
+                         map(int, r["steps_done"].values)))
         return r["oscillating"].values
 
     a, b = float(lo), float(hi)

@@ -9,10 +9,11 @@ realisation's own tissue, f_o(alpha) on the common alpha grid below alpha_c with
 Scales (``Profile``):
 
 * ``tiny``: L = 8, 2 realisations, 3,000 steps (300 time units) -- seconds, for CI.
-* ``quick``: L = 24, M = 4, n_c in {0.1, 0.2, 0.3, 0.5, 0.7, 0.9}, T = 8,000 steps (800 time
-  units, T_eq = 400): the whole set of these figures in a few minutes on 2 cores. L = 24 is the
-  smallest lattice on which S_max at n_c = 0.2 is not bounded by the box; T = 800 covers ~20
-  oscillation periods (period ~40) and the settling of all but the slowest near-critical runs.
+* ``quick``: L = 20, M = 4, n_c in {0.1, 0.2, 0.3, 0.5, 0.7, 0.9}, T = 6,000 steps (600 time
+  units, T_eq = 300), bisection tol 0.01, f_o grid step 0.02 (0.05, 0.1 above 0.3, 1): the whole
+  set of these figures in a few minutes on 2 cores. At n_c = 0.2 S_max has ~10-30 sites, well
+  inside a 20 x 20 torus; T = 600 covers ~15 oscillation periods (period ~40) and the settling of
+  all but the slowest near-critical runs.
 * ``paper``: L = 64, M = 10, n_c = 0.1 .. 0.9, T = 2^15 time units = 327,680 steps at dt = 0.1.
 
 References
@@ -71,9 +72,9 @@ def scale(profile: Profile) -> Scale:
     """The :class:`Scale` of ``profile`` (see the module docstring)."""
     return profile.pick(
         Scale(L=8, D_values=(0.5, 1.0), nc_values=(0.2, 0.7), M=2, steps=3000, tol=0.05, k=3,
-              grid_step=0.05, pth_values=(1e-7, 1e-5, 1e-3), pth_nc=(0.7,)),
-        Scale(L=24, D_values=(0.5, 0.7, 1.0), nc_values=(0.1, 0.2, 0.3, 0.5, 0.7, 0.9), M=4,
-              steps=8000, tol=0.01, k=3, grid_step=0.02),
+              grid_step=0.05, pth_values=(1e-7, 1e-3), pth_nc=(0.7,)),
+        Scale(L=20, D_values=(0.5, 0.7, 1.0), nc_values=(0.1, 0.2, 0.3, 0.5, 0.7, 0.9), M=4,
+              steps=6000, tol=0.01, k=3, grid_step=0.02, pth_nc=(0.5,)),
         Scale(L=64, D_values=(0.5, 0.7, 1.0), nc_values=tuple(np.round(np.arange(0.1, 0.95, 0.1), 2)),
               M=10, steps=327_680, tol=5e-3, k=3, grid_step=0.01),
     )
@@ -99,8 +100,15 @@ def _task_args(sc: Scale, D: float, nc: float, m: int) -> dict:
 
 
 def alpha_grid(alpha_max: float, step: float) -> np.ndarray:
-    """The common alpha grid 0, step, 2 step, ... <= alpha_max of the f_o(alpha) curves."""
-    return np.round(np.arange(0.0, alpha_max + 0.5 * step, step), 10)
+    """The common alpha grid of the f_o(alpha) curves: spacing ``step`` on [0, 0.3), 2.5 step on
+    [0.3, 1) and 5 step on [1, alpha_max] -- roughly constant relative resolution, since alpha_c
+    ranges from ~0.1 (high n_c) to ~1 (low n_c) and the f_o transition width scales with it."""
+    parts = [np.arange(0.0, min(0.3, alpha_max), step)]
+    if alpha_max > 0.3:
+        parts.append(np.arange(0.3, min(1.0, alpha_max), 2.5 * step))
+    if alpha_max > 1.0:
+        parts.append(np.arange(1.0, alpha_max + 1e-9, 5 * step))
+    return np.unique(np.round(np.concatenate(parts), 10))
 
 
 def realisation_task(a: dict) -> xr.Dataset:
@@ -117,20 +125,34 @@ def realisation_task(a: dict) -> xr.Dataset:
                                   p_th=float(a["p_th"]))
     grid = alpha_grid(float(a["alpha_max"]), float(a["grid_step"]))
     ac = res.alpha_c
-    run_mask = grid < ac if math.isfinite(ac) else np.ones(grid.size, dtype=bool)
-    fo = np.where(run_mask, np.nan, 0.0)
+    # the grid spans [0, alpha_c) (SI A2); a realisation no gain suppresses has no alpha_50 here
+    run_mask = grid < ac if math.isfinite(ac) else np.zeros(grid.size, dtype=bool)
+    fo = np.where(run_mask, np.nan, 0.0) if math.isfinite(ac) else np.full(grid.size, np.nan)
     mu = np.full(grid.size, np.nan)
     fo_steps = 0
     fo_wall = 0.0
+    verdicts = [e[2] for e in res.evaluations]
+    done = [e[3] for e in res.evaluations]
     if run_mask.any():
-        c = fo_curve(tis, cfg, grid[run_mask], p_th=float(a["p_th"]))
+        # batches of 16 members bound the observer buffer (16 x 101 x L^2 doubles = 53 MB at L = 64)
+        c = fo_curve(tis, cfg, grid[run_mask], p_th=float(a["p_th"]), batch=16)
         fo[run_mask] = c["f_o"].values
         mu[run_mask] = c["mu_bar"].values
         fo_steps, fo_wall = int(c.attrs["site_steps"]), float(c.attrs["wall_s"])
+        verdicts += c["verdict"].values.tolist()
+        done += c["steps_done"].values.tolist()
+    verdicts, done = np.asarray(verdicts), np.asarray(done)
+    steps = cfg.integration.steps
+    # cost model inputs for extrapolating the early-stopping savings to other T (see benchmarks)
+    n_set = int((verdicts == 1).sum())
+    n_osc = int((verdicts == 2).sum())
+    n_full = int((verdicts == 0).sum())
+    settle_steps = float(done[verdicts == 1].mean()) if n_set else math.nan
+    osc_after_teq = float((done[verdicts == 2] - cfg.integration.t_eq).mean()) if n_osc else math.nan
     a50, s, _, _ = fit_logistic(grid, fo)
     cl = cluster_stats(tis.controlled, tis.n_p)
     n_runs_bis = len(res.evaluations)
-    full = (n_runs_bis + int(run_mask.sum())) * cfg.integration.steps * cfg.tissue.L ** 2
+    full = (n_runs_bis + int(run_mask.sum())) * steps * cfg.tissue.L ** 2
     return xr.Dataset(
         {
             "alpha_c": ((), ac, {"long_name": "critical gain: smallest alpha with f_o = 0",
@@ -149,6 +171,11 @@ def realisation_task(a: dict) -> xr.Dataset:
             "site_steps": ((), res.site_steps + fo_steps, {"long_name": "site-steps integrated (early stopping on)"}),
             "site_steps_full": ((), full, {"long_name": "site-steps the same runs take without early stopping"}),
             "wall_s": ((), res.wall_s + fo_wall),
+            "n_eval_settled": ((), n_set, {"long_name": "runs stopped early as settled"}),
+            "n_eval_oscillating": ((), n_osc, {"long_name": "runs stopped early as oscillating"}),
+            "n_eval_full": ((), n_full, {"long_name": "runs that went to T"}),
+            "settle_step_mean": ((), settle_steps, {"long_name": "mean step of the settled decisions"}),
+            "osc_after_teq_mean": ((), osc_after_teq, {"long_name": "mean steps after T_eq of the oscillating decisions"}),
             "bisection_rounds": ((), res.rounds),
         },
         coords={"alpha": grid},
@@ -316,7 +343,10 @@ def compute_2b(profile: Profile, ctx: RunContext) -> xr.Dataset:
 
     sc = scale(profile)
     a = _task_args(sc, 1.0, 0.5, 0)
-    a.update(above=1.5, stride=5)
+    # longer runs than the sweep, so that the "almost controlled" lattice shows its persistent
+    # residual oscillation rather than a slowly decaying near-critical transient
+    steps = profile.pick(3000, 30_000, 327_680)
+    a.update(above=1.5, steps=steps, stride=max(5, steps // 4000))
     return _run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
 
 
