@@ -41,8 +41,13 @@ from myometrium.analysis.ews import (
 from myometrium.engine import simulate
 from myometrium.errors import ParameterError
 from myometrium.observers import MemoryRecorder
-from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
-
+from myometrium.params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
 
 # ----------------------------------------------------------------------------- window metrics
 
@@ -218,7 +223,7 @@ def test_kendall_null_matches_scipy_exact_pvalues():
         y = np.arange(W, dtype=float)
         for t_idx in range(0, tau.size, 3):
             # a permutation with the wanted number of inversions: swap adjacent pairs greedily
-            d = int(round((1 - tau[t_idx]) * W * (W - 1) / 4))
+            d = round((1 - tau[t_idx]) * W * (W - 1) / 4)
             perm = list(range(W))
             k = 0
             for i in range(W):

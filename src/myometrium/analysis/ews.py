@@ -44,30 +44,30 @@ from ..observers import AbstractObserver, RunInfo
 from ..params import AbstractSchedule
 
 __all__ = [
+    "DEFAULT_STRIDE",
+    "DEFAULT_WINDOW",
     "METRICS",
     "SUBSETS",
-    "DEFAULT_WINDOW",
-    "DEFAULT_STRIDE",
     "Preprocessing",
-    "hann",
-    "window_cell_stats",
-    "window_metrics",
-    "n_windows",
-    "rolling_metrics",
-    "rolling_metrics_from_recording",
     "RollingEWS",
-    "kendall_tau",
-    "rolling_kendall",
-    "sentinel_tau",
-    "sentinel_decision",
+    "auc",
+    "evaluate_classifier",
+    "fnr_at_fpr",
+    "hann",
     "kendall_null_pmf",
     "kendall_null_sf",
+    "kendall_tau",
     "kendall_threshold",
+    "n_windows",
     "roc_curve",
     "roc_on_grid",
-    "auc",
-    "fnr_at_fpr",
-    "evaluate_classifier",
+    "rolling_kendall",
+    "rolling_metrics",
+    "rolling_metrics_from_recording",
+    "sentinel_decision",
+    "sentinel_tau",
+    "window_cell_stats",
+    "window_metrics",
 ]
 
 #: The metric kinds of the SI (each over the three subsets: 12 curves in all).
@@ -800,7 +800,7 @@ def evaluate_classifier(
     def _fnr(p, n):
         return fnr_at_fpr(p, n, max_fpr)
 
-    kw = dict(input_core_dims=[[member_dim], [member_dim]], vectorize=True)
+    kw = {"input_core_dims": [[member_dim], [member_dim]], "vectorize": True}
     a = xr.apply_ufunc(_auc, pos, neg, **kw)
     f = xr.apply_ufunc(_fnr, pos, neg, **kw)
     grid = np.round(np.linspace(0.0, 1.0, 101), 12) if fpr_grid is None else np.asarray(fpr_grid, float)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -22,10 +22,10 @@ def register(app: typer.Typer) -> None:
         members: Annotated[int, Opt("--members", help="trajectories per class (paper: 100)")] = 100,
         sigma: Annotated[float, Opt("--sigma", help="process noise on V")] = 0.05,
         sigma_obs: Annotated[float, Opt("--sigma-obs", help="observation noise sigma_V on the recorded V")] = 0.1,
-        window: Annotated[Optional[int], Opt("--window", help="sentinel look-back W in windows (default: all windows inside the ramp)")] = None,
+        window: Annotated[int | None, Opt("--window", help="sentinel look-back W in windows (default: all windows inside the ramp)")] = None,
         L: Annotated[int, Opt("--L", help="lattice side")] = 64,
         D: Annotated[float, Opt("--D", help="diffusive coupling")] = 1.0,
-        alpha_c: Annotated[Optional[float], Opt("--alpha-c", help="alpha_c(n_c; D); default: the phase boundary of --boundary-profile")] = None,
+        alpha_c: Annotated[float | None, Opt("--alpha-c", help="alpha_c(n_c; D); default: the phase boundary of --boundary-profile")] = None,
         boundary_profile: Annotated[str, Opt("--boundary-profile", help="profile of the phase boundary used when --alpha-c is not given")] = "quick",
         n_win: Annotated[int, Opt("--n-win", help="rolling window length N_win in steps")] = 4096,
         stride: Annotated[int, Opt("--stride", help="steps between window ends")] = 512,
@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
         no_taper: Annotated[bool, Opt("--no-taper", help="skip the Hann taper")] = False,
         no_standardize: Annotated[bool, Opt("--no-standardize", help="skip the unit-variance rescaling of the spectral metrics")] = False,
         workers: Annotated[int, Opt("--workers", help="worker processes")] = 1,
-        out: Annotated[Optional[Path], Opt("--out", help="directory: result store (resumable) and ews.nc")] = None,
+        out: Annotated[Path | None, Opt("--out", help="directory: result store (resumable) and ews.nc")] = None,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Simulate transition and null ensembles at one n_c, stream the rolling EWS metrics and

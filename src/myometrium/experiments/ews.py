@@ -69,16 +69,16 @@ from ..params import (
 from .base import FigureSpec, Profile, RunContext
 
 __all__ = [
+    "FIGURES",
     "EwsSetup",
     "TrajectoryArgs",
-    "setup_for",
-    "run_trajectory",
-    "trajectory_tasks",
+    "compute",
     "ensemble",
     "evaluate",
-    "compute",
     "resolve_alpha_c",
-    "FIGURES",
+    "run_trajectory",
+    "setup_for",
+    "trajectory_tasks",
 ]
 
 CLASSES = ("transition", "null")
@@ -207,7 +207,7 @@ def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
 
 
 def _seed(nc: float, cls: str) -> int:
-    return SEED + 10 * int(round(nc * 1000)) + CLASSES.index(cls)
+    return SEED + 10 * round(nc * 1000) + CLASSES.index(cls)
 
 
 def trajectory_tasks(setup: EwsSetup, alpha_c: dict[float, float]):

@@ -16,8 +16,16 @@ import xarray as xr
 
 from .common import OKABE_ITO, new_figure, save_figure, style
 
-__all__ = ["plot_sentinel", "plot_fig5", "plot_figA8", "auc_se", "claims", "claims_fig5",
-           "claims_figA8", "save_figure"]
+__all__ = [
+    "auc_se",
+    "claims",
+    "claims_fig5",
+    "claims_figA8",
+    "plot_fig5",
+    "plot_figA8",
+    "plot_sentinel",
+    "save_figure",
+]
 
 _SUBSET_LABEL = {"controlled": "controlled $\\mathcal{C}$", "uncontrolled": "uncontrolled $\\mathcal{U}$",
                  "all": "all $\\mathcal{L}$"}
@@ -49,12 +57,12 @@ def plot_sentinel(ds: xr.Dataset, metric: str = "avgpower"):
             a = ds["auc"].sel(metric=metric, subset=s).values
             f = ds["fnr_at_fpr"].sel(metric=metric, subset=s).values
             mk, ls = styles[j]
-            kw = dict(color=OKABE_ITO[j], marker=mk, ls=ls, mfc="none", label=_SUBSET_LABEL[s])
+            kw = {"color": OKABE_ITO[j], "marker": mk, "ls": ls, "mfc": "none", "label": _SUBSET_LABEL[s]}
             ax[0].plot(ncs, a, **kw)
             ax[1].plot(ncs, f, **kw)
         ax[0].axhline(0.5, color="0.6", lw=0.8, ls=":")
         ax[0].set(xlabel="$n_c$", ylabel="AUC", title=f"(a) AUC, {metric}", ylim=(0.0, 1.05))
-        ax[1].set(xlabel="$n_c$", ylabel="FNR @ FPR < %g" % ds.attrs.get("max_fpr", 0.1),
+        ax[1].set(xlabel="$n_c$", ylabel="FNR @ FPR < {:g}".format(ds.attrs.get("max_fpr", 0.1)),
                   title="(b) false-negative rate", ylim=(-0.05, 1.05))
         ax[0].legend(loc="lower right")
         width = 0.35
@@ -169,7 +177,7 @@ def claim_uncontrolled_more_informative(ds: xr.Dataset, metric: str = "avgpower"
         return {"claim": claim, "measured": "no n_c with both subsets", "verdict": "not measurable at this scale"}
     d = aU[good] - aC[good]
     err = np.hypot(sU[good], sC[good])
-    med = lambda s, c: ds["tau"].sel(metric=metric, subset=s, cls=c).median("member").values[good]  # noqa: E731
+    med = lambda s, c: ds["tau"].sel(metric=metric, subset=s, cls=c).median("member").values[good]
     sepU = med("uncontrolled", "transition") - med("uncontrolled", "null")
     sepC = med("controlled", "transition") - med("controlled", "null")
     measured = "; ".join(
