@@ -18,7 +18,8 @@ What each figure dataset holds
   **r-scan**: onsets for r in {1e-3, 1e-4, 1e-5} x several alpha0 against Eq. (7) and the
   Baer--Erneux--Rinzel (BER) limit alpha_c - alpha_onset = alpha0 - alpha_c; and the same cell
   integrated by an independent reference integrator in the plain coordinates and in coordinates
-  shifted to the moving equilibrium (:func:`reference_onset`), which shows what caps the delay.
+  shifted to the moving equilibrium (:func:`reference_onset`), and in D-digit decimal arithmetic
+  (:func:`reference_onset_decimal`), which shows what caps the delay.
 * **3c** Delta alpha = <alpha_onset> - alpha_c over realisations per sigma on a log grid;
   (Delta alpha)^2 against ln sigma, linear fit, R^2, and the Berglund--Gentz slope -2 r / |q'(alpha_c)|
   (derivation in :func:`berglund_gentz_slope`); plus a "round-off" grid of tiny sigma (1e-17 ..
@@ -39,7 +40,9 @@ The Hopf mode decays by exp(int q dt) = exp(-(1/r) int_{alpha_c}^{alpha0} |q| da
 (~220 e-folds for alpha0 = 0.30 at r = 1e-5). It cannot get below the per-step round-off of the
 state (~1e-17 for V ~ 0.2): round-off re-seeds the mode like a noise of intensity sigma_eff, and
 the onset then follows the stochastic law of 3c instead of Eq. (7). The tiny-sigma grid of 3c and
-the shifted-coordinate integration quantify sigma_eff; see :func:`effective_noise`.
+the shifted-coordinate integration quantify sigma_eff (:func:`effective_noise`); the decimal RK4
+removes the cap: at r = 1e-4, alpha0 = 0.40 the onset moves 0.118 (17 digits) -> 0.078 (30) ->
+0.044 (45) -> 0.033 (60 digits), Eq. (7) 0.034.
 
 Scales (``Profile``)
 --------------------
@@ -164,7 +167,7 @@ def scale(profile: Profile) -> Scale:
         Scale(
             r_main=1e-3,
             alpha0_3b=(0.26, 0.30),
-            rates=(1e-2, 1e-3),
+            rates=(1e-3, 5e-4),
             alpha0_scan=(0.26, 0.30),
             r_3c=1e-3,
             sigmas=(1e-9, 1e-7, 1e-5),
@@ -931,9 +934,8 @@ def compute_3b(profile: Profile, ctx: RunContext) -> xr.Dataset:
     t_end = np.array(
         [RampDownUp(alpha0=x, rate=sc.r_main, alpha_min=sc.alpha_min).t_end for x in sc.alpha0_3b]
     )
-    ramp_power = np.where(
-        ramps["window_time"].values[None, :] <= t_end[:, None], ramps["power"].values, np.nan
-    )
+    w_end = ramps["window_time"].values + 0.5 * ROLLING_3B[0] * DT
+    ramp_power = np.where(w_end[None, :] <= t_end[:, None], ramps["power"].values, np.nan)
     pred = np.array([_predicted(a0, sc.r_main) for a0 in sc.alpha0_scan])
     scan_on = np.stack([s["onset_alpha"].values for s in scans])
     ds = xr.Dataset(
@@ -1278,7 +1280,7 @@ def claims_3b(ds: xr.Dataset) -> list[dict[str, str]]:
     for r in ds["rate"].values:
         on = ds["scan_onset_alpha"].sel(rate=r).values
         rel = (ac - on) / excess - 1.0
-        dev_by_rate[float(r)] = float(np.nanmax(np.abs(rel)))
+        dev_by_rate[float(r)] = float(np.nanmax(np.abs(rel))) if np.isfinite(rel).any() else np.nan
         parts.append(
             f"r={r:g}: (alpha_c-alpha_onset)/(alpha0-alpha_c) = "
             + ", ".join(f"{x:.2f}" for x in (ac - on) / excess)
