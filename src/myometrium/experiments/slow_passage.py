@@ -29,8 +29,11 @@ What each figure dataset holds
   times on the decreasing branch, per-realisation static alpha_c by bisection on the same tissue
   (``analysis.phase_boundary.critical_gain_bisection``: the static reference of exactly the tissue
   that is ramped, rather than the ensemble boundary). The ramp starts at alpha0 = 0.30 (quick) /
-  0.40 (paper), safely right of the boundary (the L = 16 tissues have alpha_c = 0.04..0.12; the
-  mean-field / single-cell threshold is 0.216), after 1000 time units at alpha0 that let the random
+  0.40 (paper), right of the boundary: the L = 16 tissues have alpha_c = 0.04..0.12 (bisection,
+  which would return NaN for a tissue not suppressed below alpha0); the single-cell threshold is
+  0.216 and the two-cell mean-field one (``analysis.meanfield.alpha_c_two_cell``) 0.094 for
+  n_p = f = 0.7 and 0.36 for n_p = 1, all below the paper profile's 0.40. The ramp starts after
+  1000 time units at alpha0 that let the random
   initial state decay; it goes down to alpha = 0 (alpha >= 0 is physical), holds there 200 time
   units (a deterministic onset delayed past alpha = 0 happens during the hold) and goes back up.
 
@@ -50,7 +53,10 @@ Scales (``Profile``)
 * ``quick``: 3a/3b at the paper's r = 1e-5 (single cells are cheap), 3c at r = 1e-5 with 30
   realisations per sigma, the lattice at L = 16 and r = 5e-5 (not the paper's L = 64, r = 1e-5:
   those take ~3e9 site-steps per realisation), 6 realisations per noise level. About 150 CPU-s.
-* ``paper``: r = 1e-5, 100 realisations per sigma, L = 64 with 20 realisations per noise level.
+* ``paper``: r = 1e-5, 100 realisations per sigma, L = 64 with 20 realisations per noise level,
+  decimal references at r = 1e-5 with up to 100 digits. Estimated cost: 3a-3c ~10 CPU-min (single
+  cells run at ~1e6 member-steps/s), 3d ~1.3e11 site-steps of ramps plus ~1e11 of static
+  bisections, i.e. ~3 CPU-hours at 2e7 site-steps/s.
 
 References
 ----------
@@ -191,7 +197,7 @@ def scale(profile: Profile) -> Scale:
             rates=(1e-3, 1e-4, 1e-5),
             alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40),
             r_3c=1e-5,
-            sigmas=tuple(10.0 ** np.arange(-12, -4)),
+            sigmas=tuple(float(x) for x in 10.0 ** np.arange(-12, -4)),
             sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
             n_real=30,
             n_real_roundoff=10,
@@ -212,7 +218,7 @@ def scale(profile: Profile) -> Scale:
             rates=(1e-3, 1e-4, 1e-5),
             alpha0_scan=(0.24, 0.27, 0.30, 0.35, 0.40),
             r_3c=1e-5,
-            sigmas=tuple(10.0 ** np.arange(-12, -4)),
+            sigmas=tuple(float(x) for x in 10.0 ** np.arange(-12, -4)),
             sigmas_roundoff=(0.0, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13),
             n_real=100,
             n_real_roundoff=100,
