@@ -23,7 +23,13 @@ import myometrium.experiments as experiments  # noqa: E402
 from myometrium.cli import main  # noqa: E402
 from myometrium.experiments.base import FigureSpec, Profile  # noqa: E402
 from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams  # noqa: E402
-from myometrium.report import VERDICTS, figure_sort_key, load_records, normalise_claims  # noqa: E402
+from myometrium.report import (  # noqa: E402
+    VERDICTS,
+    figure_sort_key,
+    load_records,
+    normalise_claims,
+    render_markdown,
+)
 from myometrium.runtime import Task, run_tasks  # noqa: E402
 from myometrium.runtime.store import read_netcdf  # noqa: E402
 
@@ -215,10 +221,17 @@ def test_report_helpers():
     assert sorted(["A2", "3a", "A10", "2d", "5", "2a", "A1"], key=figure_sort_key) == [
         "2a", "2d", "3a", "5", "A1", "A2", "A10"]
     rows = normalise_claims([{"claim": "c", "measured": 1.5, "verdict": "Does Not Hold"},
-                             {"claim": "d", "measured": "x", "verdict": "maybe"}, "junk"])
-    assert rows[0] == {"claim": "c", "measured": "1.5", "verdict": "does not hold"}
+                             {"claim": "d", "measured": "x", "verdict": "maybe"}, "junk",
+                             {"claim": "e", "measured": "y", "verdict": "holds mostly (75% of steps)"},
+                             {"claim": "f", "measured": "z", "verdict": "not measurable: grid too coarse"}])
+    assert rows[0] == {"claim": "c", "measured": "1.5", "verdict": "does not hold", "qualifier": ""}
     assert rows[1]["verdict"] == "maybe (unrecognised verdict)"
-    assert rows[2]["verdict"].startswith("not measurable")
+    assert rows[2]["verdict"] == "not measurable at this scale"
+    assert (rows[3]["verdict"], rows[3]["qualifier"]) == ("holds", "mostly (75% of steps)")
+    assert (rows[4]["verdict"], rows[4]["qualifier"]) == ("not measurable at this scale", "grid too coarse")
+    md = render_markdown([{"id": "X", "title": "t", "status": "ok", "claims": rows}])
+    assert "| X | e | y | **holds (mostly (75% of steps))** |" in md
+    assert "1 hold, 1 do not hold, 2 not measurable at this scale, 1 with an unrecognised verdict" in md
 
 
 @pytest.mark.slow

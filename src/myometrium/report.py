@@ -50,24 +50,46 @@ def figure_sort_key(fig_id: str) -> tuple:
     return (appendix, [int(p) if p.isdigit() else p.lower() for p in parts])
 
 
-def normalise_claims(rows: Any) -> list[dict[str, str]]:
-    """Claim rows as ``{"claim", "measured", "verdict"}`` strings.
+def _canonical_verdict(v: str) -> tuple[str | None, str]:
+    """(canonical verdict, qualifier) of a verdict string: ``"holds mostly (75%)"`` gives
+    ``("holds", "mostly (75%)")``; no match gives ``(None, v)``."""
+    vl = " ".join(v.lower().split())
+    for canon in ("not measurable at this scale", "not measurable", "does not hold", "holds"):
+        if re.match(re.escape(canon) + r"(?![a-z])", vl):
+            qual = v.strip()[len(canon):].strip(" :;,-")
+            if qual.startswith("(") and qual.endswith(")"):
+                qual = qual[1:-1].strip()
+            full = "not measurable at this scale" if canon == "not measurable" else canon
+            return full, qual
+    return None, v
 
-    A verdict is matched to :data:`VERDICTS` case-insensitively; anything else is kept verbatim
-    and marked ``(unrecognised verdict)`` so that the report never hides it.
+
+def normalise_claims(rows: Any) -> list[dict[str, str]]:
+    """Claim rows as ``{"claim", "measured", "verdict", "qualifier"}`` strings.
+
+    ``verdict`` is one of :data:`VERDICTS`, matched case-insensitively at the start of the
+    experiment's verdict; what follows it (``"holds mostly (75% of steps)"``) is kept as
+    ``qualifier`` and shown beside the verdict. A verdict that starts with none of the three is
+    kept verbatim and marked ``(unrecognised verdict)``, so the report never hides it.
     """
     out = []
     for r in rows or []:
         if not isinstance(r, dict):
-            out.append({"claim": str(r), "measured": "", "verdict": "not measurable at this scale (malformed row)"})
+            out.append({"claim": str(r), "measured": "", "verdict": "not measurable at this scale",
+                        "qualifier": "malformed claim row"})
             continue
         v = str(r.get("verdict", "")).strip()
-        vl = v.lower()
-        verdict = next((x for x in VERDICTS if vl == x), None)
+        verdict, qual = _canonical_verdict(v)
         if verdict is None:
-            verdict = f"{v} (unrecognised verdict)" if v else "not measurable at this scale (no verdict)"
-        out.append({"claim": str(r.get("claim", "")), "measured": str(r.get("measured", "")), "verdict": verdict})
+            verdict, qual = (f"{v} (unrecognised verdict)", "") if v else ("not measurable at this scale", "no verdict given")
+        out.append({"claim": str(r.get("claim", "")), "measured": str(r.get("measured", "")),
+                    "verdict": verdict, "qualifier": qual})
     return out
+
+
+def _verdict_text(row: dict) -> str:
+    q = row.get("qualifier")
+    return f"{row['verdict']} ({q})" if q else row["verdict"]
 
 
 def load_records(out_dir: str | Path) -> list[dict[str, Any]]:
@@ -151,7 +173,7 @@ def render_markdown(recs: Sequence[dict]) -> str:
         L += ["| Fig. | Claim | Measured here | Verdict |", "| --- | --- | --- | --- |"]
         for fid, row in rows:
             L.append(f"| {_md_cell(fid)} | {_md_cell(row['claim'])} | {_md_cell(row['measured'])} | "
-                     f"**{_md_cell(row['verdict'])}** |")
+                     f"**{_md_cell(_verdict_text(row))}** |")
     else:
         L.append("No figure reported claims.")
     L += ["", "## Figures", ""]
@@ -183,16 +205,16 @@ def render_markdown(recs: Sequence[dict]) -> str:
         if r.get("claims"):
             L += ["", "  | Claim | Measured | Verdict |", "  | --- | --- | --- |"]
             for row in r["claims"]:
-                L.append(f"  | {_md_cell(row['claim'])} | {_md_cell(row['measured'])} | {_md_cell(row['verdict'])} |")
+                L.append(f"  | {_md_cell(row['claim'])} | {_md_cell(row['measured'])} | {_md_cell(_verdict_text(row))} |")
         if r.get("claims_error"):
             L.append(f"- Claims could not be evaluated: `{_md_cell(_short(r['claims_error'], 400))}`")
         L.append("")
     return "\n".join(L) + "\n"
 
 
-def _verdict_html(v: str) -> str:
-    col = _VERDICT_COLOURS.get(v, "#b35806")
-    return f'<span class="verdict" style="color:{col}">{html.escape(v)}</span>'
+def _verdict_html(row: dict) -> str:
+    col = _VERDICT_COLOURS.get(row["verdict"], "#b35806")
+    return f'<span class="verdict" style="color:{col}">{html.escape(_verdict_text(row))}</span>'
 
 
 def render_html(recs: Sequence[dict]) -> str:
@@ -229,7 +251,7 @@ def render_html(recs: Sequence[dict]) -> str:
         P.append("<table><tr><th>Fig.</th><th>Claim</th><th>Measured here</th><th>Verdict</th></tr>")
         for fid, row in rows:
             P.append(f'<tr><td><a href="#fig-{e(fid)}">{e(fid)}</a></td><td>{e(row["claim"])}</td>'
-                     f"<td>{e(row['measured'])}</td><td>{_verdict_html(row['verdict'])}</td></tr>")
+                     f"<td>{e(row['measured'])}</td><td>{_verdict_html(row)}</td></tr>")
         P.append("</table>")
     else:
         P.append("<p>No figure reported claims.</p>")
@@ -266,7 +288,7 @@ def render_html(recs: Sequence[dict]) -> str:
             P.append("<table><tr><th>Claim</th><th>Measured</th><th>Verdict</th></tr>")
             for row in r["claims"]:
                 P.append(f"<tr><td>{e(row['claim'])}</td><td>{e(row['measured'])}</td>"
-                         f"<td>{_verdict_html(row['verdict'])}</td></tr>")
+                         f"<td>{_verdict_html(row)}</td></tr>")
             P.append("</table>")
         if r.get("claims_error"):
             P.append(f'<p class="failed">Claims could not be evaluated: <code>{e(_short(r["claims_error"], 400))}</code></p>')

@@ -98,8 +98,11 @@ def plan_figures(figs: dict, only: Iterable[str] | None = None) -> list[str]:
 def save_figure_files(fig, figures_dir: Path, fig_id: str) -> tuple[Path, Path]:
     """Write a matplotlib Figure as ``fig-ID.png`` (300 dpi) and ``fig-ID.pdf``, atomically, and
     close it."""
+    import logging
+
     import matplotlib.pyplot as plt
 
+    logging.getLogger("fontTools").setLevel(logging.ERROR)  # font-subsetting chatter of the PDF backend
     try:
         from ..plotting.common import style
     except ImportError:  # pragma: no cover - plotting layer absent
