@@ -223,3 +223,26 @@ def test_cli_phase_boundary_json(capsys):
     assert out["mean"] == pytest.approx(np.nanmean(ac)) if np.isfinite(ac).any() else out["mean"] is None
     assert out["alpha_c_2cell"] is None or out["alpha_c_2cell"] > 0
     assert main(["phase-boundary", "--D", "1.0", "--nc", "1.5", "--realizations", "2", "--json"]) == 2
+
+
+# ----------------------------------------------------------------------------- experiment entry
+
+
+def test_boundary_tiny_profile_and_resume(tmp_path):
+    from myometrium.experiments.base import Profile, RunContext
+    from myometrium.experiments.phase_boundary import FIGURES, boundary, scale
+
+    ctx = RunContext(out=tmp_path, executor="serial", progress=False)
+    b = boundary(Profile("tiny"), ctx, D=1.0)
+    sc = scale(Profile("tiny"))
+    assert b["alpha_c"].dims == ("realisation", "nc") and b.sizes["realisation"] == sc.M
+    ac = b["alpha_c"].values
+    np.testing.assert_allclose(b["alpha_c_mean"].values, np.nanmean(ac, axis=0))
+    np.testing.assert_allclose(b["alpha_c_sd"].values, np.nanstd(ac, axis=0, ddof=1))
+    assert (b["alpha_c_lo"].values <= ac).all()
+    files = sorted(p.name for p in (tmp_path / "store").rglob("*.nc"))
+    assert len(files) == sc.M * len(sc.nc_values)
+    b2 = boundary(Profile("tiny"), ctx, D=1.0)  # second call: every task comes from the store
+    assert sorted(p.name for p in (tmp_path / "store").rglob("*.nc")) == files
+    np.testing.assert_array_equal(b2["alpha_c"].values, ac)
+    assert set(FIGURES) == {"2a", "2b", "A3", "A4", "A5", "A6", "A7"}
