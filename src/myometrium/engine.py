@@ -34,7 +34,7 @@ from .tissue import Tissue, member_rng, noise_key, realise_tissue
 __all__ = ["simulate", "DEFAULT_P_TH", "fraction_oscillating", "tissues_for"]
 
 #: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
-#: which a site counts as oscillating (Eq. 3). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
+#: which a site counts as oscillating (Eq. 5). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
 #: decay to p < 1e-12; the phase boundary does not move when p_th spans 1e-9 .. 1e-3 (tested in the
 #: phase-boundary analysis), as the paper's footnote states.
 DEFAULT_P_TH = 1.0e-5
@@ -46,7 +46,7 @@ def tissues_for(config: SimulationConfig, member_ids: Sequence[int]) -> list[Tis
 
 
 def fraction_oscillating(power: np.ndarray, p_th: float = DEFAULT_P_TH) -> np.ndarray:
-    """f_o = (1/L^2) sum_i H(p_i - p_th) (Eq. 3) over the last two axes."""
+    """f_o = (1/L^2) sum_i H(p_i - p_th) (Eq. 5) over the last two axes."""
     return (np.asarray(power) > p_th).mean(axis=(-2, -1))
 
 
@@ -115,13 +115,13 @@ def simulate(
     -------
     xarray.Dataset
         ``power``, ``V_mean``, ``mu2_mean`` (member, y, x) over the window (T_eq, T]; ``f_o`` and
-        ``mu_bar`` (Eq. 4) per member; final state ``V, g, Vp, mu``; ``controlled``, ``n_p``;
+        ``mu_bar`` (Eq. 6) per member; final state ``V, g, Vp, mu``; ``controlled``, ``n_p``;
         ``steps_done``; plus every observer's variables. Attributes hold the parameters (JSON), the
         seed, member ids and the package version.
 
     References
     ----------
-    Ferro, Somazzi & Sornette, Eq. (1), Eqs. (3)-(4).
+    Ferro, Somazzi & Sornette, Eq. (1), Eqs. (5)-(6).
     """
     cfg = config if config is not None else SimulationConfig()
     ip = cfg.integration
@@ -318,8 +318,8 @@ def simulate(
             "power": (dims3, power, {"long_name": "power of mean-removed V over (T_eq, T] (p_i)", "units": "V^2"}),
             "V_mean": (dims3, V_mean, {"long_name": "mean of V over (T_eq, T]"}),
             "mu2_mean": (dims3, mu2_mean, {"long_name": "mean of mu^2 over (T_eq, T]"}),
-            "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 3)", "p_th": p_th}),
-            "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 4)"}),
+            "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 5)", "p_th": p_th}),
+            "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 6)"}),
             "V": (dims3, st.V.copy(), {"long_name": "final membrane potential"}),
             "g": (dims3, st.g.copy(), {"long_name": "final conductance"}),
             "Vp": (dims3, st.Vp.copy(), {"long_name": "final passive-cell potential"}),

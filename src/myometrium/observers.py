@@ -5,7 +5,7 @@ noise, ``"mu"``) at the observer's stride into a chunk buffer and calls :meth:`A
 once per chunk. Observers never see the engine (diffrax's ``SaveAt(fn=...)`` style); they get a
 :class:`RunInfo` at start and arrays afterwards.
 
-The window statistics of Eqs. (3)-(4) -- per-cell mean and power of V over [T_eq, T] and the window
+The window statistics of Eqs. (5)-(6) -- per-cell mean and power of V over [T_eq, T] and the window
 mean of mu^2 -- are fused into the kernel (three additions per site-step) and always returned by
 :func:`myometrium.engine.simulate`; the observers here cover everything else.
 """
