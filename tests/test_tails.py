@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import optimize, special
 
-from myometrium.analysis.tails import ccdf, fit_power_law_tail
+from myometrium.analysis.tails import ccdf, fit_power_law_tail, ks_xmin_scan
 from myometrium.errors import ParameterError
 
 
@@ -95,3 +95,46 @@ def test_few_distinct_values_in_search_range_fall_back_to_fixed_xmin():
     f = fit_power_law_tail(np.repeat(vals, cnts))
     assert f.ok and f.xmin == 1 and f.n_tail == 414
     assert 2.0 < f.alpha < 3.0  # a finite, plausible exponent (it is 2.53 +- 0.08)
+
+
+def _brute_force_ks_scan(x, min_tail):
+    """Reference: per candidate, the exact discrete MLE on the raw sample and the KS distance on the
+    full integer grid xmin..max (empirical CDF by searchsorted)."""
+    x = np.sort(np.asarray(x, dtype=float))
+    best = (np.nan, np.nan, np.inf)
+    for xm in np.unique(x)[:-1]:
+        t = x[x >= xm]
+        if t.size < min_tail:
+            break
+        s_, n = np.log(t).sum(), t.size
+        a = optimize.minimize_scalar(lambda al: al * s_ + n * np.log(special.zeta(al, xm)),
+                                     bounds=(1.0 + 1e-6, 12.0), method="bounded", options={"xatol": 1e-7}).x
+        k = np.arange(xm, t.max() + 1)
+        emp = np.searchsorted(t, k, side="right") / n
+        theo = 1 - special.zeta(a, k + 1) / special.zeta(a, xm)
+        D = np.abs(emp - theo).max()
+        if D < best[2]:
+            best = (xm, a, D)
+    return best
+
+
+def test_histogram_xmin_scan_against_brute_force_and_powerlaw_search():
+    # the default x_min scan works on the histogram and evaluates the KS distance only at the jumps;
+    # the brute-force reference uses the raw sample and every integer: identical selection, alpha
+    # to the optimiser tolerance (1e-5), D to rounding. powerlaw's own search uses a different
+    # (one-sided, data-points-only) KS convention, so it is only required to give a consistent
+    # exponent (within 2 combined standard errors).
+    rng = np.random.default_rng(8)
+    z = rng.zipf(2.2, size=60_000)
+    body = 1 + rng.geometric(0.3, size=3000)
+    samples = [rng.zipf(2.2, size=3000), np.concatenate([z[z >= 10][:2000], body[body < 10]])]
+    for x in samples:
+        xm, a, D = ks_xmin_scan(x, min_tail=50)
+        rx, ra, rD = _brute_force_ks_scan(x, 50)
+        assert xm == rx and abs(a - ra) < 1e-5 and abs(D - rD) < 1e-9
+        f1 = fit_power_law_tail(x)
+        f2 = fit_power_law_tail(x, xmin_search="powerlaw")
+        assert f1.xmin == xm
+        assert abs(f1.alpha - f2.alpha) < 2 * np.hypot(f1.sigma, f2.sigma)
+    with pytest.raises(ParameterError):
+        fit_power_law_tail(samples[0], xmin_search="nope")

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["TailFit", "fit_power_law_tail", "ccdf", "DEFAULT_MIN_TAIL"]
+__all__ = ["TailFit", "fit_power_law_tail", "ks_xmin_scan", "ccdf", "DEFAULT_MIN_TAIL"]
 
 #: Fewest points allowed above x_min during the x_min search. The KS minimisation otherwise tends to
 #: pick an x_min in the last few points, where any law fits; 50 keeps the standard error of alpha
@@ -110,6 +110,7 @@ def fit_power_law_tail(
     min_tail: int = DEFAULT_MIN_TAIL,
     max_points: int | None = 200_000,
     rng: np.random.Generator | int = 0,
+    xmin_search: str = "histogram",
 ) -> TailFit:
     """Fit ``P(C) ~ C^-alpha`` above ``x_min`` and compare it with a lognormal and an exponential.
 
@@ -128,6 +129,13 @@ def fit_power_law_tail(
         statistical error.
     rng : Generator or int
         For the subsample.
+    xmin_search : {"histogram", "powerlaw"}
+        How x_min is selected when not given, both by minimising the KS distance over every
+        distinct value leaving >= ``min_tail`` points: ``"histogram"`` (default) runs the scan on
+        the histogram of distinct sizes (:func:`ks_xmin_scan`: exact discrete MLE and the exact
+        discrete KS distance per candidate, cost ~ distinct values^2), then fits with ``powerlaw``
+        at that x_min; ``"powerlaw"`` lets ``powerlaw.Fit`` scan (cost ~ n x distinct values:
+        ~13 s for 9e4 wave clusters with 400 distinct sizes, against 0.3 s).
 
     Returns
     -------
@@ -148,7 +156,12 @@ def fit_power_law_tail(
         x = gen.choice(x, size=int(max_points), replace=False)
     if x.size < min_tail or np.unique(x).size < 3:
         return TailFit(math.nan, math.nan, math.nan, n, 0, math.nan, _NAN2, _NAN2)
+    if xmin_search not in ("histogram", "powerlaw"):
+        raise ParameterError("xmin_search", "'histogram' or 'powerlaw'", xmin_search)
     xs = np.sort(x)
+    if xmin is None and xmin_search == "histogram" and discrete:
+        found = ks_xmin_scan(xs, min_tail=min_tail)[0]
+        xmin = found if math.isfinite(found) else float(xs[0])
     if xmin is None:
         hi = xs[-min_tail]  # largest x_min candidate with >= min_tail points at or above it
         lo = xs[0]
@@ -179,6 +192,52 @@ def fit_power_law_tail(
             except (ValueError, FloatingPointError, ZeroDivisionError):
                 ex = _NAN2
     return TailFit(alpha, sigma, float(fit.xmin), n, n_tail, ks, ln, ex)  # type: ignore[arg-type]
+
+
+def ks_xmin_scan(sizes, *, min_tail: int = DEFAULT_MIN_TAIL) -> tuple[float, float, float]:
+    """Clauset's x_min selection for a discrete power law, computed on the histogram of sizes.
+
+    For every distinct value ``u_j`` leaving at least ``min_tail`` points (and 2 distinct values)
+    at or above it, the exact discrete maximum-likelihood exponent of
+    ``P(C = k) = k^-alpha / zeta(alpha, u_j)`` is found by bounded scalar minimisation of the
+    histogram log-likelihood, and the KS distance between the empirical and fitted CDFs over
+    k >= u_j is evaluated at every jump of either (the data's distinct values and the integers
+    just below them). The candidate with the smallest distance wins.
+
+    Returns
+    -------
+    (xmin, alpha, D) : the selected x_min, its exponent and KS distance (NaN if no candidate).
+
+    References
+    ----------
+    Clauset, Shalizi & Newman (2009), Sec. 3.3.
+    """
+    from scipy import optimize, special
+
+    x = np.sort(_clean_sizes(sizes))
+    if x.size == 0 or np.any(x != np.round(x)):
+        raise ParameterError("sizes", "positive integers for a discrete fit", "non-integer values")
+    u, c = np.unique(x, return_counts=True)
+    n_tail = np.cumsum(c[::-1])[::-1]
+    s_tail = np.cumsum((c * np.log(u))[::-1])[::-1]
+    best = (math.nan, math.nan, math.inf)
+    for j in range(u.size - 1):  # at least 2 distinct values in every tail
+        n = int(n_tail[j])
+        if n < min_tail:
+            break
+        xm, S = float(u[j]), float(s_tail[j])
+        res = optimize.minimize_scalar(lambda a: a * S + n * math.log(special.zeta(a, xm)),
+                                       bounds=(1.0 + 1e-6, 12.0), method="bounded", options={"xatol": 1e-7})
+        a = float(res.x)
+        z0 = special.zeta(a, xm)
+        uu, cc = u[j:], c[j:]
+        emp = np.cumsum(cc) / n
+        fit_at = 1.0 - special.zeta(a, uu + 1.0) / z0  # F(k) = P(C <= k), k = data values
+        fit_before = 1.0 - special.zeta(a, uu[1:]) / z0  # F(u_{k+1} - 1): just before the next jump
+        D = max(float(np.max(np.abs(emp - fit_at))), float(np.max(np.abs(emp[:-1] - fit_before), initial=0.0)))
+        if D < best[2]:
+            best = (xm, a, D)
+    return best if math.isfinite(best[2]) else (math.nan, math.nan, math.nan)
 
 
 def ccdf(sizes) -> tuple[np.ndarray, np.ndarray]:

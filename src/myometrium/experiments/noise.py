@@ -21,19 +21,23 @@ What each figure dataset holds
   of site-time points at the integration step (dt = 0.1). ``alpha_c_own`` holds each realisation's
   own deterministic alpha_c, so one can see which runs sit below their own boundary.
 
-Scales (``Profile``; L follows the phase boundary's profile so that alpha_c is the one of the same
-lattice and the same tissue realisations)
-----------------------------------------------------------------------------------------------
-* ``tiny``: L = 8; 2c on n_c in {0.3, 0.7, 1.0} x alpha in {0, 0.2, 0.4}, 1,000 steps; 2d with 1
-  realisation of 3,000 steps -- seconds.
-* ``quick``: L = 24; 2c on n_c = 0.1 .. 1.0 (step 0.1) x alpha = 0 .. 0.8 (step 0.05), 170 points,
-  1 realisation each, T = 4,000 steps (400 time units, T_eq = 200); 2d with M = 4 realisations of
-  20,000 steps (T_eq = 4,000, so 1,600 time units of clusters per run) per n_c, thresholds
-  {0.03, 0.04, 0.05, 0.06, 0.08}. About 4e8 + 2.3e8 site-steps: 1.5-3 minutes on 2 cores, plus the
-  boundary (shared with Fig. 2a and cached in the store).
+Scales (``Profile``). L is the phase boundary's L for the same profile
+(``phase_boundary.scale(profile).L``: 8 / 20 / 64 at the time of writing), so that alpha_c belongs to the
+same lattice and the same tissue realisations (same seed).
+--------------------------------------------------------------------------------------------------
+* ``tiny``: 2c on n_c in {0.3, 0.7, 1.0} x alpha in {0, 0.2, 0.4}, 1,000 steps; 2d with 1
+  realisation of 3,000 steps, thresholds {0.04, 0.05, 0.06} -- seconds of simulation.
+* ``quick``: 2c on n_c = 0.1 .. 1.0 (step 0.1) x alpha = 0 .. 0.8 (step 0.05), 170 points,
+  1 realisation each, T = 4,000 steps (400 time units, T_eq = 200), plus 2 realisations on the
+  boundary per n_c; 2d with M = 4 realisations of 20,000 steps (T_eq = 4,000: 1,600 time units of
+  clusters per run) per boundary n_c, thresholds {0.03, 0.04, 0.05, 0.06, 0.08}, and the
+  own-boundary variant at threshold 0.05. At L = 20: 2.7e8 site-steps for 2c, 2 x 1.9e8 for 2d
+  (the labelling of 5 thresholds costs about as much as the simulation). Measured on the shared
+  2-core machine under load ~10: 2c 90 s, 2d 240 s (mean variant); about 4x less on idle cores.
+  The boundary itself (shared with Fig. 2a, cached in the store) is not counted.
 * ``paper``: L = 64 and the paper's window, T = 2^15 time units = 327,680 steps (T_eq = T/2);
-  2c on n_c = 0.1 .. 1.0 (step 0.1) x alpha = 0 .. 0.8 (step 0.05), 1 realisation per point (the
-  paper does not state its number); 2d with M = 10 realisations per n_c (as the boundary).
+  2c on the same (n_c, alpha) grid, 1 realisation per point (the paper does not state its number);
+  2d with M = 10 realisations per n_c (as the boundary), all thresholds.
 
 References
 ----------
@@ -54,8 +58,8 @@ from ..errors import ParameterError
 from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
 from .base import FigureSpec, Profile, RunContext
 
-__all__ = ["FIGURES", "Scale", "scale", "effort_task", "cluster_task", "effort_map", "clusters_near_boundary",
-           "compute_2c", "compute_2d", "boundary_alpha"]
+__all__ = ["FIGURES", "Scale", "scale", "effort_task", "cluster_task", "tail_fit_task", "effort_map",
+           "clusters_near_boundary", "compute_2c", "compute_2d", "boundary_alpha", "scale_dict", "FIT_MAX_POINTS"]
 
 
 @dataclass(frozen=True)
@@ -95,7 +99,7 @@ def scale(profile: Profile) -> Scale:
               eq_effort=500, M_clusters=1, steps_clusters=3000, eq_clusters=1000,
               thresholds=(0.04, 0.05, 0.06), seed=pbs.seed),
         Scale(L=pbs.L, nc_grid=_grid(0.1, 1.0, 0.1), alpha_grid=_grid(0.0, 0.8, 0.05), M_effort=1,
-              steps_effort=4000, eq_effort=2000, M_clusters=4, steps_clusters=20_000, eq_clusters=4000,
+              steps_effort=4000, eq_effort=2000, M_clusters=4, steps_clusters=16_000, eq_clusters=4000,
               seed=pbs.seed),
         Scale(L=pbs.L, nc_grid=_grid(0.1, 1.0, 0.1), alpha_grid=_grid(0.0, 0.8, 0.05), M_effort=1,
               steps_effort=327_680, eq_effort=163_840, M_clusters=10, steps_clusters=327_680,
@@ -178,6 +182,25 @@ def cluster_task(a: dict) -> xr.Dataset:
         coords={"activity_threshold": ths},
         attrs={"wall_s": float(ds.attrs["wall_s"]), "site_steps": int(ds.attrs["site_steps"])},
     )
+
+
+#: Largest number of pooled sizes given to one tail fit: above it a fixed-seed random subsample is
+#: fitted. The lognormal comparison in ``powerlaw`` costs ~0.1 ms per point; 5e4 points keep a fit
+#: under ~5 s while the exponent's standard error, (alpha - 1)/sqrt(n) ~ 0.006, stays far below the
+#: differences between thresholds and n_c that Fig. 2d is about.
+FIT_MAX_POINTS = 50_000
+
+
+def tail_fit_task(a: dict) -> xr.Dataset:
+    """Power-law tail fit of one pooled size histogram (one runtime task, so fits are cached and run
+    in parallel). ``a``: values, counts (the histogram), max_points, seed."""
+    x = np.repeat(np.asarray(a["values"], dtype=np.int64), np.asarray(a["counts"], dtype=np.int64))
+    f = fit_power_law_tail(x, max_points=int(a["max_points"]), rng=int(a["seed"]))
+    vals = {"tail_alpha": f.alpha, "tail_sigma": f.sigma, "tail_xmin": f.xmin,
+            "tail_n": float(f.n_tail) if f.ok else np.nan, "tail_ks": f.ks,
+            "R_lognormal": f.vs_lognormal[0], "p_lognormal": f.vs_lognormal[1],
+            "R_exponential": f.vs_exponential[0], "p_exponential": f.vs_exponential[1]}
+    return xr.Dataset({k: ((), float(v)) for k, v in vals.items()}, attrs={"n": f.n})
 
 
 # ----------------------------------------------------------------------------- sweeps
@@ -328,27 +351,34 @@ def clusters_near_boundary(
     Mb = bd.sizes["realisation_boundary"]
     M = sc.M_clusters if alpha_ref == "mean" else min(sc.M_clusters, Mb)
     base = _common(sc)
-    tasks, alphas, own = [], np.zeros((len(ncs), M)), np.full((len(ncs), M), np.nan)
+    tasks, where = [], []
+    alphas, own = np.full((len(ncs), M), np.nan), np.full((len(ncs), M), np.nan)
     for i, nc in enumerate(ncs):
         j = int(np.argmin(np.abs(ncb - nc)))
         for m in range(M):
             own[i, m] = bd["alpha_c_real"].values[m, j] if m < Mb else np.nan
             ref = acm[j] if alpha_ref == "mean" else own[i, m]
+            if not math.isfinite(ref):  # "realisation": this tissue is not suppressible, no boundary
+                continue
             al = float(round(ref + sc.delta, 10))
             alphas[i, m] = al
+            where.append((i, m))
             tasks.append(Task(cluster_task, dict(base, nc=nc, alpha=al, steps=sc.steps_clusters, eq=sc.eq_clusters,
                                                  m=m, thresholds=list(ths), tau_mean=sc.tau_mean),
                               name=f"clusters nc={nc} m={m}"))
     res = _run(tasks, ctx, "wave clusters")
-    it = iter(res)
-    per = [[next(it) for _ in range(M)] for _ in ncs]
+    per: list[list[xr.Dataset]] = [[] for _ in ncs]
+    mu_bar, f_o = np.full((len(ncs), M), np.nan), np.full((len(ncs), M), np.nan)
+    for (i, m), r in zip(where, res):
+        per[i].append(r)
+        mu_bar[i, m], f_o[i, m] = float(r["mu_bar"]), float(r["f_o"])
 
     # pool realisations: one histogram per (nc, threshold) on a common padded axis
     pooled_v, pooled_c = {}, {}
     for i in range(len(ncs)):
         for k, th in enumerate(ths):
-            vs = np.concatenate([r["size_value"].values[k] for r in per[i]])
-            cs = np.concatenate([r["size_count"].values[k] for r in per[i]])
+            vs = np.concatenate([r["size_value"].values[k] for r in per[i]] + [np.zeros(0, np.int64)])
+            cs = np.concatenate([r["size_count"].values[k] for r in per[i]] + [np.zeros(0, np.int64)])
             keep = cs > 0
             u, inv = np.unique(vs[keep], return_inverse=True)
             pooled_v[i, k] = u
@@ -359,15 +389,18 @@ def clusters_near_boundary(
     fits = {k: np.full((len(ncs), len(ths)), np.nan) for k in
             ("tail_alpha", "tail_sigma", "tail_xmin", "tail_n", "tail_ks", "R_lognormal", "p_lognormal",
              "R_exponential", "p_exponential")}
+    fit_tasks, fit_where = [], []
     for (i, k), u in pooled_v.items():
         SV[i, k, : u.size] = u
         SC[i, k, : u.size] = pooled_c[i, k]
-        f = fit_power_law_tail(np.repeat(u, pooled_c[i, k]), rng=1000 * i + k)
-        for name, val in (("tail_alpha", f.alpha), ("tail_sigma", f.sigma), ("tail_xmin", f.xmin),
-                          ("tail_n", f.n_tail if f.ok else np.nan), ("tail_ks", f.ks),
-                          ("R_lognormal", f.vs_lognormal[0]), ("p_lognormal", f.vs_lognormal[1]),
-                          ("R_exponential", f.vs_exponential[0]), ("p_exponential", f.vs_exponential[1])):
-            fits[name][i, k] = val
+        if u.size:
+            fit_where.append((i, k))
+            fit_tasks.append(Task(tail_fit_task, {"values": u.tolist(), "counts": pooled_c[i, k].tolist(),
+                                                  "max_points": FIT_MAX_POINTS, "seed": 1000 * i + k},
+                                  name=f"tail fit nc={ncs[i]} th={ths[k]}"))
+    for (i, k), f in zip(fit_where, _run(fit_tasks, ctx, "tail fits") if fit_tasks else []):
+        for name in fits:
+            fits[name][i, k] = float(f[name])
     dims2 = ("nc", "activity_threshold")
     data = {
         "size_value": (("nc", "activity_threshold", "size"), SV,
@@ -378,8 +411,8 @@ def clusters_near_boundary(
         "alpha": (("nc", "realisation"), alphas, {"long_name": "control gain of the run"}),
         "alpha_c_own": (("nc", "realisation"), own,
                         {"long_name": "deterministic alpha_c of the realisation's own tissue"}),
-        "mu_bar": (("nc", "realisation"), np.array([[float(r["mu_bar"]) for r in row] for row in per])),
-        "f_o": (("nc", "realisation"), np.array([[float(r["f_o"]) for r in row] for row in per])),
+        "mu_bar": (("nc", "realisation"), mu_bar, {"long_name": "control effort (Eq. 4) of the run"}),
+        "f_o": (("nc", "realisation"), f_o),
         "alpha_c_mean": ("nc", [float(acm[int(np.argmin(np.abs(ncb - n)))]) for n in ncs]),
     }
     for name, arr in fits.items():
@@ -388,13 +421,33 @@ def clusters_near_boundary(
     ds.attrs = {"L": sc.L, "D": sc.D, "sigma": sc.sigma, "delta": sc.delta, "steps": sc.steps_clusters,
                 "equilibration": sc.eq_clusters, "dt": sc.dt, "tau_mean": sc.tau_mean, "threshold": sc.threshold,
                 "alpha_ref": alpha_ref, "M": M, "seed": sc.seed, "profile": profile.name,
-                "window_frames": int(per[0][0]["window_frames"])}
+                "window_frames": sc.steps_clusters - sc.eq_clusters}
     return ds
 
 
+#: variables of the own-boundary variant copied into the Fig. 2d Dataset (suffix ``_own``)
+_OWN_VARS = ("size_value", "size_count", "n_clusters", "alpha", "mu_bar", "tail_alpha", "tail_sigma", "tail_xmin",
+             "tail_n", "R_lognormal", "p_lognormal", "R_exponential", "p_exponential")
+
+
 def compute_2d(profile: Profile, ctx: RunContext) -> xr.Dataset:
-    """Fig. 2d: CCDFs of wave-cluster sizes at alpha_c(n_c) + 0.01 with tail fits and thresholds."""
-    return clusters_near_boundary(profile, ctx)
+    """Fig. 2d: CCDFs of wave-cluster sizes at alpha_c(n_c) + 0.01 with tail fits and thresholds.
+
+    The paper's curve (every realisation at the *mean* alpha_c(n_c) + 0.01, all thresholds) plus,
+    at the main threshold only, the variant with each realisation at its *own* alpha_c^(m) + 0.01
+    (variables suffixed ``_own``, dims ``nc``, ``size_own``, ``realisation_own``): where alpha_c
+    varies a lot between realisations (small n_c), the mean puts some tissues below their own
+    deterministic boundary (oscillating) and others far above it, and the variant separates that
+    effect from the n_c dependence.
+    """
+    sc = scale(profile)
+    ds = clusters_near_boundary(profile, ctx)
+    own = clusters_near_boundary(profile, ctx, thresholds=(sc.threshold,), alpha_ref="realisation")
+    own = own.sel(activity_threshold=sc.threshold).drop_vars("activity_threshold")
+    own = own[list(_OWN_VARS)].rename({"size": "size_own", "realisation": "realisation_own"})
+    own = own.rename({v: f"{v}_own" for v in _OWN_VARS})
+    own = own.reindex(nc=ds["nc"].values)
+    return ds.merge(own).assign_attrs(M_own=int(own.sizes["realisation_own"]))
 
 
 # ----------------------------------------------------------------------------- registry

@@ -28,10 +28,14 @@ def _row(claim: str, measured: str, verdict: str) -> dict[str, str]:
     return {"claim": claim, "measured": measured, "verdict": verdict}
 
 
-def pooled_sizes(ds: xr.Dataset, nc: float, threshold: float) -> np.ndarray:
-    """All wave-cluster sizes of one Fig. 2d curve (expanded from the stored histogram)."""
-    d = ds.sel(nc=nc, activity_threshold=threshold, method="nearest")
-    v, c = d["size_value"].values, d["size_count"].values
+def pooled_sizes(ds: xr.Dataset, nc: float, threshold: float | None, suffix: str = "") -> np.ndarray:
+    """All wave-cluster sizes of one Fig. 2d curve (expanded from the stored histogram).
+
+    ``suffix="_own"`` reads the own-boundary variant (one threshold; ``threshold`` ignored)."""
+    d = ds.sel(nc=nc, method="nearest")
+    if not suffix:
+        d = d.sel(activity_threshold=threshold, method="nearest")
+    v, c = d[f"size_value{suffix}"].values, d[f"size_count{suffix}"].values
     keep = c > 0
     return np.repeat(v[keep], c[keep])
 
@@ -67,7 +71,9 @@ def plot_2c(ds: xr.Dataset):
 def plot_2d(ds: xr.Dataset):
     """Left: CCDF P(C >= x) per n_c at the main threshold with the fitted power-law tails.
     Right: fitted tail exponent against the activity threshold, one line per n_c."""
-    fig, (ax, bx) = new_figure(ncols=2, width=3.3, height=2.8)
+    own = "size_value_own" in ds
+    fig, axes = new_figure(ncols=3 if own else 2, width=3.3, height=2.8)
+    ax, bx = axes[0], axes[1]
     th = float(ds.attrs.get("threshold", ds["activity_threshold"].values[0]))
     th = float(ds["activity_threshold"].sel(activity_threshold=th, method="nearest"))
     for nc in ds["nc"].values:
@@ -95,6 +101,17 @@ def plot_2d(ds: xr.Dataset):
     bx.set_ylabel(r"tail exponent $\alpha$ ($P(C)\sim C^{-\alpha}$)")
     bx.legend(fontsize=7)
     bx.set_title(f"L={ds.attrs.get('L')}, M={ds.sizes.get('realisation')}, T={ds.attrs.get('steps')}", fontsize=8)
+    if own:
+        cx = axes[2]
+        for nc in ds["nc"].values:
+            sz = pooled_sizes(ds, nc, None, suffix="_own")
+            if sz.size:
+                x, p = ccdf(sz)
+                cx.loglog(x, p, drawstyle="steps-post", label=f"$n_c$={nc:g}")
+        cx.set_xlabel("wave-cluster size $C$ (site-steps)")
+        cx.set_ylabel(r"$P(C \geq x)$")
+        cx.set_title(r"variant: each tissue at its own $\alpha_c^{(m)}+0.01$", fontsize=8)
+        cx.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     return fig
 
@@ -152,6 +169,35 @@ def _main_threshold(ds: xr.Dataset) -> float:
     return float(ds["activity_threshold"].sel(activity_threshold=th, method="nearest"))
 
 
+def _heavier_row(claim, nc, a, s, sizes, what, note) -> dict[str, str]:
+    """Row for "tails heavier at smaller n_c": fitted exponent rising with n_c (Spearman rho > 0),
+    the model-free P(C >= C*) (C* = 99th percentile of all curves pooled) falling with n_c, and the
+    exponents of the smallest and largest n_c more than 2 standard errors apart."""
+    ok = np.isfinite(a)
+    if ok.sum() < 2:
+        return _row(claim, f"fewer than 2 fittable curves ({note})", NA)
+    pooled = np.concatenate([sizes[float(n)] for n in nc])
+    cstar = float(np.quantile(pooled, 0.99)) if pooled.size else math.nan
+    pc = np.array([np.mean(sizes[float(n)] >= cstar) if sizes[float(n)].size else np.nan for n in nc])
+    n_ok, a_ok, s_ok = nc[ok], a[ok], s[ok]
+    rho = float(stats.spearmanr(n_ok, a_ok).statistic) if ok.sum() >= 3 else float(np.sign(a_ok[-1] - a_ok[0]))
+    okp = np.isfinite(pc)
+    rho_p = (float(stats.spearmanr(nc[okp], pc[okp]).statistic) if okp.sum() >= 3 else
+             float(np.sign(pc[okp][-1] - pc[okp][0])) if okp.sum() == 2 else math.nan)
+    gap = (a_ok[-1] - a_ok[0]) / math.hypot(s_ok[-1], s_ok[0]) if np.isfinite(s_ok[[0, -1]]).all() else math.nan
+    txt = ", ".join(f"n_c={n:g}: {x:.2f}+-{e:.2f}" for n, x, e in zip(n_ok, a_ok, s_ok))
+    txt_p = ", ".join(f"{n:g}: {p:.3g}" for n, p in zip(nc, pc))
+    if rho > 0 and rho_p < 0 and gap > 2:
+        verdict = HOLDS
+    elif rho > 0 or rho_p < 0:
+        verdict = f"{HOLDS} partly"
+    else:
+        verdict = FAILS
+    return _row(claim, f"{what}: tail exponents {txt} (Spearman rho(n_c, alpha) = {rho:.2f}, largest vs smallest "
+                       f"n_c {gap:.1f} sigma); P(C >= {cstar:.0f}) by n_c: {txt_p} (rho = {rho_p:.2f}); {note}",
+                verdict)
+
+
 def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
     rows = []
     th = _main_threshold(ds)
@@ -168,30 +214,14 @@ def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
             below = f"; {k} of {int(np.isfinite(own).sum())} runs sit below their own deterministic alpha_c"
     # heavier tails for smaller n_c: exponent increases with n_c, and a model-free CCDF value
     claim = "CCDF tails are heavier for smaller n_c"
-    if ok.sum() >= 2:
-        pooled = np.concatenate([pooled_sizes(ds, n, th) for n in nc])
-        cstar = float(np.quantile(pooled, 0.99)) if pooled.size else math.nan
-        pc = np.array([np.mean(pooled_sizes(ds, n, th) >= cstar) if pooled_sizes(ds, n, th).size else np.nan
-                       for n in nc])
-        n_ok, a_ok = nc[ok], a[ok]
-        rho = float(stats.spearmanr(n_ok, a_ok).statistic) if ok.sum() >= 3 else float(np.sign(a_ok[-1] - a_ok[0]))
-        okp = np.isfinite(pc)
-        rho_p = float(stats.spearmanr(nc[okp], pc[okp]).statistic) if okp.sum() >= 3 else \
-            float(np.sign(pc[okp][-1] - pc[okp][0])) if okp.sum() == 2 else math.nan
-        gap = (a_ok[-1] - a_ok[0]) / math.hypot(s[ok][-1], s[ok][0]) if np.isfinite(s[ok][[0, -1]]).all() else math.nan
-        txt = ", ".join(f"n_c={n:g}: {x:.2f}+-{e:.2f}" for n, x, e in zip(n_ok, a_ok, s[ok]))
-        txt_p = ", ".join(f"{n:g}: {p:.3g}" for n, p in zip(nc, pc))
-        if rho > 0 and rho_p < 0 and gap > 2:
-            verdict = HOLDS
-        elif rho > 0 or rho_p < 0:
-            verdict = f"{HOLDS} partly"
-        else:
-            verdict = FAILS
-        rows.append(_row(claim, f"threshold {th:g}: tail exponents {txt} (Spearman rho(n_c, alpha) = {rho:.2f}, "
-                                f"largest vs smallest n_c {gap:.1f} sigma); P(C >= {cstar:.0f}) by n_c: {txt_p} "
-                                f"(rho = {rho_p:.2f}); {note}{below}", verdict))
-    else:
-        rows.append(_row(claim, f"fewer than 2 fittable curves ({note})", NA))
+    sizes = {float(n): pooled_sizes(ds, n, th) for n in nc}
+    rows.append(_heavier_row(claim, nc, a, s, sizes, f"threshold {th:g}", f"{note}{below}"))
+    if "tail_alpha_own" in ds:
+        sz = {float(n): pooled_sizes(ds, n, None, suffix="_own") for n in nc}
+        rows.append(_heavier_row(
+            claim + " (variant: each realisation at its own alpha_c^(m) + 0.01)", nc,
+            ds["tail_alpha_own"].values, ds["tail_sigma_own"].values, sz, f"threshold {th:g}",
+            f"L={ds.attrs.get('L')}, M={ds.attrs.get('M_own')}, T={ds.attrs.get('steps')} steps"))
     # approximately power law
     claim = "tails approximately power law"
     if ok.any():
