@@ -79,7 +79,8 @@ DEFAULT_WINDOW = 4096
 #: SI: stride Delta = 512 steps between window ends.
 DEFAULT_STRIDE = 512
 #: Cells per FFT batch: the temporaries (~ BLOCK * N_win * 24 bytes, 6 MiB at N_win = 4096) stay in
-#: cache through the preprocessing passes; measured fastest among 16..4096 on this machine.
+#: cache between the fused preprocessing, the rfft and the peak search; 32..256 measured within the
+#: timing noise of one another on the development machine, 4096 (one batch) ~2x slower.
 DEFAULT_BLOCK = 64
 
 
@@ -129,48 +130,49 @@ def hann(N: int) -> np.ndarray:
 
 
 class _WindowKernel:
-    """Precomputed per-N quantities (taper, its energy, centred time for the detrend)."""
+    """Precomputed per-N quantities (taper, its energy, centred time for the detrend) and the
+    per-block computation: fused preprocessing (:func:`myometrium.kernels.ews.prep_rows`), batched
+    ``scipy.fft.rfft`` of the block, periodogram peak (:func:`myometrium.kernels.ews.peak_rows`)."""
 
     def __init__(self, N: int, prep: Preprocessing):
         self.N = N
         self.prep = prep
-        self.w = hann(N) if prep.taper else None
+        self.w = hann(N) if prep.taper else np.ones(N)
         self.Ew = float(np.mean(self.w**2)) if prep.taper else 1.0
-        tc = np.arange(N, dtype=float) - 0.5 * (N - 1)
-        self.tc = tc
-        self.tc2 = float(tc @ tc)
+        self.tc = np.arange(N, dtype=float) - 0.5 * (N - 1)
 
-    def stats(self, x: np.ndarray, workers: int | None = None, owned: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def stats(self, x: np.ndarray, workers: int | None = None, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell time-domain power P_i and spectral peak p_i^max of a (cells, N) block.
 
-        ``owned=True`` lets the kernel overwrite ``x`` (a fresh float64 array) instead of copying it.
+        ``x`` may be a ring buffer whose oldest sample sits at column ``start``; it is not modified.
         """
+        from ..kernels.ews import peak_rows, prep_rows
+
         prep = self.prep
         N = self.N
-        y = x if (owned and x.dtype == np.float64 and x.flags.c_contiguous) else np.array(x, dtype=np.float64)
-        m = np.zeros((y.shape[0], 1))
-        if prep.demean or prep.detrend:
-            m = y.mean(axis=1, keepdims=True)
-            y -= m
-        if prep.detrend:
-            # least-squares slope against centred time (the intercept is the mean removed above)
-            slope = (y @ self.tc) / self.tc2
-            y -= slope[:, None] * self.tc[None, :]
-        if self.w is not None:
-            y *= self.w[None, :]
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        C = x.shape[0]
+        y = np.empty((C, N))
+        sq = np.empty(C)
+        mean = np.empty(C)
+        # demean -> detrend -> taper, and sum_t y_t^2, in two passes per row (SI steps 1-3)
+        prep_rows(x, int(start), self.tc, self.w, bool(prep.demean), bool(prep.detrend), y, sq, mean)
+        sq /= N
         # SI, time-domain power: P_i = (1/E_w) (1/N) sum_t (w_t x_t)^2 -- never standardised
-        sq = np.einsum("ij,ij->i", y, y) / N
         power = sq / self.Ew
-        X = scipy.fft.rfft(y, axis=1, workers=workers)
-        # k = 1..floor(N/2): no DC; max |X_k| then squared (cheaper than squaring every bin)
-        peak = np.abs(X[:, 1 : N // 2 + 1]).max(axis=1) ** 2 * (2.0 / N**2)
+        X = scipy.fft.rfft(y, axis=1, workers=workers, overwrite_x=True)
+        pk = np.empty(C)
+        dc = np.empty(C)
+        # k = 1..floor(N/2): no DC
+        peak_rows(X, N // 2, pk, dc)
+        peak = pk * (2.0 / N**2)
         if prep.standardize:
             # unit-variance segment before the FFT <=> dividing |X_k|^2 by var(segment) (population
             # variance of the tapered segment, whose mean X_0 / N is not zero). A segment constant to
             # round-off (relative spread < 1e-12, e.g. a settled cell without observation noise) has
             # no defined standardised spectrum: NaN, ignored by the subset reductions.
-            var = sq - (X[:, 0].real / N) ** 2
-            floor = 1e-24 * (m[:, 0] ** 2 + sq)
+            var = sq - (dc / N) ** 2
+            floor = 1e-24 * (mean**2 + sq)
             with np.errstate(divide="ignore", invalid="ignore"):
                 peak = np.where(var > floor, peak / var, np.nan)
         return power, peak
@@ -519,9 +521,8 @@ class RollingEWS(AbstractObserver):
             peak = np.empty(self._cells)
             for c0 in range(0, self._cells, self.block):
                 c1 = min(c0 + self.block, self._cells)
-                seg = self._buf[b, c0:c1]
-                ordered = np.concatenate((seg[:, p:], seg[:, :p]), axis=1)  # a fresh copy, oldest first
-                power[c0:c1], peak[c0:c1] = self._ker.stats(ordered, self.workers, owned=True)
+                # read straight from the ring: oldest sample at column p
+                power[c0:c1], peak[c0:c1] = self._ker.stats(self._buf[b, c0:c1], self.workers, start=p)
             res[b] = _reduce_subsets(power, peak, self._ctrl[b])
         self._out.append(res)
         self._ends.append(int(end_step))
