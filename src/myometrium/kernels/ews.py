@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numba
 
-__all__ = ["transpose_into", "prep_rows", "peak_rows"]
+__all__ = ["peak_rows", "prep_rows", "transpose_into"]
 
 #: tile edge: 32 x 32 doubles = 8 kB per array, within L1 for source and destination together
 _TILE = 32
@@ -82,7 +82,7 @@ def peak_rows(X, kmax, peak, dc):  # pragma: no cover - compiled
         for k in range(1, kmax + 1):
             z = X[c, k]
             p = z.real * z.real + z.imag * z.imag
-            if p > best:
+            if p > best:  # noqa: PLR1730 - a NaN bin never becomes the peak
                 best = p
         peak[c] = best
         dc[c] = X[c, 0].real
