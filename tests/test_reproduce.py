@@ -14,24 +14,24 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import xarray as xr  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import xarray as xr
 
-import myometrium.experiments as experiments  # noqa: E402
-from myometrium.cli import main  # noqa: E402
-from myometrium.experiments.base import FigureSpec, Profile  # noqa: E402
-from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams  # noqa: E402
-from myometrium.report import (  # noqa: E402
+from myometrium import experiments
+from myometrium.cli import main
+from myometrium.experiments.base import FigureSpec, Profile
+from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams
+from myometrium.report import (
     VERDICTS,
     figure_sort_key,
     load_records,
     normalise_claims,
     render_markdown,
 )
-from myometrium.runtime import Task, run_tasks  # noqa: E402
-from myometrium.runtime.store import read_netcdf  # noqa: E402
+from myometrium.runtime import Task, run_tasks
+from myometrium.runtime.store import read_netcdf
 
 CALLS: list[str] = []  # compute calls of the fake figures, in order
 

@@ -210,7 +210,7 @@ def test_write_netcdf_is_atomic_on_failure(tmp_path):
     path = tmp_path / "x.nc"
     write_netcdf(xr.Dataset({"a": ("i", [1.0, 2.0])}), path)
     bad = xr.Dataset({"a": ("i", np.array([object(), object()], dtype=object))})
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError):  # xarray cannot encode arbitrary Python objects
         write_netcdf(bad, path)
     np.testing.assert_array_equal(read_netcdf(path).a.values, [1.0, 2.0])  # old result intact
     assert [p.name for p in tmp_path.iterdir()] == ["x.nc"]
@@ -234,30 +234,40 @@ def pool_extra():
 
 
 def test_executors_give_identical_results(tmp_path, pool_extra):
-    """serial, a 2-process pool and a 2-worker dask LocalCluster give the same Datasets, equal to
-    one batched engine call (the engine's seeds are per member, whatever the batching)."""
+    """serial, a 2-process pool, a 2-worker dask LocalCluster (workers write the store) and the
+    same cluster reached through --scheduler (results saved by the client) give the same Datasets,
+    equal to one batched engine call (the engine's seeds are per member, whatever the batching)."""
     from myometrium.engine import simulate
 
     tasks = sweep(6)
     ref = simulate(small_config(7), member_ids=list(range(6)))
     results = {}
-    for name, kw in {
-        "serial": dict(executor="serial"),
-        "local": dict(executor="local", workers=2, extra=pool_extra),
-        "dask": dict(executor="dask", dask_local=2),
-    }.items():
-        ctx = _ctx(tmp_path / name, **kw)
-        try:
+    runs = {
+        "serial": {"executor": "serial"},
+        "local": {"executor": "local", "workers": 2, "extra": pool_extra},
+        "dask": {"executor": "dask", "dask_local": 2},
+        "dask-scheduler": {"executor": "dask"},  # the same cluster, reached by its address
+    }
+    dask_ctx = None
+    try:
+        for name, kw in runs.items():
+            if name == "dask-scheduler":
+                kw["scheduler"] = dask_ctx.extra["_dask_cluster"].scheduler_address
+            ctx = _ctx(tmp_path / name, **kw)
             results[name] = run_tasks(tasks, ctx, label=name)
             if name == "dask":
+                dask_ctx = ctx
                 client = ctx.extra["_dask_client"]
                 assert len(client.scheduler_info()["workers"]) == 2  # two worker processes
-        finally:
-            if name == "dask":
+            if name == "dask-scheduler":
+                assert "_dask_cluster" not in ctx.extra  # connected, did not start one
                 shutdown(ctx)
-        assert ctx.extra.pop("task_stats")["computed"] == 6
-        assert len(ResultStore(ctx.store_dir).keys()) == 6
-        assert "done member 5" in (ctx.out / "myometrium.log").read_text()
+            assert ctx.extra.pop("task_stats")["computed"] == 6
+            assert len(ResultStore(ctx.store_dir).keys()) == 6
+            assert "done member 5" in (ctx.out / "myometrium.log").read_text()
+    finally:
+        if dask_ctx is not None:
+            shutdown(dask_ctx)
     for name, res in results.items():
         assert len(res) == 6
         for k, (a, b) in enumerate(zip(results["serial"], res)):

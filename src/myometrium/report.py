@@ -21,7 +21,7 @@ import platform
 import re
 import uuid
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +29,12 @@ from . import __version__
 
 __all__ = [
     "VERDICTS",
-    "load_records",
-    "write_report",
-    "render_markdown",
-    "render_html",
-    "normalise_claims",
     "figure_sort_key",
+    "load_records",
+    "normalise_claims",
+    "render_html",
+    "render_markdown",
+    "write_report",
 ]
 
 #: the three verdicts a claim can get
@@ -138,7 +138,7 @@ def _header(recs: Sequence[dict]) -> dict[str, str]:
     total = sum(float(r.get("wall_s") or 0.0) for r in recs)
     n_ok = sum(1 for r in recs if r.get("status") == "ok")
     return {
-        "generated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "generated": datetime.now(UTC).isoformat(timespec="seconds"),
         "version": __version__,
         "profiles": ", ".join(profiles) or "-",
         "figures": f"{len(recs)} ({n_ok} ok, {len(recs) - n_ok} failed)",
@@ -179,11 +179,10 @@ def render_markdown(recs: Sequence[dict]) -> str:
     L += ["", "## Figures", ""]
     for r in recs:
         L += [f"### Fig. {r['id']} — {r.get('title', '')}", ""]
-        if r.get("status") == "ok" or r.get("figure_png"):
-            if r.get("figure_png"):
-                L += [f"![Fig. {r['id']}]({r['figure_png']})", ""]
-                if r.get("figure_pdf"):
-                    L += [f"[PDF]({r['figure_pdf']}) · data: `{r.get('data', '')}`", ""]
+        if r.get("figure_png"):
+            L += [f"![Fig. {r['id']}]({r['figure_png']})", ""]
+            if r.get("figure_pdf"):
+                L += [f"[PDF]({r['figure_pdf']}) · data: `{r.get('data', '')}`", ""]
         if r.get("status") != "ok":
             L += [f"**Failed** ({r.get('status')}): `{_md_cell(_short(r.get('error', ''), 600))}`", ""]
         t = r.get("tasks") or {}
@@ -212,6 +211,19 @@ def render_markdown(recs: Sequence[dict]) -> str:
     return "\n".join(L) + "\n"
 
 
+_STYLE = (
+    "<style>body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;"
+    "line-height:1.4}table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #ccc;"
+    "padding:.25em .5em;vertical-align:top;text-align:left}th{background:#f3f3f3}"
+    "img{max-width:100%;border:1px solid #eee}.verdict{font-weight:bold}.failed{color:#b2182b}"
+    "code{font-size:90%}</style></head><body>"
+)
+_CITATION_HTML = (
+    "<p>Ferro, Somazzi &amp; Sornette, <em>Pregnancy as a dynamical paradox: robustness, control "
+    "and birth onset</em>.</p>"
+)
+
+
 def _verdict_html(row: dict) -> str:
     col = _VERDICT_COLOURS.get(row["verdict"], "#b35806")
     return f'<span class="verdict" style="color:{col}">{html.escape(_verdict_text(row))}</span>'
@@ -226,14 +238,9 @@ def render_html(recs: Sequence[dict]) -> str:
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>myometrium {e(h['version'])} reproduction report</title>",
-        "<style>body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;"
-        "line-height:1.4}table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #ccc;"
-        "padding:.25em .5em;vertical-align:top;text-align:left}th{background:#f3f3f3}"
-        "img{max-width:100%;border:1px solid #eee}.verdict{font-weight:bold}.failed{color:#b2182b}"
-        "code{font-size:90%}</style></head><body>",
+        _STYLE,
         f"<h1>Reproduction report — myometrium {e(h['version'])}</h1>",
-        "<p>Ferro, Somazzi &amp; Sornette, <em>Pregnancy as a dynamical paradox: robustness, control "
-        "and birth onset</em>.</p>",
+        _CITATION_HTML,
         "<ul>",
         f"<li>Generated: {e(h['generated'])}</li>",
         f"<li>Profile(s): {e(h['profiles'])}</li>",

@@ -19,9 +19,9 @@ import os
 import time
 import traceback
 from collections.abc import Iterable, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -30,12 +30,12 @@ from ..errors import MyometriumError, ParameterError
 Opt = typer.Option
 
 __all__ = [
+    "figure_paths",
+    "plan_figures",
+    "redraw_figure",
     "register",
     "reproduce",
     "run_figure",
-    "redraw_figure",
-    "plan_figures",
-    "figure_paths",
     "save_figure_files",
 ]
 
@@ -311,7 +311,7 @@ def reproduce(
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 def _version() -> str:
@@ -320,8 +320,8 @@ def _version() -> str:
     return __version__
 
 
-def _context(out: Path, profile: str, workers: Optional[int], scheduler: Optional[str],
-             dask_local: Optional[int], progress: bool):
+def _context(out: Path, profile: str, workers: int | None, scheduler: str | None,
+             dask_local: int | None, progress: bool):
     import matplotlib
 
     matplotlib.use("Agg")  # figures only go to files
@@ -346,11 +346,11 @@ def register(app: typer.Typer) -> None:
     @app.command("reproduce")
     def reproduce_cmd(
         profile: Annotated[str, Opt("--profile", help="scale: tiny (seconds), quick (< 15 min on 2 cores), paper")] = "quick",
-        only: Annotated[Optional[str], Opt("--only", help="comma-separated figure ids, e.g. 2a,2c,A3 (their dependencies run too)")] = None,
+        only: Annotated[str | None, Opt("--only", help="comma-separated figure ids, e.g. 2a,2c,A3 (their dependencies run too)")] = None,
         out: Annotated[Path, Opt("--out", help="output directory: store/, data/, figures/, report.md, report.html, myometrium.log")] = Path("myometrium-results"),
-        workers: Annotated[Optional[int], Opt("--workers", help="local worker processes (default: all CPUs; 1 runs in this process)")] = None,
-        scheduler: Annotated[Optional[str], Opt("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")] = None,
-        dask_local: Annotated[Optional[int], Opt("--dask-local", help="start a local Dask cluster with N worker processes")] = None,
+        workers: Annotated[int | None, Opt("--workers", help="local worker processes (default: all CPUs; 1 runs in this process)")] = None,
+        scheduler: Annotated[str | None, Opt("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")] = None,
+        dask_local: Annotated[int | None, Opt("--dask-local", help="start a local Dask cluster with N worker processes")] = None,
         progress: Annotated[bool, Opt("--progress/--no-progress", help="progress bars on stderr")] = True,
         as_json: Annotated[bool, Opt("--json", help="print one JSON summary line")] = False,
     ) -> int:
@@ -375,12 +375,12 @@ def register(app: typer.Typer) -> None:
     @app.command("figure")
     def figure_cmd(
         fig_id: Annotated[str, typer.Argument(help="figure id, e.g. 2a, 3c, A5")],
-        out: Annotated[Optional[Path], Opt("--out", help="output directory (default: the --from directory)")] = None,
-        from_: Annotated[Optional[Path], Opt("--from", help="redraw from DIR/data/fig-ID.nc without recomputing")] = None,
+        out: Annotated[Path | None, Opt("--out", help="output directory (default: the --from directory)")] = None,
+        from_: Annotated[Path | None, Opt("--from", help="redraw from DIR/data/fig-ID.nc without recomputing")] = None,
         profile: Annotated[str, Opt("--profile", help="scale when computing: tiny, quick, paper")] = "quick",
-        workers: Annotated[Optional[int], Opt("--workers", help="local worker processes (default: all CPUs)")] = None,
-        scheduler: Annotated[Optional[str], Opt("--scheduler", help="address of an existing Dask scheduler")] = None,
-        dask_local: Annotated[Optional[int], Opt("--dask-local", help="start a local Dask cluster with N workers")] = None,
+        workers: Annotated[int | None, Opt("--workers", help="local worker processes (default: all CPUs)")] = None,
+        scheduler: Annotated[str | None, Opt("--scheduler", help="address of an existing Dask scheduler")] = None,
+        dask_local: Annotated[int | None, Opt("--dask-local", help="start a local Dask cluster with N workers")] = None,
         progress: Annotated[bool, Opt("--progress/--no-progress", help="progress bars on stderr")] = True,
         as_json: Annotated[bool, Opt("--json", help="print one JSON line")] = False,
     ) -> int:

@@ -11,15 +11,15 @@ from .log import get_logger
 from .store import ResultStore, canonical_json, read_netcdf, task_key, write_netcdf
 
 __all__ = [
-    "Task",
-    "run_tasks",
-    "shutdown",
-    "TaskFailed",
     "EXECUTORS",
     "ResultStore",
-    "task_key",
+    "Task",
+    "TaskFailed",
     "canonical_json",
-    "read_netcdf",
-    "write_netcdf",
     "get_logger",
+    "read_netcdf",
+    "run_tasks",
+    "shutdown",
+    "task_key",
+    "write_netcdf",
 ]

@@ -48,7 +48,7 @@ from ..errors import MyometriumError, ParameterError
 from .log import get_logger
 from .store import ResultStore, canonical, fn_name, task_key
 
-__all__ = ["Task", "run_tasks", "shutdown", "TaskFailed", "EXECUTORS"]
+__all__ = ["EXECUTORS", "Task", "TaskFailed", "run_tasks", "shutdown"]
 
 EXECUTORS = ("serial", "local", "dask")
 

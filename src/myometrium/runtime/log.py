@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-__all__ = ["get_logger", "LOG_NAME"]
+__all__ = ["LOG_NAME", "get_logger"]
 
 #: file name of the log inside a run's output directory
 LOG_NAME = "myometrium.log"

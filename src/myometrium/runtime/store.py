@@ -32,7 +32,7 @@ import socket
 import time
 import uuid
 from collections.abc import Callable
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from numbers import Number
 from pathlib import Path
 from typing import Any
@@ -44,12 +44,12 @@ from .. import __version__
 
 __all__ = [
     "ResultStore",
-    "task_key",
     "canonical",
     "canonical_json",
     "fn_name",
-    "write_netcdf",
     "read_netcdf",
+    "task_key",
+    "write_netcdf",
 ]
 
 #: file attribute listing the attributes stored as JSON strings: a JSON list of [variable, name]
@@ -280,7 +280,7 @@ class ResultStore:
         p.parent.mkdir(parents=True, exist_ok=True)
         record = {
             "key": key,
-            "saved": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "saved": datetime.now(UTC).isoformat(timespec="seconds"),
             "host": socket.gethostname(),
             "pid": os.getpid(),
             "python": platform.python_version(),
