@@ -307,3 +307,22 @@ def test_memory_does_not_grow_with_steps():
     peak(500)  # warm caches (compiled code, imports)
     small, large = peak(2_000), peak(20_000)
     assert large < 1.1 * small + 200_000, (small, large)
+
+
+@pytest.mark.parametrize("tau, sigma", [(0.0, 0.0), (0.0, 0.03), (1.25, 0.0)])
+def test_cell_kernel_bit_identical_to_lattice_kernel(tau, sigma):
+    """Isolated cells (L = 1): the register kernel reproduces the lattice kernel bit for bit, with
+    ramps, noise, delay, recording and window accumulators."""
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=1), control=ControlParams(alpha=0.3, tau=tau), noise=NoiseParams(sigma=sigma),
+        integration=IntegrationParams(dt=0.05, steps=3000), members=3, seed=2,
+    )
+    tissues = [Tissue.homogeneous(L=1, n_p=n, controlled=True, init=(0.1 * n, 0.05, 0.2, 0.0)) for n in (0, 1, 2)]
+    scheds = [BurnInRamp(0.5, 0.1, 20.0, 100.0), Constant(0.2), Constant(0.0)]
+    runs = []
+    for backend in ("cells", "members"):
+        rec = MemoryRecorder(fields=("V", "mu"), stride=7)
+        runs.append(simulate(cfg, tissues=tissues, schedules=scheds, observers=[rec], backend=backend))
+    for v in ("V", "g", "Vp", "mu", "power", "mu2_mean", "rec_V", "rec_mu"):
+        np.testing.assert_array_equal(runs[0][v].values, runs[1][v].values)
+    assert np.ptp(runs[0].rec_V.values) > 0.1

@@ -23,6 +23,7 @@ import xarray as xr
 
 from . import __version__
 from .errors import ParameterError, SimulationDiverged
+from .kernels import cell as C
 from .kernels import lattice as K
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
 from .model.equations import pack_params
@@ -108,8 +109,10 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "members", "rows"}
+    backend : {"auto", "members", "rows", "cells"}
         Parallel layout: one member per thread, or rows of each member split across threads.
+        ``"cells"`` (chosen by ``"auto"`` when L == 1): isolated cells kept in registers, see
+        :mod:`.kernels.cell` (bit-identical to ``"members"``).
 
     Returns
     -------
@@ -134,8 +137,8 @@ def simulate(
         raise ParameterError("members", ">= 1", 0)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ParameterError("chunk", "an integer >= 1", chunk)
-    if backend not in ("auto", "members", "rows"):
-        raise ParameterError("backend", "one of 'auto', 'members', 'rows'", backend)
+    if backend not in ("auto", "members", "rows", "cells"):
+        raise ParameterError("backend", "one of 'auto', 'members', 'rows', 'cells'", backend)
 
     if tissues is None:
         tlist = tissues_for(cfg, member_ids)
@@ -233,6 +236,8 @@ def simulate(
 
     nthreads = numba.get_num_threads()
     use_rows = backend == "rows" or (backend == "auto" and B < nthreads and L >= 96)
+    # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
+    use_cells = L == 1 and backend in ("auto", "cells")
 
     # chunk boundaries: multiples of `chunk`, plus T_eq (the analysis window starts on a boundary)
     bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
@@ -257,7 +262,9 @@ def simulate(
                 P, L, alpha_tab(k0, n), prm, keys, active, k0, n, hist, tau_steps, acc_on,
                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site,
             )
-            if use_rows:
+            if use_cells:
+                C.advance_cells(*args)
+            elif use_rows:
                 K.advance_rows(*args, nthreads)
             else:
                 K.advance_members(*args)
