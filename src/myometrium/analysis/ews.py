@@ -427,8 +427,9 @@ class RollingEWS(AbstractObserver):
     first step of the run, exactly as :func:`rolling_metrics` over a recording of the same run.
     ``result()`` holds ``ews`` (member, window, metric, subset), ``window_end_step`` and
     ``window_end_time`` (window) and, given schedules, ``alpha_end`` (member, window); members
-    stopped early get NaN for windows they did not reach. Wall time spent in the metrics is in
-    ``attrs["ews_metric_wall_s"]``.
+    stopped early get NaN for windows they did not reach. Wall time spent in the metrics is
+    :attr:`metric_wall_s` (and ``attrs["ews_metric_wall_s"]`` of ``result()``; ``simulate`` keeps
+    only its own attributes when it merges observer results).
 
     References
     ----------
@@ -480,6 +481,11 @@ class RollingEWS(AbstractObserver):
             if len(s) != B:
                 raise ParameterError("schedules", f"one schedule or a list of {B}", f"list of {len(s)}")
             self._sched = s
+
+    @property
+    def metric_wall_s(self) -> float:
+        """Wall time spent so far computing window metrics (seconds)."""
+        return float(self._wall)
 
     def _write(self, seg: np.ndarray) -> None:
         # seg: (B, n, cells), n <= window - pos handled by the caller's split; tiled transpose into

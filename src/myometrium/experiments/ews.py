@@ -208,7 +208,7 @@ def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
     out = ds[["ews", "alpha_end"]]
     out.attrs = {
         "sim_wall_s": wall,
-        "ews_metric_wall_s": float(obs._wall),
+        "ews_metric_wall_s": obs.metric_wall_s,
         "site_steps": int(ds.attrs["site_steps"]),
         "cls": args.cls,
         "nc": args.nc,
