@@ -31,7 +31,7 @@ def test_fixed_xmin_equals_exact_discrete_mle():
         z = rng.zipf(2.3, size=200_000)
         x = z[z >= xmin][:5000]
         s, n = np.log(x).sum(), x.size
-        r = optimize.minimize_scalar(lambda al: al * s + n * np.log(special.zeta(al, xmin)),
+        r = optimize.minimize_scalar(lambda al, s=s, n=n, xmin=xmin: al * s + n * np.log(special.zeta(al, xmin)),
                                      bounds=(1.01, 6.0), method="bounded", options={"xatol": 1e-9})
         f = fit_power_law_tail(x, xmin=xmin)
         assert f.xmin == xmin and f.n_tail == n
@@ -107,7 +107,7 @@ def _brute_force_ks_scan(x, min_tail):
         if t.size < min_tail:
             break
         s_, n = np.log(t).sum(), t.size
-        a = optimize.minimize_scalar(lambda al: al * s_ + n * np.log(special.zeta(al, xm)),
+        a = optimize.minimize_scalar(lambda al, s_=s_, n=n, xm=xm: al * s_ + n * np.log(special.zeta(al, xm)),
                                      bounds=(1.0 + 1e-6, 12.0), method="bounded", options={"xatol": 1e-7}).x
         k = np.arange(xm, t.max() + 1)
         emp = np.searchsorted(t, k, side="right") / n

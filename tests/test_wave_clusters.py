@@ -24,7 +24,7 @@ from myometrium.errors import ParameterError
 
 def _reference_networkx(b: np.ndarray) -> np.ndarray:
     """Independent reference: components of the active nodes of the periodic (t, y, x) grid graph."""
-    T, Ly, Lx = b.shape
+    _, Ly, Lx = b.shape
     g = nx.Graph()
     act = set(map(tuple, np.argwhere(b)))
     g.add_nodes_from(act)
@@ -64,7 +64,7 @@ def test_streaming_matches_whole_volume_references(seed, density, chunk):
 def test_non_periodic_matches_ndimage_label():
     rng = np.random.default_rng(5)
     b = rng.random((30, 8, 8)) < 0.3
-    lab, k = ndimage.label(b, structure=STRUCTURE)
+    lab, _ = ndimage.label(b, structure=STRUCTURE)
     ref = np.sort(np.bincount(lab.ravel())[1:])[::-1]
     np.testing.assert_array_equal(label_cluster_sizes(b, chunk=4, periodic=False), ref)
 
@@ -136,7 +136,7 @@ def test_ema_amplitude_against_loop_and_chunking():
     for k in range(V.shape[0]):
         ref[k] = np.abs(V[k] - m)
         m = m + w * (V[k] - m)
-    amp, m_last = ema_amplitude(V, V[0], w)
+    amp, _ = ema_amplitude(V, V[0], w)
     np.testing.assert_allclose(amp, ref, rtol=0, atol=1e-12)  # rounding of a 50-step recursion
     a1, m1 = ema_amplitude(V[:17], V[0], w)
     a2, m2 = ema_amplitude(V[17:], m1, w)
@@ -166,7 +166,13 @@ def test_activity_volume_sizes_of_synthetic_pulses():
 def test_observer_matches_offline_on_recorded_run():
     from myometrium.engine import simulate
     from myometrium.observers import MemoryRecorder
-    from myometrium.params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+    from myometrium.params import (
+        ControlParams,
+        IntegrationParams,
+        NoiseParams,
+        SimulationConfig,
+        TissueParams,
+    )
 
     # L=10 near the noisy boundary, 1200 steps; chunk=256 forces clusters across engine chunks.
     cfg = SimulationConfig(
@@ -197,7 +203,13 @@ def test_cli_clusters_and_effort_map_match_direct_runs(capsys):
     from myometrium.analysis.tails import fit_power_law_tail
     from myometrium.cli import main
     from myometrium.engine import simulate
-    from myometrium.params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+    from myometrium.params import (
+        ControlParams,
+        IntegrationParams,
+        NoiseParams,
+        SimulationConfig,
+        TissueParams,
+    )
 
     # clusters: the JSON must describe the same run as a direct simulate + observer (steps/5 warm-up)
     assert main(["clusters", "--nc", "0.5", "--alpha", "0.1", "--sigma", "0.05", "--steps", "1500", "--L", "8",
@@ -214,7 +226,7 @@ def test_cli_clusters_and_effort_map_match_direct_runs(capsys):
     assert out["tail"]["xmin"] == f.xmin and out["tail"]["alpha"] == pytest.approx(f.alpha, rel=1e-12)
     assert set(out["tail"]) >= {"alpha", "xmin", "vs_lognormal", "vs_exponential"}
 
-    # effort-map: mu_bar of each grid point is the engine's Eq. (4) for member 0 of that config
+    # effort-map: mu_bar of each grid point is the engine's Eq. (6) for member 0 of that config
     assert main(["effort-map", "--L", "8", "--nc-grid", "0.5,1.0", "--alpha-grid", "0.1", "--steps", "400",
                  "--seed", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

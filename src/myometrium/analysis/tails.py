@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["TailFit", "fit_power_law_tail", "ks_xmin_scan", "ccdf", "DEFAULT_MIN_TAIL"]
+__all__ = ["DEFAULT_MIN_TAIL", "TailFit", "ccdf", "fit_power_law_tail", "ks_xmin_scan"]
 
 #: Fewest points allowed above x_min during the x_min search. The KS minimisation otherwise tends to
 #: pick an x_min in the last few points, where any law fits; 50 keeps the standard error of alpha
@@ -226,7 +226,7 @@ def ks_xmin_scan(sizes, *, min_tail: int = DEFAULT_MIN_TAIL) -> tuple[float, flo
         if n < min_tail:
             break
         xm, S = float(u[j]), float(s_tail[j])
-        res = optimize.minimize_scalar(lambda a: a * S + n * math.log(special.zeta(a, xm)),
+        res = optimize.minimize_scalar(lambda a, S=S, n=n, xm=xm: a * S + n * math.log(special.zeta(a, xm)),
                                        bounds=(1.0 + 1e-6, 12.0), method="bounded", options={"xatol": 1e-7})
         a = float(res.x)
         z0 = special.zeta(a, xm)

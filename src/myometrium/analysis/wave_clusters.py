@@ -60,17 +60,17 @@ from ..errors import ParameterError
 from ..observers import AbstractObserver, RunInfo
 
 __all__ = [
-    "DEFAULT_THRESHOLD",
     "DEFAULT_TAU_MEAN",
+    "DEFAULT_THRESHOLD",
     "STRUCTURE",
-    "neighbour_condition",
-    "ema_amplitude",
     "StreamingClusterLabeller",
-    "label_cluster_sizes",
-    "activity_volume",
-    "wave_cluster_sizes",
     "WaveClusterObserver",
+    "activity_volume",
     "cluster_sizes_from",
+    "ema_amplitude",
+    "label_cluster_sizes",
+    "neighbour_condition",
+    "wave_cluster_sizes",
 ]
 
 #: Default activity threshold on the amplitude |V - running mean|. At sigma = 0.05 just above the
@@ -365,7 +365,7 @@ class WaveClusterObserver(AbstractObserver):
         to ``start`` (needs ``start > k_start``).
     start : int, optional
         Clusters are counted over recorded states after global steps ``> start`` (default: the
-        run's T_eq, i.e. the same window (T_eq, T] as Eqs. (3)-(4)). The running mean runs from the
+        run's T_eq, i.e. the same window (T_eq, T] as Eqs. (5)-(6)). The running mean runs from the
         first step, so by T_eq it has forgotten the initial condition.
     neighbours : bool
         Apply the 4-neighbour condition (default True, as in the paper).

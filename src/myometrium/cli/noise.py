@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -45,11 +45,11 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, Opt("--seed", help="master seed (realisation k: tissue and noise from (seed, k))")] = 0,
         dt: Annotated[float, Opt("--dt", help="RK4 time step")] = 0.1,
         workers: Annotated[int, Opt("--workers", help="worker processes (1: in this process)")] = 1,
-        out: Annotated[Optional[Path], Opt("--out", help="result store directory (a rerun resumes); "
+        out: Annotated[Path | None, Opt("--out", help="result store directory (a rerun resumes); "
                                                          "also writes effort_map.nc there")] = None,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
-        """Control effort mu_bar (Eq. 4) of noisy runs over an (n_c, alpha) grid (Fig. 2c)."""
+        """Control effort mu_bar (Eq. 6) of noisy runs over an (n_c, alpha) grid (Fig. 2c)."""
         import tempfile
 
         import numpy as np
@@ -110,10 +110,10 @@ def register(app: typer.Typer) -> None:
         steps: Annotated[int, Opt("--steps", help="RK4 steps")] = 20_000,
         L: Annotated[int, Opt("--L", help="lattice side")] = 24,
         D: Annotated[float, Opt("--D", help="diffusive coupling")] = 1.0,
-        threshold: Annotated[Optional[float], Opt("--threshold", help="activity threshold on |V - running mean| "
+        threshold: Annotated[float | None, Opt("--threshold", help="activity threshold on |V - running mean| "
                                                                        "(default 0.05)")] = None,
         tau_mean: Annotated[float, Opt("--tau-mean", help="running-mean time constant T_m (time units)")] = 200.0,
-        equilibration: Annotated[Optional[int], Opt("--equilibration", help="steps before clusters are counted "
+        equilibration: Annotated[int | None, Opt("--equilibration", help="steps before clusters are counted "
                                                                              "(default steps/5)")] = None,
         seed: Annotated[int, Opt("--seed", help="master seed")] = 0,
         member: Annotated[int, Opt("--member", help="realisation index (tissue and noise from (seed, member))")] = 0,
@@ -124,10 +124,20 @@ def register(app: typer.Typer) -> None:
         import numpy as np
 
         from ..analysis.tails import fit_power_law_tail
-        from ..analysis.wave_clusters import DEFAULT_THRESHOLD, WaveClusterObserver, cluster_sizes_from
+        from ..analysis.wave_clusters import (
+            DEFAULT_THRESHOLD,
+            WaveClusterObserver,
+            cluster_sizes_from,
+        )
         from ..engine import simulate
         from ..errors import ParameterError
-        from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+        from ..params import (
+            ControlParams,
+            IntegrationParams,
+            NoiseParams,
+            SimulationConfig,
+            TissueParams,
+        )
         from .common import emit_json
 
         th = DEFAULT_THRESHOLD if threshold is None else threshold

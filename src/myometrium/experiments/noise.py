@@ -3,7 +3,7 @@ phase boundary), the stochastic results of Sec. 3.1, at D = 1 and sigma = 0.05.
 
 What each figure dataset holds
 ------------------------------
-* **2c** ``mu_bar`` (nc, alpha, realisation): the control effort of Eq. (4) over the window
+* **2c** ``mu_bar`` (nc, alpha, realisation): the control effort of Eq. (6) over the window
   (T_eq, T] of noisy runs on a grid; ``mu_bar_mean`` its mean over realisations, ``f_o_mean`` the
   fraction of sites whose power exceeds p_th (with noise every site fluctuates, so f_o is ~1
   everywhere and is kept only as a diagnostic). The deterministic boundary ``alpha_c_mean``
@@ -31,17 +31,18 @@ same lattice and the same tissue realisations (same seed).
   1 realisation each, T = 4,000 steps (400 time units, T_eq = 200), plus 2 realisations on the
   boundary per n_c; 2d with M = 4 realisations of 20,000 steps (T_eq = 4,000: 1,600 time units of
   clusters per run) per boundary n_c, thresholds {0.03, 0.04, 0.05, 0.06, 0.08}, and the
-  own-boundary variant at threshold 0.05. At L = 20: 2.7e8 site-steps for 2c, 2 x 1.9e8 for 2d
-  (the labelling of 5 thresholds costs about as much as the simulation). Measured on the shared
-  2-core machine under load ~10: 2c 90 s, 2d 240 s (mean variant); about 4x less on idle cores.
-  The boundary itself (shared with Fig. 2a, cached in the store) is not counted.
+  own-boundary variant at threshold 0.05. At L = 20: 2.7e8 site-steps for 2c, 2 x 1.5e8 for 2d
+  (labelling 5 thresholds costs about twice the simulation: one 8,000-step task is 0.45 s of
+  kernel and 1.2 s of observer), plus 36 tail fits (1-4 s each). Measured on the shared 2-core
+  machine under a load of ~10 (so 4-5 times slower than idle cores): 2c 90 s, 2d 240 s. The
+  boundary itself (shared with Fig. 2a, cached in the store) is not counted.
 * ``paper``: L = 64 and the paper's window, T = 2^15 time units = 327,680 steps (T_eq = T/2);
   2c on the same (n_c, alpha) grid, 1 realisation per point (the paper does not state its number);
   2d with M = 10 realisations per n_c (as the boundary), all thresholds.
 
 References
 ----------
-Ferro, Somazzi & Sornette, Sec. 3.1, Eq. (4), Fig. 2c-d.
+Ferro, Somazzi & Sornette, Sec. 3.1, Eq. (6), Fig. 2c-d.
 """
 
 from __future__ import annotations
@@ -58,8 +59,21 @@ from ..errors import ParameterError
 from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
 from .base import FigureSpec, Profile, RunContext
 
-__all__ = ["FIGURES", "Scale", "scale", "effort_task", "cluster_task", "tail_fit_task", "effort_map",
-           "clusters_near_boundary", "compute_2c", "compute_2d", "boundary_alpha", "scale_dict", "FIT_MAX_POINTS"]
+__all__ = [
+    "FIGURES",
+    "FIT_MAX_POINTS",
+    "Scale",
+    "boundary_alpha",
+    "cluster_task",
+    "clusters_near_boundary",
+    "compute_2c",
+    "compute_2d",
+    "effort_map",
+    "effort_task",
+    "scale",
+    "scale_dict",
+    "tail_fit_task",
+]
 
 
 @dataclass(frozen=True)
@@ -122,7 +136,7 @@ def _config(a: dict) -> SimulationConfig:
 
 
 def effort_task(a: dict) -> xr.Dataset:
-    """mu_bar (Eq. 4) and f_o of M noisy realisations at one (n_c, alpha) (one runtime task).
+    """mu_bar (Eq. 6) and f_o of M noisy realisations at one (n_c, alpha) (one runtime task).
 
     ``a``: L, D, nc, alpha, sigma, dt, steps, eq, seed, M. Realisation k is member k of the run:
     tissue from ``(seed, k)`` (the phase boundary's realisation k) and noise key ``(seed, k)``, the
@@ -134,7 +148,7 @@ def effort_task(a: dict) -> xr.Dataset:
     ds = simulate(cfg)
     return xr.Dataset(
         {
-            "mu_bar": (("realisation",), ds["mu_bar"].values, {"long_name": "control effort (Eq. 4)"}),
+            "mu_bar": (("realisation",), ds["mu_bar"].values, {"long_name": "control effort (Eq. 6)"}),
             "f_o": (("realisation",), ds["f_o"].values, {"long_name": "fraction of sites with p_i > p_th"}),
         },
         coords={"realisation": np.arange(cfg.members)},
@@ -258,7 +272,7 @@ def effort_map(
         mu_bar_sd=ds["mu_bar"].std("realisation", ddof=1) if M > 1 else ds["mu_bar"].mean("realisation") * np.nan,
         f_o_mean=ds["f_o"].mean("realisation"),
     )
-    ds["mu_bar_mean"].attrs = {"long_name": "control effort mu_bar (Eq. 4), mean over realisations"}
+    ds["mu_bar_mean"].attrs = {"long_name": "control effort mu_bar (Eq. 6), mean over realisations"}
     ds.attrs = {"L": base["L"], "D": sc.D, "sigma": base["sigma"], "steps": steps, "equilibration": eq, "M": M,
                 "dt": sc.dt, "seed": sc.seed, "profile": profile.name}
     return ds
@@ -399,8 +413,8 @@ def clusters_near_boundary(
                                                   "max_points": FIT_MAX_POINTS, "seed": 1000 * i + k},
                                   name=f"tail fit nc={ncs[i]} th={ths[k]}"))
     for (i, k), f in zip(fit_where, _run(fit_tasks, ctx, "tail fits") if fit_tasks else []):
-        for name in fits:
-            fits[name][i, k] = float(f[name])
+        for name, arr in fits.items():
+            arr[i, k] = float(f[name])
     dims2 = ("nc", "activity_threshold")
     data = {
         "size_value": (("nc", "activity_threshold", "size"), SV,
@@ -411,7 +425,7 @@ def clusters_near_boundary(
         "alpha": (("nc", "realisation"), alphas, {"long_name": "control gain of the run"}),
         "alpha_c_own": (("nc", "realisation"), own,
                         {"long_name": "deterministic alpha_c of the realisation's own tissue"}),
-        "mu_bar": (("nc", "realisation"), mu_bar, {"long_name": "control effort (Eq. 4) of the run"}),
+        "mu_bar": (("nc", "realisation"), mu_bar, {"long_name": "control effort (Eq. 6) of the run"}),
         "f_o": (("nc", "realisation"), f_o),
         "alpha_c_mean": ("nc", [float(acm[int(np.argmin(np.abs(ncb - n)))]) for n in ncs]),
     }

@@ -19,7 +19,7 @@ from scipy import stats
 from ..analysis.tails import ccdf
 from .common import new_figure
 
-__all__ = ["plot_2c", "plot_2d", "claims_2c", "claims_2d", "pooled_sizes"]
+__all__ = ["claims_2c", "claims_2d", "plot_2c", "plot_2d", "pooled_sizes"]
 
 HOLDS, FAILS, NA = "holds", "does not hold", "not measurable at this scale"
 
@@ -53,7 +53,7 @@ def plot_2c(ds: xr.Dataset):
     else:  # a degenerate grid: show the points
         cs = ax.scatter(np.repeat(nc, al.size), np.tile(al, nc.size), c=z.T.ravel(), cmap="viridis")
     cb = fig.colorbar(cs, ax=ax)
-    cb.set_label(r"$\bar\mu$ (Eq. 4)")
+    cb.set_label(r"$\bar\mu$ (Eq. 6)")
     if "alpha_c_mean" in ds:
         ncb, ac = ds["nc_boundary"].values, ds["alpha_c_mean"].values
         ok = np.isfinite(ac)
