@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
         grid_step: Annotated[float, Opt("--grid-step", help="spacing of the f_o(alpha) grid for alpha_50")] = 0.02,
         k: Annotated[int, Opt("--k", help="gains per batched call in the k-section")] = 3,
         p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
-        np_2cell: Annotated[float, Opt("--np-2cell", help="passive cells per two-cell mean-field unit")] = 1.0,
+        np_2cell: Annotated[float, Opt("--np-2cell", help="passive cells per two-cell mean-field unit (0.7 = the lattice mean f tracked alpha_50 better than 1 in our sweeps)")] = 0.7,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """alpha_c per realisation (bisection), its mean and SD, alpha_50 (logistic fit of f_o(alpha)),

@@ -65,6 +65,10 @@ class Scale:
     p_th: float = DEFAULT_P_TH
     pth_values: tuple[float, ...] = (1e-9, 1e-7, 1e-5, 1e-3)
     pth_nc: tuple[float, ...] = (0.2, 0.7)
+    #: run lengths (multiples of ``steps``) of the p_th robustness check: near alpha_c the lattice
+    #: relaxes slowly, so alpha_c(p_th) spreads by ~ log(p_th ratio) / (decay-rate slope x T_eq);
+    #: two lengths show that the spread shrinks as 1/T
+    pth_T_factors: tuple[int, ...] = (1,)
     seed: int = 20260101
 
 
@@ -74,9 +78,9 @@ def scale(profile: Profile) -> Scale:
         Scale(L=8, D_values=(0.5, 1.0), nc_values=(0.2, 0.7), M=2, steps=3000, tol=0.05, k=3,
               grid_step=0.05, pth_values=(1e-7, 1e-3), pth_nc=(0.7,)),
         Scale(L=20, D_values=(0.5, 0.7, 1.0), nc_values=(0.1, 0.2, 0.3, 0.5, 0.7, 0.9), M=4,
-              steps=6000, tol=0.01, k=3, grid_step=0.02, pth_nc=(0.5,)),
+              steps=6000, tol=0.01, k=3, grid_step=0.02, pth_nc=(0.5,), pth_T_factors=(1, 4)),
         Scale(L=64, D_values=(0.5, 0.7, 1.0), nc_values=tuple(np.round(np.arange(0.1, 0.95, 0.1), 2)),
-              M=10, steps=327_680, tol=5e-3, k=3, grid_step=0.01),
+              M=10, steps=327_680, tol=5e-3, k=3, grid_step=0.02),
     )
 
 
@@ -196,21 +200,33 @@ def pth_task(a: dict) -> xr.Dataset:
 def trajectory_task(a: dict) -> xr.Dataset:
     """Fig. 2b: V(t) of sample cells at alpha = 0, just below alpha_c and above alpha_c.
 
-    The "almost controlled" gain is the largest oscillating gain of the bisection's final bracket
-    (alpha_c - tol < alpha < alpha_c); "fully controlled" is ``a["above"]`` x alpha_c.
+    Sites: the highest-power site of the almost-controlled lattice, one more uncontrolled and two
+    controlled sites at random.
+
+    The "almost controlled" gain is the largest oscillating gain of the bisection's final bracket,
+    found with the finer tolerance ``a["tol_2b"]`` (alpha_c - tol_2b < alpha < alpha_c), so that
+    f_o is just above 0 when the transition is continuous; "fully controlled" is
+    ``a["above"]`` x alpha_c.
     """
     cfg = _config(a)
     tis = _tissue(a, cfg)
-    res = critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol"]), k=int(a["k"]))
+    res = critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol_2b"]), k=int(a["k"]))
     if not math.isfinite(res.alpha_c):
         raise ParameterError("nc", "a coverage at which some alpha <= alpha_max suppresses oscillation", a["nc"])
     gains = [0.0, res.bracket[0], float(a["above"]) * res.alpha_c]
     ctrl = np.flatnonzero(tis.controlled.ravel())
     free = np.flatnonzero(~tis.controlled.ravel())
-    rng = np.random.default_rng(int(a["seed"]))
-    sites = np.sort(np.concatenate([rng.choice(ctrl, 2, replace=False), rng.choice(free, 2, replace=False)]))
-    rec = MemoryRecorder(("V",), stride=int(a["stride"]), sites=sites.tolist())
     from ..engine import simulate
+
+    # sample sites: the strongest oscillator of the almost-controlled lattice (a first, unrecorded
+    # run finds it), one more uncontrolled and two controlled sites at random
+    pre = simulate(cfg, tissues=tis, schedules=Constant(gains[1]), member_ids=[0], p_th=float(a["p_th"]))
+    hot = int(np.argmax(pre["power"].values[0].ravel()))
+    rng = np.random.default_rng(int(a["seed"]))
+    free = free[free != hot]
+    ctrl = ctrl[ctrl != hot]
+    sites = np.sort(np.concatenate([[hot], rng.choice(ctrl, 2, replace=False), rng.choice(free, 1, replace=False)]))
+    rec = MemoryRecorder(("V",), stride=int(a["stride"]), sites=sites.tolist())
 
     ds = simulate(cfg, tissues=tis, schedules=[Constant(g) for g in gains], member_ids=[0, 1, 2],
                   observers=[rec], p_th=float(a["p_th"]))
@@ -306,15 +322,19 @@ def _pth_sweep(profile: Profile, ctx: RunContext) -> xr.Dataset:
 
     sc = scale(profile)
     tasks = []
-    for nc in sc.pth_nc:
-        for m in range(sc.M):
-            a = _task_args(sc, 1.0, nc, m)
-            a["pth_values"] = list(sc.pth_values)
-            tasks.append(Task(pth_task, a, name=f"p_th nc={nc} m={m}"))
+    for fac in sc.pth_T_factors:
+        for nc in sc.pth_nc:
+            for m in range(sc.M):
+                a = _task_args(sc, 1.0, nc, m)
+                a["pth_values"] = list(sc.pth_values)
+                a["steps"] = int(sc.steps * fac)
+                tasks.append(Task(pth_task, a, name=f"p_th T={a['steps']} nc={nc} m={m}"))
     res = _run(tasks, ctx, "p_th robustness")
     it = iter(res)
-    return xr.concat([xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in sc.pth_nc],
-                     dim="pth_nc").assign_coords(pth_nc=list(sc.pth_nc))
+    per_T = [xr.concat([xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in sc.pth_nc],
+                       dim="pth_nc") for _ in sc.pth_T_factors]
+    return xr.concat(per_T, dim="pth_T").assign_coords(
+        pth_nc=list(sc.pth_nc), pth_T=[int(sc.steps * f) for f in sc.pth_T_factors])
 
 
 def _meanfield(ds: xr.Dataset) -> xr.Dataset:
@@ -346,7 +366,7 @@ def compute_2b(profile: Profile, ctx: RunContext) -> xr.Dataset:
     # longer runs than the sweep, so that the "almost controlled" lattice shows its persistent
     # residual oscillation rather than a slowly decaying near-critical transient
     steps = profile.pick(3000, 30_000, 327_680)
-    a.update(above=1.5, steps=steps, stride=max(5, steps // 4000))
+    a.update(above=1.5, steps=steps, stride=max(5, steps // 4000), tol_2b=sc.tol / 8, sites="hottest+3")
     return _run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
 
 

@@ -125,6 +125,9 @@ def plot_a6(ds: xr.Dataset):
         ax.plot(nc, d["alpha_c_2cell_np0.7"].values, ":", label=r"$\alpha_c^{(2cell)}$, $n_p$=0.7")
         ax.set_xlabel(r"$n_c$")
         ax.set_title(f"D = {D:g}")
+    top = float(np.nanmax((ds["alpha_50_mean"] + ds["alpha_50_sd"].fillna(0)).values))
+    if math.isfinite(top):
+        axes[0].set_ylim(0, 2.5 * top)  # the n_p = 1 mean field diverges at low n_c: clip
     axes[0].set_ylabel(r"$\alpha$")
     axes[0].legend(fontsize=6)
     return fig
@@ -186,16 +189,26 @@ def claims_2a(ds: xr.Dataset) -> list[dict[str, str]]:
     rows.append(_supercritical(ds))
     # p_th robustness
     if "alpha_c_pth" in ds:
-        a = ds["alpha_c_pth"].values  # (pth_nc, realisation, p_th)
-        spread = np.nanmax(a, axis=-1) - np.nanmin(a, axis=-1)
+        ap = ds["alpha_c_pth"]
+        if "pth_T" not in ap.dims:
+            ap = ap.expand_dims(pth_T=[int(ds.attrs.get("steps", 0))])
         tol = float(ds.attrs.get("tol", np.nan))
-        worst = float(np.nanmax(spread)) if np.isfinite(spread).any() else math.nan
-        frac = float(np.mean(spread <= tol + 1e-12))
         p = ds["p_th"].values
-        rows.append(_row("alpha_c is insensitive to p_th over orders of magnitude",
-                         f"p_th in [{p.min():.0e}, {p.max():.0e}]: max spread of alpha_c {worst:.4f} "
-                         f"(bisection tol {tol:g}); spread <= tol in {frac:.0%} of realisations",
-                         HOLDS if worst <= 2 * tol else FAILS))
+        parts, worst = [], {}
+        for T in ap["pth_T"].values:
+            a = ap.sel(pth_T=T).values  # (pth_nc, realisation, p_th)
+            spread = np.nanmax(a, axis=-1) - np.nanmin(a, axis=-1)
+            worst[int(T)] = float(np.nanmax(spread)) if np.isfinite(spread).any() else math.nan
+            parts.append(f"T={int(T)} steps: max spread {worst[int(T)]:.4f}, mean {float(np.nanmean(spread)):.4f}")
+        Tl = max(worst)
+        meas = (f"p_th in [{p.min():.0e}, {p.max():.0e}], bisection tol {tol:g}: " + "; ".join(parts))
+        if len(worst) > 1 and all(math.isfinite(v) and v > 0 for v in worst.values()):
+            T0 = min(worst)
+            expo = math.log(worst[T0] / worst[Tl]) / math.log(Tl / T0)
+            meas += (f"; spread ~ T^-{expo:.2f}, extrapolated to T=327680: "
+                     f"{worst[Tl] * (Tl / 327680) ** expo:.4f}")
+        rows.append(_row("alpha_c is insensitive to p_th over orders of magnitude", meas,
+                         HOLDS if worst[Tl] <= 2 * tol else FAILS + f" at T={Tl} steps"))
     return rows
 
 
