@@ -187,10 +187,13 @@ def _heavier_row(claim, nc, a, s, sizes, what, note) -> dict[str, str]:
     gap = (a_ok[-1] - a_ok[0]) / math.hypot(s_ok[-1], s_ok[0]) if np.isfinite(s_ok[[0, -1]]).all() else math.nan
     txt = ", ".join(f"n_c={n:g}: {x:.2f}+-{e:.2f}" for n, x, e in zip(n_ok, a_ok, s_ok))
     txt_p = ", ".join(f"{n:g}: {p:.3g}" for n, p in zip(nc, pc))
-    if rho > 0 and rho_p < 0 and gap > 2:
+    exps, free = bool(rho > 0 and gap > 2), bool(rho_p < 0)
+    if exps and free:
         verdict = HOLDS
-    elif rho > 0 or rho_p < 0:
-        verdict = f"{HOLDS} partly"
+    elif exps:
+        verdict = f"{HOLDS} for the fitted exponents only (P(C >= C*) is not ordered by n_c)"
+    elif free:
+        verdict = f"{FAILS} for the fitted exponents (only the model-free P(C >= C*) falls with n_c)"
     else:
         verdict = FAILS
     return _row(claim, f"{what}: tail exponents {txt} (Spearman rho(n_c, alpha) = {rho:.2f}, largest vs smallest "
@@ -236,13 +239,13 @@ def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
         k, n = int(good[ok].sum()), int(ok.sum())
         if k == n:
             verdict = HOLDS
+        elif k >= n / 2:
+            verdict = f"{HOLDS} at {k}/{n} n_c (a lognormal fits significantly better at the others)"
         elif beats_exp[ok].all():
-            verdict = (f"{HOLDS} partly: heavy-tailed (exponential rejected at every n_c) but a lognormal fits "
+            verdict = (f"{FAILS} strictly: heavy-tailed (exponential rejected at every n_c) but a lognormal fits "
                        f"significantly better at {int(ln_better[ok].sum())}/{n} n_c")
-        elif k == 0:
-            verdict = FAILS
         else:
-            verdict = f"{HOLDS} at {k}/{n} n_c"
+            verdict = FAILS
         rows.append(_row(claim, f"threshold {th:g}: {txt}", verdict))
     else:
         rows.append(_row(claim, f"no fittable curve ({note})", NA))
@@ -259,9 +262,12 @@ def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
             elif okk.sum() == 2:
                 orders.append(float(np.sign(A[okk, k][-1] - A[okk, k][0])))
         kept = sum(r > 0 for r in orders)
-        verdict = (HOLDS if orders and kept == len(orders) else NA if not orders else
-                   f"{HOLDS} at {kept}/{len(orders)} thresholds" if kept else FAILS)
+        verdict = (NA if not orders else HOLDS if kept == len(orders) else
+                   f"{HOLDS} at {kept}/{len(orders)} thresholds" if kept > len(orders) / 2 else
+                   f"{FAILS} (ordering at {kept}/{len(orders)} thresholds)")
         rows.append(_row("heavier tails at smaller n_c persist across activity thresholds (the exponents "
                          "themselves move with the threshold)",
-                         f"tail exponent at thresholds {', '.join(f'{t:g}' for t in ths)}: {txt}", verdict))
+                         f"tail exponent at thresholds {', '.join(f'{t:g}' for t in ths)}: {txt}; mean over n_c "
+                         f"{np.nanmean(A[:, 0]):.2f} at {ths[0]:g} -> {np.nanmean(A[:, -1]):.2f} at {ths[-1]:g}",
+                         verdict))
     return rows
