@@ -291,6 +291,12 @@ def test_rerun_skips_stored_tasks_and_keeps_order(tmp_path):
     for t, m in zip(tasks, mtimes):
         assert ResultStore(ctx.store_dir).path(t.key).stat().st_mtime_ns == m  # not rewritten
     xr.testing.assert_identical(first[0], again[3])
+    # results come from an in-process cache after the first read, as copies: altering one
+    # changes neither the store nor what the next call returns
+    again[3]["power"].values[:] = -1.0
+    third = run_tasks(tasks, ctx)
+    xr.testing.assert_identical(third[0], first[0])
+    xr.testing.assert_identical(ResultStore(ctx.store_dir).load(tasks[0].key), first[0])
 
 
 def test_task_errors(tmp_path, pool_extra):

@@ -37,6 +37,7 @@ import multiprocessing
 import os
 import time
 import traceback
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -358,7 +359,58 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
             _run_dask(_dask_client(ctx), missing, subs, finish, fail)
     finally:
         bar.close()
-    return [got[k] if k in got else store.load(k) for k in keys]
+    cache = _ResultCache.of(ctx)
+    out = []
+    for k in keys:
+        ds = got.get(k)
+        if ds is None:
+            ds = cache.get(k)
+        if ds is None:
+            ds = store.load(k)
+        cache.put(k, ds)
+        out.append(ds.copy(deep=True))  # callers may not alter what the cache holds
+    return out
+
+
+class _ResultCache:
+    """Results already read in this process, most recently used last, up to ``max_bytes``.
+
+    Several figures read the same tasks (every figure built on the Fig. 2a phase boundary reads its
+    realisations); a NetCDF read costs ~0.1 s of HDF5 bookkeeping, so re-reading them would add
+    minutes to a reproduction. Kept in ``ctx.extra["_result_cache"]``; the byte budget is
+    ``ctx.extra.get("result_cache_bytes", 512 MiB)``.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = int(max_bytes)
+        self.items: OrderedDict[str, xr.Dataset] = OrderedDict()
+        self.nbytes = 0
+
+    @classmethod
+    def of(cls, ctx) -> _ResultCache:
+        c = ctx.extra.get("_result_cache")
+        if c is None:
+            c = ctx.extra["_result_cache"] = cls(ctx.extra.get("result_cache_bytes", 512 * 2**20))
+        return c
+
+    def get(self, key: str) -> xr.Dataset | None:
+        ds = self.items.get(key)
+        if ds is not None:
+            self.items.move_to_end(key)
+        return ds
+
+    def put(self, key: str, ds: xr.Dataset) -> None:
+        if key in self.items:
+            self.items.move_to_end(key)
+            return
+        n = int(ds.nbytes)
+        if n > self.max_bytes:
+            return
+        self.items[key] = ds
+        self.nbytes += n
+        while self.nbytes > self.max_bytes:
+            _, old = self.items.popitem(last=False)
+            self.nbytes -= int(old.nbytes)
 
 
 def _run_pool(pool: ProcessPoolExecutor, missing: dict[str, Task], subs, finish, fail) -> None:
