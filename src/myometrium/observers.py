@@ -23,10 +23,10 @@ import xarray as xr
 from .errors import ParameterError
 
 __all__ = [
-    "RunInfo",
     "AbstractObserver",
-    "RollingPower",
     "MemoryRecorder",
+    "RollingPower",
+    "RunInfo",
     "ZarrRecorder",
 ]
 
@@ -57,7 +57,7 @@ class AbstractObserver(ABC):
     fields: tuple[str, ...] = ("V",)
     stride: int = 1
 
-    def setup(self, info: RunInfo) -> None:  # noqa: B027 - optional hook
+    def setup(self, info: RunInfo) -> None:
         """Called once before the first step."""
         self.info = info
 

@@ -28,19 +28,19 @@ import numpy as np
 from .errors import ConfigError, ParameterError
 
 __all__ = [
-    "CellParams",
-    "TissueParams",
-    "ControlParams",
-    "NoiseParams",
-    "IntegrationParams",
     "AbstractSchedule",
-    "Constant",
     "BurnInRamp",
+    "CellParams",
+    "Constant",
+    "ControlParams",
+    "IntegrationParams",
+    "NoiseParams",
     "RampDownUp",
-    "Tabulated",
     "SimulationConfig",
-    "schedule_from_dict",
+    "Tabulated",
+    "TissueParams",
     "config_hash",
+    "schedule_from_dict",
 ]
 
 

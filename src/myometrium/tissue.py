@@ -19,7 +19,7 @@ import numpy as np
 from .errors import ParameterError
 from .params import TissueParams
 
-__all__ = ["Tissue", "realise_tissue", "member_rng", "noise_key", "as_generator"]
+__all__ = ["Tissue", "as_generator", "member_rng", "noise_key", "realise_tissue"]
 
 
 def as_generator(rng: np.random.Generator | int | np.random.SeedSequence) -> np.random.Generator:

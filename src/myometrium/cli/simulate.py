@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
+import numpy as np
 import typer
 
 from ..errors import ParameterError
@@ -27,10 +28,10 @@ Opt = typer.Option
 
 
 def build_config(
-    config: Optional[Path],
+    config: Path | None,
     overrides: dict[str, dict[str, object]],
-    seed: Optional[int],
-    members: Optional[int],
+    seed: int | None,
+    members: int | None,
 ) -> SimulationConfig:
     """A config from an optional TOML file with CLI overrides applied section by section."""
     cfg = SimulationConfig.from_toml(config) if config is not None else SimulationConfig()
@@ -51,27 +52,27 @@ def build_config(
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate_cmd(
-        config: Annotated[Optional[Path], Opt("--config", help="TOML file with [cell], [tissue], [control], [noise], [integration], [schedule] tables")] = None,
-        L: Annotated[Optional[int], Opt("--L", help="lattice side")] = None,
-        D: Annotated[Optional[float], Opt("--D", help="diffusive coupling")] = None,
-        f: Annotated[Optional[float], Opt("--f", help="mean number of passive cells (Poisson)")] = None,
-        nc: Annotated[Optional[float], Opt("--nc", help="fraction of controlled cells n_c")] = None,
-        alpha: Annotated[Optional[float], Opt("--alpha", help="constant control gain")] = None,
-        gamma: Annotated[Optional[float], Opt("--gamma", help="control rate gamma")] = None,
-        tau: Annotated[Optional[float], Opt("--tau", help="feedback delay tau (0 or >= dt)")] = None,
-        VT: Annotated[Optional[float], Opt("--VT", help="target voltage V_T")] = None,
-        Cr: Annotated[Optional[float], Opt("--Cr", help="active-passive coupling C_r")] = None,
-        sigma: Annotated[Optional[float], Opt("--sigma", help="process noise on V")] = None,
-        sigma_obs: Annotated[Optional[float], Opt("--sigma-obs", help="observation noise on recorded V")] = None,
-        dt: Annotated[Optional[float], Opt("--dt", help="RK4 time step")] = None,
-        steps: Annotated[Optional[int], Opt("--steps", help="number of steps")] = None,
-        equilibration: Annotated[Optional[int], Opt("--equilibration", help="steps discarded before the analysis window (default steps/2)")] = None,
-        seed: Annotated[Optional[int], Opt("--seed", help="master seed")] = None,
-        members: Annotated[Optional[int], Opt("--members", help="independent members (realisations)")] = None,
-        ramp: Annotated[Optional[str], Opt("--ramp", help="'ALPHA_START:ALPHA_STOP:T_BURN:T_RAMP' burn-in then linear ramp")] = None,
-        downup: Annotated[Optional[str], Opt("--downup", help="'ALPHA0:RATE:ALPHA_MIN' ramp down then back up")] = None,
+        config: Annotated[Path | None, Opt("--config", help="TOML file with [cell], [tissue], [control], [noise], [integration], [schedule] tables")] = None,
+        L: Annotated[int | None, Opt("--L", help="lattice side")] = None,
+        D: Annotated[float | None, Opt("--D", help="diffusive coupling")] = None,
+        f: Annotated[float | None, Opt("--f", help="mean number of passive cells (Poisson)")] = None,
+        nc: Annotated[float | None, Opt("--nc", help="fraction of controlled cells n_c")] = None,
+        alpha: Annotated[float | None, Opt("--alpha", help="constant control gain")] = None,
+        gamma: Annotated[float | None, Opt("--gamma", help="control rate gamma")] = None,
+        tau: Annotated[float | None, Opt("--tau", help="feedback delay tau (0 or >= dt)")] = None,
+        VT: Annotated[float | None, Opt("--VT", help="target voltage V_T")] = None,
+        Cr: Annotated[float | None, Opt("--Cr", help="active-passive coupling C_r")] = None,
+        sigma: Annotated[float | None, Opt("--sigma", help="process noise on V")] = None,
+        sigma_obs: Annotated[float | None, Opt("--sigma-obs", help="observation noise on recorded V")] = None,
+        dt: Annotated[float | None, Opt("--dt", help="RK4 time step")] = None,
+        steps: Annotated[int | None, Opt("--steps", help="number of steps")] = None,
+        equilibration: Annotated[int | None, Opt("--equilibration", help="steps discarded before the analysis window (default steps/2)")] = None,
+        seed: Annotated[int | None, Opt("--seed", help="master seed")] = None,
+        members: Annotated[int | None, Opt("--members", help="independent members (realisations)")] = None,
+        ramp: Annotated[str | None, Opt("--ramp", help="'ALPHA_START:ALPHA_STOP:T_BURN:T_RAMP' burn-in then linear ramp")] = None,
+        downup: Annotated[str | None, Opt("--downup", help="'ALPHA0:RATE:ALPHA_MIN' ramp down then back up")] = None,
         p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
-        out: Annotated[Optional[Path], Opt("--out", help="write the Dataset (.nc or .zarr)")] = None,
+        out: Annotated[Path | None, Opt("--out", help="write the Dataset (.nc or .zarr)")] = None,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Simulate the lattice of Eq. (1) and report f_o and the control effort."""
@@ -146,9 +147,17 @@ def _floats(name: str, text: str, n: int) -> list[float]:
 
 
 def _one_or_list(arr):
-    vals = [None if v != v else float(v) for v in arr]
+    vals = [None if np.isnan(v) else float(v) for v in arr]
     return vals[0] if len(vals) == 1 else vals
 
 
-__all__ = ["register", "build_config", "CellParams", "Constant", "ControlParams", "IntegrationParams",
-           "NoiseParams", "TissueParams"]
+__all__ = [
+    "CellParams",
+    "Constant",
+    "ControlParams",
+    "IntegrationParams",
+    "NoiseParams",
+    "TissueParams",
+    "build_config",
+    "register",
+]

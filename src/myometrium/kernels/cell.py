@@ -42,8 +42,7 @@ def _delayed(histb, k, tau_steps, c):
     if s <= 0.0:
         return histb[0, 0]
     j0 = int(math.floor(s)) - 1
-    if j0 < 0:
-        j0 = 0
+    j0 = max(j0, 0)
     if j0 + 3 > k:
         j0 = k - 3
     u = s - j0

@@ -225,8 +225,7 @@ def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
                 rd[y, x] = hist[0, y * L + x]
         return
     j0 = int(math.floor(s)) - 1
-    if j0 < 0:
-        j0 = 0  # keep the stencil on t >= 0 (the solution has a derivative jump at t = 0)
+    j0 = max(j0, 0)  # keep the stencil on t >= 0 (the solution has a derivative jump at t = 0)
     if j0 + 3 > k:
         j0 = k - 3
     u = s - j0
@@ -275,35 +274,30 @@ def _record(idx, rec_stride, recV, recMu, rec_mu_on, b, kk, k0, V, mu):
             recMu[b, i] = mu
 
 
+@njit(inline="always")
+def _views(Pb, L):
+    """The named (L, L) views of one member's packed buffer (``noise`` is flat)."""
+    m = L * L
+    return (
+        Pb[S_V, :m].reshape((L, L)), Pb[S_G, :m].reshape((L, L)), Pb[S_VP, :m].reshape((L, L)),
+        Pb[S_MU, :m].reshape((L, L)), Pb[S_NP, :m].reshape((L, L)), Pb[S_C, :m].reshape((L, L)),
+        Pb[S_SA, :m].reshape((L, L)), Pb[S_SB, :m].reshape((L, L)), Pb[S_SG, :m].reshape((L, L)),
+        Pb[S_SVP, :m].reshape((L, L)), Pb[S_SMU, :m].reshape((L, L)), Pb[S_AV, :m].reshape((L, L)),
+        Pb[S_AG, :m].reshape((L, L)), Pb[S_AVP, :m].reshape((L, L)), Pb[S_AMU, :m].reshape((L, L)),
+        Pb[S_VREF, :m].reshape((L, L)), Pb[S_S1, :m].reshape((L, L)), Pb[S_S2, :m].reshape((L, L)),
+        Pb[S_SMU2, :m].reshape((L, L)), Pb[S_NOISE, :m], Pb[S_D0, :m].reshape((L, L)),
+        Pb[S_D1, :m].reshape((L, L)), Pb[S_D2, :m].reshape((L, L)),
+    )
+
+
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
                   rec_stride, recV, recMu, rec_mu_on, out):
     """Advance member ``b`` (packed buffer ``Pb``) by ``n`` steps; on divergence fill ``out`` =
     (step, flat site) and return the bad V value's index flag (1), else 0."""
     m = L * L
-    V = Pb[S_V, :m].reshape((L, L))
-    g = Pb[S_G, :m].reshape((L, L))
-    Vp = Pb[S_VP, :m].reshape((L, L))
-    mu = Pb[S_MU, :m].reshape((L, L))
-    npb = Pb[S_NP, :m].reshape((L, L))
-    cb = Pb[S_C, :m].reshape((L, L))
-    SA = Pb[S_SA, :m].reshape((L, L))
-    SB = Pb[S_SB, :m].reshape((L, L))
-    SG = Pb[S_SG, :m].reshape((L, L))
-    SVP = Pb[S_SVP, :m].reshape((L, L))
-    SMU = Pb[S_SMU, :m].reshape((L, L))
-    AV = Pb[S_AV, :m].reshape((L, L))
-    AG = Pb[S_AG, :m].reshape((L, L))
-    AVP = Pb[S_AVP, :m].reshape((L, L))
-    AMU = Pb[S_AMU, :m].reshape((L, L))
-    vref = Pb[S_VREF, :m].reshape((L, L))
-    s1 = Pb[S_S1, :m].reshape((L, L))
-    s2 = Pb[S_S2, :m].reshape((L, L))
-    smu2 = Pb[S_SMU2, :m].reshape((L, L))
-    noise = Pb[S_NOISE, :m]
-    D0 = Pb[S_D0, :m].reshape((L, L))
-    D1 = Pb[S_D1, :m].reshape((L, L))
-    D2 = Pb[S_D2, :m].reshape((L, L))
+    (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
+     vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
     sigma = prm[P_SIGMA]
     sq = sigma * math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
@@ -356,7 +350,6 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
     """Same contract as :func:`advance_members`, for few large members: the rows of each stage are
     split into ``nblocks`` blocks run on separate threads (members are processed one after another)."""
     B = P.shape[0]
-    m = L * L
     sigma = prm[P_SIGMA]
     sq = sigma * math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
@@ -366,29 +359,8 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
             continue
         Pb = P[b]
         histb = hist[b]
-        V = Pb[S_V, :m].reshape((L, L))
-        g = Pb[S_G, :m].reshape((L, L))
-        Vp = Pb[S_VP, :m].reshape((L, L))
-        mu = Pb[S_MU, :m].reshape((L, L))
-        npb = Pb[S_NP, :m].reshape((L, L))
-        cb = Pb[S_C, :m].reshape((L, L))
-        SA = Pb[S_SA, :m].reshape((L, L))
-        SB = Pb[S_SB, :m].reshape((L, L))
-        SG = Pb[S_SG, :m].reshape((L, L))
-        SVP = Pb[S_SVP, :m].reshape((L, L))
-        SMU = Pb[S_SMU, :m].reshape((L, L))
-        AV = Pb[S_AV, :m].reshape((L, L))
-        AG = Pb[S_AG, :m].reshape((L, L))
-        AVP = Pb[S_AVP, :m].reshape((L, L))
-        AMU = Pb[S_AMU, :m].reshape((L, L))
-        vref = Pb[S_VREF, :m].reshape((L, L))
-        s1 = Pb[S_S1, :m].reshape((L, L))
-        s2 = Pb[S_S2, :m].reshape((L, L))
-        smu2 = Pb[S_SMU2, :m].reshape((L, L))
-        noise = Pb[S_NOISE, :m]
-        D0 = Pb[S_D0, :m].reshape((L, L))
-        D1 = Pb[S_D1, :m].reshape((L, L))
-        D2 = Pb[S_D2, :m].reshape((L, L))
+        (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
+         vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
         for j in range(n):
             k = k0 + j
             a0 = alpha_tab[b, 2 * j]
