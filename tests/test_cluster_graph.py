@@ -52,7 +52,7 @@ def test_wrapping_strip_is_one_cluster():
 def test_vertical_wrap_and_corners():
     # the four corners of a 4x4 torus are mutually adjacent in a 4-cycle via both wraps
     m = _mask(4, [(0, 0), (0, 3), (3, 0), (3, 3)])
-    lab, n = periodic_label(m)
+    _, n = periodic_label(m)
     assert n == 1
     assert graph_diameter(m) == 2.0  # C4: diameter 2
     assert algebraic_connectivity(m) == pytest.approx(2.0, abs=1e-12)  # C4: 2 - 2 cos(pi/2) = 2

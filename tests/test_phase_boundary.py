@@ -128,7 +128,7 @@ def test_observer_bounds_on_synthetic_signals():
     assert full_p[0] > 1e-5 and full_p[1] < 1e-5 and full_p[2] > 1e-5
     assert obs.verdict.tolist() == [VERDICT_OSCILLATING, VERDICT_SETTLED, VERDICT_OSCILLATING]
     # the decaying member settles long before the window; the oscillating ones right after T_eq
-    assert obs.step[1] < t_eq and t_eq < obs.step[0] <= t_eq + 1000
+    assert obs.step[1] < t_eq < obs.step[0] <= t_eq + 1000
 
 
 def test_classify_refuses_other_pth():

@@ -25,14 +25,14 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = [
-    "oscillator_mask",
-    "periodic_label",
-    "largest_cluster",
-    "torus_adjacency",
-    "graph_diameter",
     "algebraic_connectivity",
     "cluster_stats",
+    "graph_diameter",
+    "largest_cluster",
+    "oscillator_mask",
+    "periodic_label",
     "regression_stats",
+    "torus_adjacency",
 ]
 
 

@@ -20,6 +20,7 @@ Ferro, Somazzi & Sornette, Sec. 3.1 (Eqs. 3-4, Fig. 2a-b) and SI A2 (alpha_50, F
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -37,19 +38,19 @@ from ..tissue import Tissue
 __all__ = [
     "DEFAULT_P_TH",
     "VERDICT_NONE",
-    "VERDICT_SETTLED",
     "VERDICT_OSCILLATING",
-    "power_metrics",
-    "classify",
-    "SettleOrOscillate",
-    "run_gains",
+    "VERDICT_SETTLED",
     "BisectionResult",
-    "critical_gain_bisection",
-    "fo_curve",
-    "logistic",
-    "fit_logistic",
+    "SettleOrOscillate",
     "alpha50_per_realisation",
     "alpha50_pooled",
+    "classify",
+    "critical_gain_bisection",
+    "fit_logistic",
+    "fo_curve",
+    "logistic",
+    "power_metrics",
+    "run_gains",
 ]
 
 #: early-stop verdicts stored in ``es_verdict``
@@ -278,7 +279,7 @@ class SettleOrOscillate(AbstractObserver):
         if len(self._ranges) == self.k + 1:
             r = self._ranges
             contracting = np.ones_like(osc)
-            for a, b in zip(r[:-1], r[1:]):
+            for a, b in itertools.pairwise(r):
                 contracting &= (b <= self.q_max * a) | (b <= self.e_floor)
             delta = np.maximum(r[-1], self.e_floor) * self.q_max / (1.0 - self.q_max)
             if n1 > 0:
@@ -294,9 +295,7 @@ class SettleOrOscillate(AbstractObserver):
             all_settled = bool(settled[b].all())
             if all_settled:
                 self.verdict[b], self.fo[b] = VERDICT_SETTLED, 0.0
-            elif self.mode == "any" and osc[b].any():
-                self.verdict[b], self.fo[b] = VERDICT_OSCILLATING, float(osc[b].mean())
-            elif self.mode == "all" and (osc[b] | settled[b]).all():
+            elif self.mode == "any" and osc[b].any() or self.mode == "all" and (osc[b] | settled[b]).all():
                 self.verdict[b], self.fo[b] = VERDICT_OSCILLATING, float(osc[b].mean())
             else:
                 continue

@@ -16,6 +16,18 @@ Scales (``Profile``):
   all but the slowest near-critical runs.
 * ``paper``: L = 64, M = 10, n_c = 0.1 .. 0.9, T = 2^15 time units = 327,680 steps at dt = 0.1.
 
+Cost (measured 2026-12-13 on the shared 2-core machine, load average ~8-10 from other jobs):
+the engine ran 1.7-1.9e7 site-steps/s on one thread at L = 64 (3.0e7 on two). A task makes
+~17 bisection runs (tol 0.005 from [0, 2], k = 3) plus f_o runs on the grid below alpha_c. With
+early stopping a settled run ends after ~4-6 blocks (absolute time, independent of T), an
+oscillating one one block after T_eq (= T/2), and only runs with 0 < f_o < 1 or slow near-critical
+relaxation go to T. Measured cost fraction (site-steps with / without early stopping): 0.79 for the
+quick sweep (T = 6,000), 0.73 at L = 24, T = 8,000 and 0.55 at T = 32,000 (one realisation,
+D = 1, n_c = 0.5); the quick sweep's mix (per task 6.4 settled, 12.5 oscillating, 6.7 full-length
+runs) extrapolates to ~0.5 at T = 327,680. Paper-scale Fig. 2a (270 tasks x ~32 runs x 1.34e9
+site-steps x 0.5, plus the p_th runs) is ~6.5e12 site-steps: ~60 h at 3e7 site-steps/s, ~12 h
+at 1.5e8; without early stopping about twice that.
+
 References
 ----------
 Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2a-b; SI A2 and Figs. A3-A7.
@@ -36,7 +48,6 @@ from ..analysis.phase_boundary import (
     critical_gain_bisection,
     fit_logistic,
     fo_curve,
-    run_gains,
 )
 from ..errors import ParameterError
 from ..observers import MemoryRecorder
@@ -44,8 +55,16 @@ from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
 from ..tissue import member_rng, realise_tissue
 from .base import FigureSpec, Profile, RunContext
 
-__all__ = ["FIGURES", "Scale", "scale", "boundary", "sweep", "realisation_task", "pth_task",
-           "trajectory_task"]
+__all__ = [
+    "FIGURES",
+    "Scale",
+    "boundary",
+    "pth_task",
+    "realisation_task",
+    "scale",
+    "sweep",
+    "trajectory_task",
+]
 
 
 @dataclass(frozen=True)

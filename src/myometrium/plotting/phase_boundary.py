@@ -18,8 +18,22 @@ import xarray as xr
 
 from .common import new_figure
 
-__all__ = ["plot_2a", "plot_2b", "plot_a3", "plot_a4", "plot_a5", "plot_a6", "plot_a7",
-           "claims_2a", "claims_2b", "claims_a3", "claims_a4", "claims_a5", "claims_a6", "claims_a7"]
+__all__ = [
+    "claims_2a",
+    "claims_2b",
+    "claims_a3",
+    "claims_a4",
+    "claims_a5",
+    "claims_a6",
+    "claims_a7",
+    "plot_2a",
+    "plot_2b",
+    "plot_a3",
+    "plot_a4",
+    "plot_a5",
+    "plot_a6",
+    "plot_a7",
+]
 
 HOLDS, FAILS, NA = "holds", "does not hold", "not measurable at this scale"
 
