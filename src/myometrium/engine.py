@@ -24,6 +24,7 @@ import xarray as xr
 from . import __version__
 from .errors import ParameterError, SimulationDiverged
 from .kernels import cell as C
+from .kernels import fused as F
 from .kernels import lattice as K
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
 from .model.equations import pack_params
@@ -109,10 +110,12 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "members", "rows", "cells"}
+    backend : {"auto", "members", "rows", "fused", "fused-rows", "cells"}
         Parallel layout: one member per thread, or rows of each member split across threads.
         ``"cells"`` (chosen by ``"auto"`` when L == 1): isolated cells kept in registers, see
         :mod:`.kernels.cell` (bit-identical to ``"members"``).
+        ``"fused"`` / ``"fused-rows"``: the same layouts with the wavefront kernels of
+        :mod:`.kernels.fused` (one sweep over the rows per step; bit-identical results).
 
     Returns
     -------
@@ -137,8 +140,9 @@ def simulate(
         raise ParameterError("members", ">= 1", 0)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ParameterError("chunk", "an integer >= 1", chunk)
-    if backend not in ("auto", "members", "rows", "cells"):
-        raise ParameterError("backend", "one of 'auto', 'members', 'rows', 'cells'", backend)
+    if backend not in ("auto", "members", "rows", "fused", "fused-rows", "cells"):
+        raise ParameterError(
+            "backend", "one of 'auto', 'members', 'rows', 'fused', 'fused-rows', 'cells'", backend)
 
     if tissues is None:
         tlist = tissues_for(cfg, member_ids)
@@ -235,7 +239,8 @@ def simulate(
     recMu = np.zeros((B, nrec_max, L, L)) if rec_mu_on else np.zeros((B, 1, 1, 1))
 
     nthreads = numba.get_num_threads()
-    use_rows = backend == "rows" or (backend == "auto" and B < nthreads and L >= 96)
+    use_rows = backend in ("rows", "fused-rows") or (backend == "auto" and B < nthreads and L >= 96)
+    kern = F if backend in ("fused", "fused-rows") else K
     # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
     use_cells = L == 1 and backend in ("auto", "cells")
 
@@ -265,9 +270,9 @@ def simulate(
             if use_cells:
                 C.advance_cells(*args)
             elif use_rows:
-                K.advance_rows(*args, nthreads)
+                kern.advance_rows(*args, nthreads)
             else:
-                K.advance_members(*args)
+                kern.advance_members(*args)
             bad = np.flatnonzero(status != K.STATUS_OK)
             if bad.size:
                 b = int(bad[0])
