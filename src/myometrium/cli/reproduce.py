@@ -196,7 +196,8 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
         "title": spec.title,
         "profile": profile.name,
         "depends": list(spec.depends),
-        "executor": "dask" if (ctx.scheduler or ctx.dask_local) else ctx.executor,
+        "executor": "dask" if (ctx.scheduler or ctx.dask_local)
+        else ("serial" if ctx.executor == "local" and ctx.workers <= 1 else ctx.executor),
         "workers": ctx.dask_local or ctx.workers,
         "version": _version(),
         "started": _now(),
