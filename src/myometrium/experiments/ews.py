@@ -36,15 +36,15 @@ Choices the paper leaves open (parameters of :class:`EwsSetup`)
   :func:`myometrium.experiments.phase_boundary.boundary` (``alpha_c_mean``), interpolated in n_c;
   ``ctx.extra["ews_alpha_c"]`` (a number or ``{n_c: alpha_c}``) overrides it.
 
-Cost (measured 2026-12-13 on the 2-core development machine, load average 9-11)
--------------------------------------------------------------------------------
-One paper-scale trajectory (L = 64, 42,000 steps, 75 windows of 4,096 cells x 4,096 samples): 69 s
-in all -- 30 s window metrics (0.40 s per window, rfft ~45 % of it), 16 s RK4 (the same run without
-observers), ~23 s the engine's observation noise and recording plus the ring-buffer transposes.
-The paper ensemble (9 n_c x 2 classes x 100) is 1,800 such tasks: ~17 h on these two loaded cores;
-on two idle cores an estimated ~5-6 h (load-free micro-benchmarks: ~0.1-0.15 s per window).
-With the engine at 1.5e8 site-steps/s the window metrics dominate. The quick profile took 6.4 min
-for both figures (including its phase boundary) under the same load, before the fused kernels.
+Cost (measured 2026-12-13 02:00 UTC on the 2-core development machine, load average ~9)
+---------------------------------------------------------------------------------------
+One paper-scale trajectory (L = 64, 42,000 steps, 75 windows of 4,096 cells x 4,096 samples): 49 s
+in all -- 20 s window metrics (0.27 s per window, rfft ~45 % of it), 13 s RK4 (the same run without
+observers), ~16 s the engine's observation noise and recording plus the ring-buffer transposes.
+The paper ensemble (9 n_c x 2 classes x 100) is 1,800 such tasks: ~12 h on these two loaded cores;
+on two idle cores an estimated ~4-5 h (load-free micro-benchmarks: ~0.1-0.15 s per window).
+With a faster engine the window metrics dominate. The quick profile: 2.9 min for the 96 EWS tasks
+plus 2.8 min for its phase boundary, under the same load.
 
 References
 ----------
