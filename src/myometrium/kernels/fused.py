@@ -16,10 +16,11 @@ accumulators). Only ~5 rows of each slot are in use at a time, so they stay in L
 
 Bit-identity
 ------------
-Every row stage is the lead's own :func:`.lattice._rk4_rows` called on one row (so the per-site
+Every stage is the lead's own :func:`.lattice._rk4_rows` called on a block of rows (so the per-site
 floating-point expressions are those of ``_first_site / _mid_site / _last_site``), the delayed
-values and the noise of a row are filled by :func:`.lattice._fill_delayed` / ``_fill_noise`` on that
-row, and every stage reads exactly the values the four-pass order gives it. Dependencies of the
+values of a block are filled by :func:`.lattice._fill_delayed` on it and its noise by
+:func:`_fill_noise_sites` (the same generator calls, restricted to the block's sites), and every
+stage reads exactly the values the four-pass order gives it. Dependencies of the
 in-place buffers (S1, S3 = stage-0 / stage-2 output share slot SA; S2 = SB; V is overwritten by
 stage 3):
 
@@ -27,7 +28,8 @@ stage 3):
 * write after read: stage 2 of row y overwrites SA[y], still read by stage 1 of rows y +- 1; stage 3
   of row y overwrites V[y], still read by stage 0 of rows y +- 1.
 
-The lag of one row per stage satisfies both inside a band of rows. At a *cut* (the periodic wrap at
+The lag of one row per stage satisfies both inside a band of rows (the sweep advances by blocks of
+``block_rows(L)`` rows: stage s works on rows [i - s, i - s + R) at sweep position i). At a *cut* (the periodic wrap at
 row 0, and the band edges of the row-parallel kernel) the items that would need the other side are
 postponed: in a band [a, b), stage s of row y runs in the sweep iff ``s <= min(y - a, b - 1 - y)``;
 the rest, stage s of rows ``c - s .. c + s - 1`` around each cut c, runs afterwards in stage order
@@ -35,7 +37,8 @@ the rest, stage s of rows ``c - s .. c + s - 1`` around each cut c, runs afterwa
 stage 3 of the rows next to a cut is postponed, so the sweep of one band only reads the OLD V of the
 neighbouring band's edge row (the wrap row included): no copies of wrap rows are needed. Bands are
 >= 8 rows so the epilogues of different cuts touch disjoint rows (stencil reads included) and can
-run in parallel. Lattices with L < 8 use the plain four-pass order. :func:`plan` returns the
+run in parallel. Lattices with L < 8, and a single band whose block of rows is the whole lattice
+(L <= 64 by default), use the plain four-pass order. :func:`plan` returns the
 schedule as data; ``tests/test_fused.py`` replays it against these rules for every L up to 40.
 
 The row-parallel kernel runs the bands' sweeps in parallel, then the cut epilogues in parallel: two
@@ -54,6 +57,7 @@ from numba import njit, prange
 
 from ..model.equations import P_DT, P_SIGMA
 from .lattice import (
+    _FAST,
     S_AG,
     S_AMU,
     S_AV,
@@ -80,11 +84,11 @@ from .lattice import (
     STATUS_DIVERGED,
     STATUS_OK,
     _fill_delayed,
-    _fill_noise,
     _finish_rows,
     _record,
     _rk4_rows,
 )
+from .rng import STREAM_PROCESS, normal_pair_fast
 
 __all__ = ["BLOCK_SITES", "FINISH", "MIN_BAND", "advance_members", "advance_rows", "block_rows", "plan"]
 
@@ -93,11 +97,13 @@ __all__ = ["BLOCK_SITES", "FINISH", "MIN_BAND", "advance_members", "advance_rows
 #: margin. Smaller lattices use the plain four-pass order.
 MIN_BAND = 8
 #: Sites per sweep item (rows advanced at a time = BLOCK_SITES // L, at least 1). Measured (one
-#: thread, CPU ns per site-step, members / fused with BLOCK_SITES = 64, 256, 1024, 4096, 8192):
-#: L=256: 31.3 / 31.0, 30.8, 27.5, 25.7, 23.9; L=512: 51.5 / 35.6, 35.7, 34.5, 32.8, 32.1 (load ~10 on
-#: 2 cores): the per-call cost of the stage functions on single rows outweighs the L2 fit of a 5-row
-#: window, and the window of a few 4096-site blocks still fits L3. For L <= 64 a block is the whole
-#: lattice (the four-pass order plus the cut epilogue).
+#: thread, CPU ns per site-step, load ~10 on 2 cores; "members" = four-pass kernel):
+#:   BLOCK_SITES   64    256   1024  4096 | 2048  4096  8192  16384 32768
+#:   L=256        31.0  30.8  27.5  25.7  | 24.8  24.2  23.9  24.4  24.8   (members 31.3 | 26.3)
+#:   L=512        35.6  35.7  34.5  32.8  | 32.7  32.4  32.1  32.5  34.0   (members 51.5 | 50.1)
+#: The per-call cost of the stage functions on single rows outweighs the L2 fit of a 5-row window;
+#: the window of a few 4096-site blocks still fits L3. For L <= 64 a block is the whole lattice: the
+#: member kernel then runs the plain four-pass order.
 BLOCK_SITES = 4096
 #: Item code of "finish row y" (guard, delay history, window accumulators); 0..3 are RK4 stages.
 FINISH = 4
@@ -138,9 +144,11 @@ def plan(L, nblocks, rows):
     """
     G = max(1, min(nblocks, L // MIN_BAND))
     R = max(1, rows)
-    if L < MIN_BAND:
+    if L < MIN_BAND or (G == 1 and R >= L):
+        # plain order (each stage on all rows, then finish): small lattices, and one band whose
+        # block would be the whole lattice anyway (the cut epilogue would only add calls)
         sweep = np.zeros((1, 5, 3), dtype=np.int64)
-        for s in range(5):  # plain order: each stage on all rows, then finish
+        for s in range(5):
             _add(sweep, 0, s, s, 0, L)
         return sweep, np.array([5], dtype=np.int64), np.zeros((1, 1, 3), dtype=np.int64), np.zeros(1, dtype=np.int64)
     nmax = 5 * ((L // G + 1) // R + 2) + 5
@@ -171,6 +179,33 @@ def plan(L, nblocks, rows):
         j = _add_wrapped(epi, g, j, FINISH, a - 3, a + 3, L)
         n_epi[g] = j
     return sweep, n_sweep, epi, n_epi
+
+
+@njit(**_FAST)
+def _pairs(out, key, step, q0):
+    """out[2j], out[2j + 1] = the two samples of pair q0 + j (a local index keeps the loop free of
+    bounds tests, so it vectorises like lattice._fill_noise on a whole lattice)."""
+    for j in range(out.shape[0] // 2):
+        a, b = normal_pair_fast(key, STREAM_PROCESS, step, q0 + j)
+        out[2 * j] = a
+        out[2 * j + 1] = b
+
+
+@njit(cache=True)
+def _fill_noise_sites(noise, key, step, sigma, i0, i1):
+    """The samples of lattice._fill_noise for sites [i0, i1) only (site i: cos branch of pair i // 2
+    if i is even, sin branch if odd), nothing when sigma == 0. lattice._fill_noise on a row range
+    also writes the other half of a pair straddling a row edge, and with a start only known at run
+    time its loop does not vectorise (measured 23 vs 13 ns a site)."""
+    if sigma == 0.0 or i1 <= i0:
+        return
+    if i0 % 2 == 1:
+        noise[i0] = normal_pair_fast(key, STREAM_PROCESS, step, i0 // 2)[1]
+        i0 += 1
+    n2 = (i1 - i0) // 2
+    _pairs(noise[i0:i0 + 2 * n2], key, step, i0 // 2)
+    if i0 + 2 * n2 < i1:
+        noise[i1 - 1] = normal_pair_fast(key, STREAM_PROCESS, step, (i1 - 1) // 2)[0]
 
 
 @njit(cache=True)
@@ -212,8 +247,7 @@ def _run_items(items, cnt, Pb, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc
                 _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
                 _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
                 _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-            # pairs straddling a row edge also write the neighbour row's entry, with the same value
-            _fill_noise(noise, key, k, sigma, y0 * L, y1 * L)
+            _fill_noise_sites(noise, key, k, sigma, y0 * L, y1 * L)
         _rk4_rows(y0, y1, s, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                   npb, cb, delayed, a0, ah, a1, prm, noise, sq)
     return bad
