@@ -226,6 +226,7 @@ class _Bar:
         self.p = None
         if not enabled or total == 0:
             return
+        from rich.console import Console
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -243,6 +244,7 @@ class _Bar:
             TimeElapsedColumn(),
             TextColumn("ETA"),
             TimeRemainingColumn(),
+            console=Console(stderr=True),  # stdout stays for results (--json)
         )
         self.p.start()
         self.t = self.p.add_task(label or "tasks", total=total, completed=done)
