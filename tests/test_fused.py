@@ -115,12 +115,12 @@ def test_replay_detects_a_broken_schedule(monkeypatch):
 # ----------------------------------------------------------------------------- bit-identity
 
 
-def _cfg(L, sigma, tau, members=2, steps=30):
+def _cfg(L, sigma, tau, members=2, steps=30, equilibration=12):
     return SimulationConfig(
         tissue=TissueParams(L=L, D=1.0, nc=0.5, init_amplitude=0.3),
         control=ControlParams(alpha=0.6, tau=tau),
         noise=NoiseParams(sigma=sigma, sigma_obs=0.01),
-        integration=IntegrationParams(dt=0.1, steps=steps, equilibration=12),
+        integration=IntegrationParams(dt=0.1, steps=steps, equilibration=equilibration),
         seed=11,
         members=members,
     )
@@ -173,6 +173,13 @@ def test_fused_rows_matches_rows_one_member(three_threads):
     """One large member: the row-parallel wavefront equals the row-parallel four-pass kernel."""
     cfg = _cfg(24, sigma=0.05, tau=0.25, members=1)
     _assert_same(_run(cfg, "rows", True), _run(cfg, "fused-rows", True), True)
+
+
+def test_auto_row_layout_matches_members(three_threads):
+    """backend="auto" with fewer members than threads at L >= 96 takes the row-parallel wavefront
+    kernel (default sweep blocks, 3 bands of 32 rows); it equals the member kernel bit for bit."""
+    cfg = _cfg(96, sigma=0.05, tau=0.0, members=1, steps=6, equilibration=3)
+    _assert_same(simulate(cfg, backend="members", chunk=4), simulate(cfg, backend="auto", chunk=4), False)
 
 
 @pytest.mark.parametrize("backend", ["fused", "fused-rows"])

@@ -240,7 +240,11 @@ def simulate(
 
     nthreads = numba.get_num_threads()
     use_rows = backend in ("rows", "fused-rows") or (backend == "auto" and B < nthreads and L >= 96)
-    kern = F if backend in ("fused", "fused-rows") else K
+    # "auto" takes the wavefront kernels where they measured faster (benchmarks/bench_fused.py, 1 and 2
+    # threads): rows of one member split across threads (1.04-2.3x at L = 96..512), one member per
+    # thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128)
+    fused = backend in ("fused", "fused-rows") or (backend == "auto" and (use_rows or L >= 256))
+    kern = F if fused else K
     # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
     use_cells = L == 1 and backend in ("auto", "cells")
 
