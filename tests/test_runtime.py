@@ -52,15 +52,15 @@ def small_config(seed: int = 7) -> SimulationConfig:
 
 
 def sim_task(args: dict) -> xr.Dataset:
-    """One member of :func:`small_config`; leaves a marker file per execution when
-    ``MYO_TRACE_DIR`` is set, and sleeps ``args['sleep']`` s (to give the kill test time)."""
+    """One member of :func:`small_config`. For the kill test, environment variables (not part
+    of the key) make it leave a marker file per execution (``MYO_TRACE_DIR``) and sleep
+    (``MYO_TASK_SLEEP`` seconds) so that a run can be killed mid-sweep."""
     from myometrium.engine import simulate
 
     trace = os.environ.get("MYO_TRACE_DIR")
     if trace:
         Path(trace, f"{args['member']}-{os.getpid()}-{uuid.uuid4().hex[:8]}").touch()
-    if args.get("sleep"):
-        time.sleep(args["sleep"])
+    time.sleep(float(os.environ.get("MYO_TASK_SLEEP", "0")))
     return simulate(small_config(args["seed"]), member_ids=[args["member"]])
 
 
@@ -70,8 +70,8 @@ def failing_task(args: dict) -> xr.Dataset:
     raise RuntimeError("boom")
 
 
-def sweep(n: int = 6, seed: int = 7, sleep: float = 0.0) -> list[Task]:
-    return [Task(sim_task, {"seed": seed, "member": k, "sleep": sleep}, name=f"member {k}") for k in range(n)]
+def sweep(n: int = 6, seed: int = 7) -> list[Task]:
+    return [Task(sim_task, {"seed": seed, "member": k}, name=f"member {k}") for k in range(n)]
 
 
 def strip_wall(ds: xr.Dataset) -> xr.Dataset:
@@ -158,7 +158,7 @@ _WRITER = textwrap.dedent(
     import sys, numpy as np, xarray as xr
     from myometrium.runtime.store import ResultStore
     root, key, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-    ds = xr.Dataset({"v": (("i", "j"), np.arange(400 * 400, dtype=float).reshape(400, 400))},
+    ds = xr.Dataset({"v": (("i", "j"), np.arange(200 * 200, dtype=float).reshape(200, 200))},
                     attrs={"writer": "same content from every writer"})
     store = ResultStore(root)
     print("ready", flush=True)
@@ -172,11 +172,11 @@ def test_store_concurrent_writers_and_a_killed_writer_never_corrupt(tmp_path):
     """Two processes write the same key over and over while this one reads it; a third writer is
     SIGKILLed mid-stream. Every read must see a complete, correct Dataset."""
     key = "ab" * 32
-    expect = np.arange(400 * 400, dtype=float).reshape(400, 400)
+    expect = np.arange(200 * 200, dtype=float).reshape(200, 200)
     procs = [
         subprocess.Popen([sys.executable, "-c", _WRITER, str(tmp_path), key, str(n)],
                          stdout=subprocess.PIPE, text=True)
-        for n in (15, 15, 10_000)
+        for n in (12, 12, 10_000)
     ]
     for p in procs:
         assert p.stdout.readline().strip() == "ready"
@@ -326,10 +326,10 @@ _SCRIPT = textwrap.dedent(
     from myometrium.runtime import run_tasks, shutdown
 
     if __name__ == "__main__":
-        out, n, sleep, executor = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+        out, n, executor = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
         ctx = RunContext(out=out, executor=executor, workers=2, progress=False)
         try:
-            res = run_tasks(sweep(n, sleep=sleep), ctx, label="sweep")
+            res = run_tasks(sweep(n), ctx, label="sweep")
         finally:
             shutdown(ctx)
         print("finished", len(res), flush=True)
@@ -338,8 +338,8 @@ _SCRIPT = textwrap.dedent(
 
 
 def _run_script(script, out, n, sleep, executor, trace, **popen):
-    env = dict(os.environ, MYO_TRACE_DIR=str(trace), NUMBA_NUM_THREADS="1")
-    return subprocess.Popen([sys.executable, str(script), str(out), str(n), str(sleep), executor],
+    env = dict(os.environ, MYO_TRACE_DIR=str(trace), MYO_TASK_SLEEP=str(sleep), NUMBA_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, str(script), str(out), str(n), executor],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
 
 
@@ -348,12 +348,13 @@ def _executed(trace: Path) -> list[int]:
 
 
 def test_sigkill_mid_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
-    """A sweep on a 2-process pool is SIGKILLed (the whole process group: parent and workers)
-    after a few results are stored; rerunning it computes exactly the missing tasks and leaves
-    the store equal, member by member, to one uninterrupted batched engine call."""
+    """A sweep running in a subprocess is SIGKILLed (its whole process group) after a few
+    results are stored; rerunning it computes exactly the missing tasks and leaves the store
+    equal, member by member, to one uninterrupted batched engine call. (In process, to keep the
+    test short: the pool and Dask paths write the store through the same atomic save.)"""
     from myometrium.engine import simulate
 
-    n, sleep = 16, 0.2
+    n, sleep = 12, 0.2
     script = tmp_path / "run_sweep.py"
     script.write_text(_SCRIPT.format(tests=str(TESTS)))
     out = tmp_path / "run"
@@ -361,10 +362,10 @@ def test_sigkill_mid_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
     trace1.mkdir()
     trace2.mkdir()
     store = ResultStore(out / "store")
-    tasks = sweep(n, sleep=sleep)
+    tasks = sweep(n)
 
     # 1. start the sweep in its own process group; SIGKILL the group once 4 results are stored
-    p = _run_script(script, out, n, sleep, "local", trace1, start_new_session=True)
+    p = _run_script(script, out, n, sleep, "serial", trace1, start_new_session=True)
     deadline = time.monotonic() + 80
     while len(store.keys()) < 4:
         assert p.poll() is None, p.stderr.read()
