@@ -412,7 +412,8 @@ def register(app: typer.Typer) -> None:
                 if v is not None and k != "claims":
                     typer.echo(f"{k}: {v}")
             for c in res["claims"]:
-                typer.echo(f"claim: {c['claim']} | {c['measured']} | {c['verdict']}")
+                q = f" ({c['qualifier']})" if c.get("qualifier") else ""
+                typer.echo(f"claim: {c['claim']} | {c['measured']} | {c['verdict']}{q}")
         return 0 if rec.get("status") == "ok" else 1
 
 
