@@ -224,11 +224,10 @@ def _views(Pb, L):
 
 
 @njit(cache=True)
-def _run_items(items, cnt, Pb, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc_on):
-    """Run ``items[:cnt]`` of step ``k`` on one member; return the smallest bad flat site or -1."""
-    (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, vref, s1, s2, smu2,
-     D0, D1, D2) = _views(Pb, L)
-    noise = Pb[S_NOISE, :L * L]
+def _run_items(items, cnt, W, noise, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc_on):
+    """Run ``items[:cnt]`` of step ``k`` on one member (slot views ``W = _views(Pb, L)``, made once
+    per chunk); return the smallest bad flat site or -1."""
+    (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, vref, s1, s2, smu2, D0, D1, D2) = W
     sigma = prm[P_SIGMA]
     sq = sigma * math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
@@ -263,14 +262,17 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
                   rec_stride, recV, recMu, rec_mu_on, out, sweep, n_sweep, epi, n_epi):
     """:func:`.lattice._member_chunk` with the wavefront schedule (one band, one cut)."""
     m = L * L
+    W = _views(Pb, L)
+    noise = Pb[S_NOISE, :m]
     for j in range(n):
         k = k0 + j
         a0 = alpha_row[2 * j]
         ah = alpha_row[2 * j + 1]
         a1 = alpha_row[2 * j + 2]
-        bad = _run_items(sweep[0], n_sweep[0], Pb, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc_on)
-        bad = _min_bad(bad, _run_items(epi[0], n_epi[0], Pb, histb, L, k, a0, ah, a1, prm, key, tau_steps,
-                                       acc_on))
+        bad = _run_items(sweep[0], n_sweep[0], W, noise, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc_on)
+        if n_epi[0] > 0:
+            bad = _min_bad(bad, _run_items(epi[0], n_epi[0], W, noise, histb, L, k, a0, ah, a1, prm, key,
+                                           tau_steps, acc_on))
         if bad >= 0:
             out[0] = k + 1
             out[1] = bad
@@ -312,16 +314,18 @@ def advance_rows_tiled(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_step
         Pb = P[b]
         histb = hist[b]
         key = keys[b]
+        W = _views(Pb, L)
+        noise = Pb[S_NOISE, :m]
         for j in range(n):
             k = k0 + j
             a0 = alpha_tab[b, 2 * j]
             ah = alpha_tab[b, 2 * j + 1]
             a1 = alpha_tab[b, 2 * j + 2]
             for t in prange(G):
-                bads[t] = _run_items(sweep[t], n_sweep[t], Pb, histb, L, k, a0, ah, a1, prm, key,
+                bads[t] = _run_items(sweep[t], n_sweep[t], W, noise, histb, L, k, a0, ah, a1, prm, key,
                                      tau_steps, acc_on)
             for t in prange(G):
-                bads[G + t] = _run_items(epi[t], n_epi[t], Pb, histb, L, k, a0, ah, a1, prm, key,
+                bads[G + t] = _run_items(epi[t], n_epi[t], W, noise, histb, L, k, a0, ah, a1, prm, key,
                                          tau_steps, acc_on)
             bad = -1
             for t in range(2 * G):
