@@ -43,7 +43,12 @@ def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0) -> Si
     )
 
 
-def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=2) -> float:
+#: Each rate is the best of REPEATS runs: the machine may be shared, and the fastest run is the one
+#: least disturbed by other processes (engine and reference are treated alike).
+REPEATS = 3
+
+
+def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=REPEATS) -> float:
     steps = max(50, int(site_steps / (L * L * members)))
     cfg = _config(L, members, noise, steps, D)
     best = 0.0
@@ -56,14 +61,17 @@ def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=2) 
     return best
 
 
-def _reference_rate(L, noise, site_steps) -> float:
+def _reference_rate(L, noise, site_steps, repeats=REPEATS) -> float:
     steps = max(5, int(site_steps / (L * L)))
     cfg = _config(L, 1, noise, steps)
     tissue = realise_tissue(cfg.tissue, member_rng(1, 0))
-    t0 = time.perf_counter()
-    reference.integrate(tissue, cfg.alpha_schedule, steps, 0.1, cfg.cell, cfg.control, cfg.tissue.D,
-                        sigma=cfg.noise.sigma, noise_key=7)
-    return steps * L * L / (time.perf_counter() - t0)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        reference.integrate(tissue, cfg.alpha_schedule, steps, 0.1, cfg.cell, cfg.control, cfg.tissue.D,
+                            sigma=cfg.noise.sigma, noise_key=7)
+        best = max(best, steps * L * L / (time.perf_counter() - t0))
+    return best
 
 
 def machine() -> dict:
@@ -89,8 +97,8 @@ def machine() -> dict:
 
 def run_benchmarks(quick: bool = False) -> dict:
     """All cases, the L-scaling series and a breakdown of where the time goes."""
-    eng_ss = 2e7 if quick else 2e8
-    ref_ss = 2e5 if quick else 2e6
+    eng_ss = 2e7 if quick else 1e8
+    ref_ss = 2e5 if quick else 1e6
     simulate(_config(8, 2, True, 20))  # compile outside the timings
     simulate(_config(128, 1, True, 20))
     cases = []
@@ -120,4 +128,5 @@ def run_benchmarks(quick: bool = False) -> dict:
         "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
         "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
         "machine": machine(),
+        "load_average": list(os.getloadavg()),
     }
