@@ -326,3 +326,17 @@ def test_cell_kernel_bit_identical_to_lattice_kernel(tau, sigma):
     for v in ("V", "g", "Vp", "mu", "power", "mu2_mean", "rec_V", "rec_mu"):
         np.testing.assert_array_equal(runs[0][v].values, runs[1][v].values)
     assert np.ptp(runs[0].rec_V.values) > 0.1
+
+
+def test_batch_size_from_per_member_lists_and_errors_pickle():
+    import pickle
+
+    cfg = _cfg(L=4, steps=40)
+    ds = simulate(cfg, schedules=[Constant(0.1), Constant(0.2), Constant(0.3)])
+    assert ds.sizes["member"] == 3
+    with pytest.raises(ParameterError, match="one common length"):
+        simulate(cfg, schedules=[Constant(0.1)] * 2, noise_keys=[1, 2, 3])
+    e = pickle.loads(pickle.dumps(ParameterError("n_c", "in [0, 1]", 2.0, "fix it")))
+    assert str(e) == "n_c must be in [0, 1]; got 2.0 (fix it)"
+    d = pickle.loads(pickle.dumps(SimulationDiverged(1, 2, (3, 4), float("nan"), 1e3)))
+    assert d.site == (3, 4) and "member 1" in str(d)

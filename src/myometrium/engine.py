@@ -133,7 +133,11 @@ def simulate(
     ip = cfg.integration
     dt, steps, t_eq = ip.dt, ip.steps, ip.t_eq
     if member_ids is None:
-        member_ids = list(range(cfg.members))
+        # a per-member list of tissues, schedules or keys fixes the batch size
+        sizes = {len(x) for x in (tissues, schedules, noise_keys) if isinstance(x, (list, tuple))}
+        if len(sizes) > 1:
+            raise ParameterError("tissues/schedules/noise_keys", "lists of one common length", sorted(sizes))
+        member_ids = list(range(sizes.pop() if sizes else cfg.members))
     member_ids = [int(k) for k in member_ids]
     B = len(member_ids)
     if B == 0:

@@ -31,10 +31,14 @@ class ParameterError(MyometriumError):
         self.name = name
         self.rule = rule
         self.value = value
+        self.hint = hint
         msg = f"{name} must be {rule}; got {value!r}"
         if hint:
             msg += f" ({hint})"
         super().__init__(msg)
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.name, self.rule, self.value, self.hint))
 
 
 class ConfigError(MyometriumError):
@@ -49,8 +53,11 @@ class SimulationDiverged(MyometriumError):
     """A member produced NaN/Inf or a runaway voltage during a run."""
 
     def __init__(self, member: int, step: int, site: tuple[int, int], value: float, vmax: float):
-        self.member, self.step, self.site, self.value = member, step, site, value
+        self.member, self.step, self.site, self.value, self.vmax = member, step, site, value, vmax
         super().__init__(
             f"simulation diverged: member {member}, step {step}, site (y={site[0]}, x={site[1]}): "
             f"V={value!r} (|V| must stay below {vmax} and finite); reduce dt or check parameters"
         )
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.member, self.step, self.site, self.value, self.vmax))

@@ -188,7 +188,7 @@ def claims_2a(ds: xr.Dataset) -> list[dict[str, str]]:
                     for j in np.flatnonzero(full))
     if dec:
         v = HOLDS if all(dec) else (FAILS if sum(dec) < len(dec) / 2 else f"{HOLDS} at {sum(dec)}/{len(dec)} n_c")
-        rows.append(_row("alpha_c decreases with D", f"mean alpha_c at D={list(Ds[order])}: {txt}", v))
+        rows.append(_row("alpha_c decreases with D", f"mean alpha_c at D={[float(d) for d in Ds[order]]}: {txt}", v))
     else:
         rows.append(_row("alpha_c decreases with D", "no n_c suppressible at every D", NA))
     # curves terminate
