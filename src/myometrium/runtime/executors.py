@@ -33,6 +33,7 @@ The pool or cluster is kept in ``ctx.extra`` and reused by later calls with the 
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing
 import os
 import time
@@ -179,6 +180,9 @@ def _local_pool(ctx) -> ProcessPoolExecutor:
             initializer=_init_worker,
         )
         ctx.extra[key] = pool
+        # a pool left in ctx by library users is closed before interpreter teardown (otherwise its
+        # management thread can hit "Bad file descriptor" while the interpreter finalises)
+        atexit.register(pool.shutdown, wait=True, cancel_futures=True)
     return pool
 
 
