@@ -38,7 +38,9 @@ __all__ = ["simulate", "DEFAULT_P_TH", "fraction_oscillating", "tissues_for"]
 #: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
 #: which a site counts as oscillating (Eq. 5). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
 #: decay to p < 1e-12; the phase boundary does not move when p_th spans 1e-9 .. 1e-3 (tested in the
-#: phase-boundary analysis), as the paper's footnote states.
+#: phase-boundary analysis), as the paper's footnote states. f_o is a deterministic-run metric: with
+#: process noise (sigma = 0.05: noise-floor std of V ~ 0.02, p ~ 4e-4 at every site) every site exceeds it, so noisy
+#: experiments use mu_bar, wave clusters or the EWS metrics instead.
 DEFAULT_P_TH = 1.0e-5
 
 
