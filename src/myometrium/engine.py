@@ -37,10 +37,11 @@ __all__ = ["simulate", "DEFAULT_P_TH", "fraction_oscillating", "tissues_for"]
 
 #: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
 #: which a site counts as oscillating (Eq. 5). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
-#: decay to p < 1e-12; the phase boundary does not move when p_th spans 1e-9 .. 1e-3 (tested in the
-#: phase-boundary analysis), as the paper's footnote states. f_o is a deterministic-run metric: with
-#: process noise (sigma = 0.05: noise-floor std of V ~ 0.02, p ~ 4e-4 at every site) every site exceeds it, so noisy
-#: experiments use mu_bar, wave clusters or the EWS metrics instead.
+#: decay towards p < 1e-12. Near alpha_c the lattice relaxes slowly, so in short runs alpha_c moves with
+#: p_th (spread over p_th in [1e-9, 1e-3] ~ 1/T: 0.125 at 6,000 steps, 0.03 at 24,000, extrapolated 0.002
+#: at the paper's 327,680; measured by the phase-boundary analysis, Fig. 2a claims). f_o is a
+#: deterministic-run metric: with process noise (sigma = 0.05: noise-floor std of V ~ 0.02,
+#: p ~ 4e-4) every site exceeds p_th, so noisy experiments use mu_bar, wave clusters or EWS metrics.
 DEFAULT_P_TH = 1.0e-5
 
 
