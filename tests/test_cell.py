@@ -22,24 +22,13 @@ from myometrium.model import cell as mc
 from myometrium.params import CellParams
 
 
-def _fd_jacobian(f, x, h=1e-6):
-    """Central finite differences: error O(h^2) ~ 1e-12 relative to the O(1) entries."""
-    n = x.size
-    J = np.zeros((n, n))
-    for k in range(n):
-        e = np.zeros(n)
-        e[k] = h
-        J[:, k] = (f(x + e) - f(x - e)) / (2 * h)
-    return J
-
-
 @pytest.mark.parametrize("Cr,n_p,alpha,gamma", [(1.0, 1.0, 0.3, 1.0), (0.4, 2.3, 1.7, 0.5), (2.5, 0.7, 0.0, 3.0)])
-def test_jacobian_matches_finite_differences(Cr, n_p, alpha, gamma):
+def test_jacobian_matches_finite_differences(fd_jacobian, Cr, n_p, alpha, gamma):
     cell = CellParams(Cr=Cr)
     rng = np.random.default_rng(1)
     for x in [mc.controlled_fixed_point(alpha, cell, n_p), rng.uniform(-0.3, 1.2, 4)]:
         J = mc.jacobian(x, alpha, cell, n_p, gamma)
-        Jfd = _fd_jacobian(lambda s: mc.rhs(s, alpha, cell, n_p, gamma, VT=0.1), x)
+        Jfd = fd_jacobian(lambda s: mc.rhs(s, alpha, cell, n_p, gamma, VT=0.1), x)
         # central differences with h = 1e-6 on a cubic: truncation ~ A h^2 ~ 3e-12, rounding ~ 1e-10
         np.testing.assert_allclose(J, Jfd, atol=1e-8)
 

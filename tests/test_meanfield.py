@@ -19,23 +19,13 @@ from myometrium.model import meanfield as mf
 from myometrium.params import CellParams
 
 
-def _fd_jacobian(f, x, h=1e-6):
-    n = x.size
-    J = np.zeros((n, n))
-    for k in range(n):
-        e = np.zeros(n)
-        e[k] = h
-        J[:, k] = (f(x + e) - f(x - e)) / (2 * h)
-    return J
-
-
 @pytest.mark.parametrize("alpha,D,nc,n_p", [(0.3, 1.0, 0.7, 0.7), (2.0, 0.5, 0.2, 1.0), (0.0, 0.7, 1.0, 1.8)])
-def test_jacobian_matches_finite_differences(alpha, D, nc, n_p):
+def test_jacobian_matches_finite_differences(fd_jacobian, alpha, D, nc, n_p):
     cell = CellParams(Cr=0.9)
     rng = np.random.default_rng(7)
     for x in [mf.controlled_fixed_point(alpha, D, nc, cell, n_p), rng.uniform(-0.2, 1.1, 7)]:
         J = mf.jacobian(x, alpha, D, nc, cell, n_p, 1.3)
-        Jfd = _fd_jacobian(lambda s: mf.rhs(s, alpha, D, nc, cell, n_p, 1.3, VT=0.05), x)
+        Jfd = fd_jacobian(lambda s: mf.rhs(s, alpha, D, nc, cell, n_p, 1.3, VT=0.05), x)
         # central differences (h = 1e-6) of cubic polynomials: truncation ~1e-11, rounding ~1e-10
         np.testing.assert_allclose(J, Jfd, atol=1e-8)
 
