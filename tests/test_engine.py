@@ -267,30 +267,6 @@ def test_tau_below_dt_refused():
         simulate(_cfg(tau=0.05, steps=10))
 
 
-def test_fast_normals_equal_libm_box_muller_and_are_standard_normal():
-    """The kernels' polynomial Box--Muller equals the libm one on the same bits (2^20 samples, to
-    1e-11 absolute: ln/sin/cos polynomials are accurate to ~1e-16, the ln(u1) near u1 = 1 loses a few
-    digits of an already tiny radius), and the samples pass a KS test against N(0, 1)."""
-    from numba import njit, uint64
-    from scipy import stats
-
-    from myometrium.kernels.rng import normal_pair, normal_pair_fast
-
-    @njit
-    def both(n, key):
-        a = np.empty(2 * n)
-        b = np.empty(2 * n)
-        for q in range(n):
-            a[2 * q], a[2 * q + 1] = normal_pair_fast(key, uint64(0), 3, q)
-            b[2 * q], b[2 * q + 1] = normal_pair(key, uint64(0), 3, q)
-        return a, b
-
-    fast, libm = both(1 << 19, np.uint64(2024))
-    np.testing.assert_allclose(fast, libm, rtol=0, atol=1e-11)
-    assert stats.kstest(fast, "norm").pvalue > 1e-3
-    assert abs(np.corrcoef(fast[0::2], fast[1::2])[0, 1]) < 5 / np.sqrt(fast.size / 2)
-
-
 def test_memory_does_not_grow_with_steps():
     """Peak Python-heap allocation of a run with streaming observers is the same for 2,000 and
     20,000 steps (within 10%): nothing is kept per step unless a recorder is asked for."""

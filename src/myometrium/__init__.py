@@ -4,4 +4,8 @@ Implements the model and analyses of Ferro, Somazzi & Sornette, *Pregnancy as a 
 robustness, control and birth onset*.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+from . import _jitcache
+
+_jitcache.ensure_fresh()

@@ -26,6 +26,7 @@ from .errors import ParameterError, SimulationDiverged
 from .kernels import cell as C
 from .kernels import fused as F
 from .kernels import lattice as K
+from .kernels import sweep as SW
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
 from .model.equations import pack_params
 from .model.stability import check_dt
@@ -71,6 +72,10 @@ def _as_list(x, n, name):
     return [x] * n
 
 
+#: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
+BACKENDS = ("auto", "sweep", "members", "rows", "fused", "fused-rows", "cells")
+
+
 def simulate(
     config: SimulationConfig | None = None,
     *,
@@ -113,12 +118,14 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "members", "rows", "fused", "fused-rows", "cells"}
+    backend : {"auto", "sweep", "members", "rows", "fused", "fused-rows", "cells"}
         Parallel layout: one member per thread, or rows of each member split across threads.
         ``"cells"`` (chosen by ``"auto"`` when L == 1): isolated cells kept in registers, see
         :mod:`.kernels.cell` (bit-identical to ``"members"``).
         ``"fused"`` / ``"fused-rows"``: the same layouts with the wavefront kernels of
         :mod:`.kernels.fused` (one sweep over the rows per step; bit-identical results).
+        ``"sweep"`` (chosen by ``"auto"`` for one member per thread, L >= 4): all four stages in
+        one pass with ring buffers of rows, :mod:`.kernels.sweep` (bit-identical; the fastest).
 
     Returns
     -------
@@ -147,9 +154,8 @@ def simulate(
         raise ParameterError("members", ">= 1", 0)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ParameterError("chunk", "an integer >= 1", chunk)
-    if backend not in ("auto", "members", "rows", "fused", "fused-rows", "cells"):
-        raise ParameterError(
-            "backend", "one of 'auto', 'members', 'rows', 'fused', 'fused-rows', 'cells'", backend)
+    if backend not in BACKENDS:
+        raise ParameterError("backend", "one of " + ", ".join(repr(b) for b in BACKENDS), backend)
 
     if tissues is None:
         tlist = tissues_for(cfg, member_ids)
@@ -158,7 +164,7 @@ def simulate(
     L = tlist[0].L
     if any(t.L != L for t in tlist):
         raise ParameterError("tissues", "all of the same L", sorted({t.L for t in tlist}))
-    if L * L > 2 * MAX_PAIRS:
+    if L * ((L + 1) // 2) > MAX_PAIRS:
         raise ParameterError("L", f"<= {int(math.isqrt(2 * MAX_PAIRS))}", L)
     if steps >= MAX_STEPS:
         raise ParameterError("steps", f"< {MAX_STEPS}", steps)
@@ -213,8 +219,9 @@ def simulate(
     st = _Batch(slot(K.S_V), slot(K.S_G), slot(K.S_VP), slot(K.S_MU))
     for i, arr in enumerate((st.V, st.g, st.Vp, st.mu)):
         arr[:] = np.stack([t.init[i] for t in tlist])
-    slot(K.S_NP)[:] = np.stack([t.n_p for t in tlist])
-    slot(K.S_C)[:] = np.stack([t.ctrl for t in tlist])
+    # per-site coefficients of the drift (model.equations.drift): n_p C_r and c gamma
+    slot(K.S_NP)[:] = np.stack([t.n_p for t in tlist]) * cfg.cell.Cr
+    slot(K.S_C)[:] = np.stack([t.ctrl for t in tlist]) * cfg.control.gamma
     vref, s1, s2, smu2 = slot(K.S_VREF), slot(K.S_S1), slot(K.S_S2), slot(K.S_SMU2)
 
     tau_steps = tau / dt
@@ -252,6 +259,9 @@ def simulate(
     # thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128)
     fused = backend in ("fused", "fused-rows") or (backend == "auto" and (use_rows or L >= 256))
     kern = F if fused else K
+    # whole members per thread: the single-sweep kernel (ring buffers of rows; kernels/sweep.py)
+    if backend == "sweep" or (backend == "auto" and not use_rows and L >= SW.MIN_L):
+        kern = SW if L >= SW.MIN_L else K
     # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
     use_cells = L == 1 and backend in ("auto", "cells")
 

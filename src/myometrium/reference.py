@@ -73,6 +73,6 @@ def integrate(
         k4 = rhs(y + dt * k3, a1, tissue, cell, control, D)
         y = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if sigma > 0:
-            xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L * L).reshape(L, L)
+            xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L)
             y[0] = y[0] + sq * xi
     return y

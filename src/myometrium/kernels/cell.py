@@ -3,8 +3,8 @@
 For L = 1 the lattice machinery (stage buffers, row loops, array views, several calls per step)
 costs ~1 us per step and member, twenty times the arithmetic. Here each member's four variables
 stay in registers for the whole chunk. Every floating-point expression is the one the lattice
-kernel evaluates for a 1 x 1 periodic lattice (including the Laplacian V+V+V+V-4V, which can round
-to +-1 ulp rather than 0), so the two paths give identical bits; ``tests/test_engine.py`` checks it.
+kernel evaluates for a 1 x 1 periodic lattice (including the Laplacian (V+V+V+V)-4V, evaluated like any
+other site's), so the two paths give identical bits; ``tests/test_engine.py`` checks it.
 Same contract as :func:`myometrium.kernels.lattice.advance_members`.
 """
 
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
+from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .lattice import (
     S_C,
     S_G,
@@ -31,6 +31,7 @@ from .lattice import (
     STATUS_OK,
     _lagrange4,
 )
+from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, normal_pair_fast
 
 
@@ -51,7 +52,7 @@ def _delayed(histb, k, tau_steps, c):
 
 @njit(inline="always")
 def _lap1(v):
-    return v + v + v + v - 4.0 * v
+    return laplacian(v, v, v, v, v)
 
 
 @njit(cache=True, error_model="numpy")
@@ -89,36 +90,18 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
         xi = 0.0
         if sigma != 0.0:
             xi, _unused = normal_pair_fast(key, STREAM_PROCESS, k, 0)
-        # stage 1
-        coef = 0.5 * h
+        # the four stages of kernels.rk4 on a 1 x 1 periodic lattice (its own four neighbours)
         r = (r0 if delayed else V) - VT
-        dV, dg, dVp, dmu = drift(V, g, Vp, mu, _lap1(V), npb, cb, a0, r, prm)
-        aV, ag, aVp, amu = dV, dg, dVp, dmu
-        sV, sg, sVp, smu = V + coef * dV, g + coef * dg, Vp + coef * dVp, mu + coef * dmu
-        # stage 2
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_first(V, g, Vp, mu, _lap1(V), npb, cb, a0, r, 0.5 * h, prm)
         r = (rh if delayed else sV) - VT
-        dV, dg, dVp, dmu = drift(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, prm)
-        aV += 2.0 * dV
-        ag += 2.0 * dg
-        aVp += 2.0 * dVp
-        amu += 2.0 * dmu
-        sV, sg, sVp, smu = V + coef * dV, g + coef * dg, Vp + coef * dVp, mu + coef * dmu
-        # stage 3
-        coef = h
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, 0.5 * h,
+                                                       aV, ag, aVp, amu, V, g, Vp, mu, prm)
         r = (rh if delayed else sV) - VT
-        dV, dg, dVp, dmu = drift(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, prm)
-        aV += 2.0 * dV
-        ag += 2.0 * dg
-        aVp += 2.0 * dVp
-        amu += 2.0 * dmu
-        sV, sg, sVp, smu = V + coef * dV, g + coef * dg, Vp + coef * dVp, mu + coef * dmu
-        # stage 4
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, h,
+                                                       aV, ag, aVp, amu, V, g, Vp, mu, prm)
         r = (r1 if delayed else sV) - VT
-        dV, dg, dVp, dmu = drift(sV, sg, sVp, smu, _lap1(sV), npb, cb, a1, r, prm)
-        V = V + h6 * (aV + dV) + sq * xi
-        g = g + h6 * (ag + dg)
-        Vp = Vp + h6 * (aVp + dVp)
-        mu = mu + h6 * (amu + dmu)
+        V, g, Vp, mu = stage_last(sV, sg, sVp, smu, _lap1(sV), npb, cb, a1, r, h6, aV, ag, aVp, amu,
+                                  V, g, Vp, mu, xi, sq, prm)
         if not (abs(V) < vmax):
             out[0] = k + 1
             out[1] = 0

@@ -19,7 +19,7 @@ Bit-identity
 Every stage is the lead's own :func:`.lattice._rk4_rows` called on a block of rows (so the per-site
 floating-point expressions are those of ``_first_site / _mid_site / _last_site``), the delayed
 values of a block are filled by :func:`.lattice._fill_delayed` on it and its noise by
-:func:`_fill_noise_sites` (the same generator calls, restricted to the block's sites), and every
+:func:`.lattice._fill_noise` on its rows (the generator's rows are independent), and every
 stage reads exactly the values the four-pass order gives it. Dependencies of the
 in-place buffers (S1, S3 = stage-0 / stage-2 output share slot SA; S2 = SB; V is overwritten by
 stage 3):
@@ -84,11 +84,11 @@ from .lattice import (
     STATUS_DIVERGED,
     STATUS_OK,
     _fill_delayed,
+    _fill_noise,
     _finish_rows,
     _record,
     _rk4_rows,
 )
-from .rng import STREAM_PROCESS, normal_pair_fast
 
 __all__ = ["BLOCK_SITES", "FINISH", "MIN_BAND", "advance_members", "advance_rows", "block_rows", "plan"]
 
@@ -181,33 +181,6 @@ def plan(L, nblocks, rows):
     return sweep, n_sweep, epi, n_epi
 
 
-@njit(**_FAST)
-def _pairs(out, key, step, q0):
-    """out[2j], out[2j + 1] = the two samples of pair q0 + j (a local index keeps the loop free of
-    bounds tests, so it vectorises like lattice._fill_noise on a whole lattice)."""
-    for j in range(out.shape[0] // 2):
-        a, b = normal_pair_fast(key, STREAM_PROCESS, step, q0 + j)
-        out[2 * j] = a
-        out[2 * j + 1] = b
-
-
-@njit(cache=True)
-def _fill_noise_sites(noise, key, step, sigma, i0, i1):
-    """The samples of lattice._fill_noise for sites [i0, i1) only (site i: cos branch of pair i // 2
-    if i is even, sin branch if odd), nothing when sigma == 0. lattice._fill_noise on a row range
-    also writes the other half of a pair straddling a row edge, and with a start only known at run
-    time its loop does not vectorise (measured 23 vs 13 ns a site)."""
-    if sigma == 0.0 or i1 <= i0:
-        return
-    if i0 % 2 == 1:
-        noise[i0] = normal_pair_fast(key, STREAM_PROCESS, step, i0 // 2)[1]
-        i0 += 1
-    n2 = (i1 - i0) // 2
-    _pairs(noise[i0:i0 + 2 * n2], key, step, i0 // 2)
-    if i0 + 2 * n2 < i1:
-        noise[i1 - 1] = normal_pair_fast(key, STREAM_PROCESS, step, (i1 - 1) // 2)[0]
-
-
 @njit(cache=True)
 def _views(Pb, L):
     m = L * L
@@ -246,7 +219,7 @@ def _run_items(items, cnt, W, noise, histb, L, k, a0, ah, a1, prm, key, tau_step
                 _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
                 _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
                 _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-            _fill_noise_sites(noise, key, k, sigma, y0 * L, y1 * L)
+            _fill_noise(noise, L, key, k, sigma, y0, y1)
         _rk4_rows(y0, y1, s, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                   npb, cb, delayed, a0, ah, a1, prm, noise, sq)
     return bad

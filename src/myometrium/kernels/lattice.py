@@ -9,7 +9,7 @@ Numerical scheme (documented choices)
 * Drift: classical RK4 with step h. The gain alpha(t) is evaluated at the stage times t, t + h/2,
   t + h (the engine tabulates it at half steps), so a ramped schedule keeps fourth order.
 * Noise: additive, on V only. After the deterministic RK4 update, V += sigma sqrt(h) xi with xi ~ N(0,1)
-  from the counter-based generator of :mod:`.rng`. For additive noise this "RK4 + increment" scheme
+  from the counter-based generator of :mod:`.rng` (a function of member key, step and site). For additive noise this "RK4 + increment" scheme
   has strong order 1 (the drift error is O(h^4); the noise enters exactly as in Euler--Maruyama,
   which is strong order 1 for additive noise); tests fit the order on a linear SDE.
 * Delay tau > 0 (requires tau >= h): V is stored after each step in a ring buffer of m slots. The
@@ -34,21 +34,13 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from numba.core import cpu as _cpu
-from numba.core.options import TargetOptions as _TargetOptions
 
-from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
-from .rng import STREAM_PROCESS, normal_pair_fast
+from .._numerics import FAST
+from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
+from .rk4 import laplacian, stage_first, stage_last, stage_mid
+from .rng import STREAM_PROCESS, fill_row, seed_halves
 
-# Numba keeps an internal `noalias` compiler flag (it sets it itself for parfor bodies) but does not
-# expose it as a decorator option. Every function compiled with _FAST below receives distinct,
-# non-overlapping arrays (disjoint slots of one work array count as distinct), so marking their
-# array arguments `noalias` is valid; it lets LLVM vectorise the stencil loops without run-time
-# overlap checks.
-if not hasattr(_cpu.CPUTargetOptions, "noalias"):
-    _cpu.CPUTargetOptions.noalias = _TargetOptions.Mapping("noalias")
-
-_FAST = dict(cache=True, error_model="numpy", noalias=True)
+_FAST = FAST  # compile options of the stencil loops (see myometrium._numerics)
 
 # Per-member packed buffer P[b, slot, :L*L]: every per-site array of a member is one slot of one
 # allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart
@@ -67,50 +59,32 @@ STATUS_DIVERGED = 1
 def _first_site(y, x, ym, yp, xm, xp, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU,
                 npb, cb, rd, use_rd, alpha, coef, prm, VT):
     v = V[y, x]
-    lap = V[ym, x] + V[yp, x] + V[y, xm] + V[y, xp] - 4.0 * v
+    lap = laplacian(V[ym, x], V[yp, x], V[y, xm], V[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
-    gg = g[y, x]
-    pp = Vp[y, x]
-    mm = mu[y, x]
-    dV, dg, dVp, dmu = drift(v, gg, pp, mm, lap, npb[y, x], cb[y, x], alpha, r, prm)
-    AV[y, x] = dV
-    AG[y, x] = dg
-    AVP[y, x] = dVp
-    AMU[y, x] = dmu
-    SV[y, x] = v + coef * dV
-    SG[y, x] = gg + coef * dg
-    SVP[y, x] = pp + coef * dVp
-    SMU[y, x] = mm + coef * dmu
+    AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], SV[y, x], SG[y, x], SVP[y, x], SMU[y, x] = stage_first(
+        v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef, prm)
 
 
 @njit(inline="always")
 def _mid_site(y, x, ym, yp, xm, xp, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
               npb, cb, rd, use_rd, alpha, coef, prm, VT):
     v = SVi[y, x]
-    lap = SVi[ym, x] + SVi[yp, x] + SVi[y, xm] + SVi[y, xp] - 4.0 * v
+    lap = laplacian(SVi[ym, x], SVi[yp, x], SVi[y, xm], SVi[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
-    dV, dg, dVp, dmu = drift(v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, prm)
-    AV[y, x] += 2.0 * dV
-    AG[y, x] += 2.0 * dg
-    AVP[y, x] += 2.0 * dVp
-    AMU[y, x] += 2.0 * dmu
-    SVo[y, x] = V[y, x] + coef * dV
-    SG[y, x] = g[y, x] + coef * dg
-    SVP[y, x] = Vp[y, x] + coef * dVp
-    SMU[y, x] = mu[y, x] + coef * dmu
+    AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], SVo[y, x], SG[y, x], SVP[y, x], SMU[y, x] = stage_mid(
+        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef,
+        AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], prm)
 
 
 @njit(inline="always")
 def _last_site(y, x, ym, yp, xm, xp, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
                npb, cb, rd, use_rd, alpha, h6, prm, VT, xi, sq):
     v = SVi[y, x]
-    lap = SVi[ym, x] + SVi[yp, x] + SVi[y, xm] + SVi[y, xp] - 4.0 * v
+    lap = laplacian(SVi[ym, x], SVi[yp, x], SVi[y, xm], SVi[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
-    dV, dg, dVp, dmu = drift(v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, prm)
-    V[y, x] = V[y, x] + h6 * (AV[y, x] + dV) + sq * xi
-    g[y, x] = g[y, x] + h6 * (AG[y, x] + dg)
-    Vp[y, x] = Vp[y, x] + h6 * (AVP[y, x] + dVp)
-    mu[y, x] = mu[y, x] + h6 * (AMU[y, x] + dmu)
+    V[y, x], g[y, x], Vp[y, x], mu[y, x] = stage_last(
+        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
+        AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi, sq, prm)
 
 
 @njit(**_FAST)
@@ -185,17 +159,15 @@ def _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AM
         _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D2, delayed, a1, prm, noise, sq)
 
 
-@njit(**_FAST)
-def _fill_noise(noise, key, step, sigma, i0, i1):
-    """N(0,1) samples of ``step`` for sites [i0, i1); nothing when sigma == 0."""
+@njit(cache=True)
+def _fill_noise(noise, L, key, step, sigma, y0, y1):
+    """N(0,1) samples of ``step`` for rows [y0, y1) of the flat (L*L) ``noise``; nothing when
+    sigma == 0 (rows are independent: see kernels.rng)."""
     if sigma == 0.0:
         return
-    n = noise.shape[0]
-    for q in range(i0 // 2, (i1 + 1) // 2):
-        a, b = normal_pair_fast(key, STREAM_PROCESS, step, q)
-        noise[2 * q] = a
-        if 2 * q + 1 < n:
-            noise[2 * q + 1] = b
+    slo, shi = seed_halves(key, STREAM_PROCESS, step)
+    for y in range(y0, y1):
+        fill_row(noise[y * L:(y + 1) * L], slo, shi, y, L)
 
 
 @njit(inline="always")
@@ -310,7 +282,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
             _fill_delayed(D0, histb, k, tau_steps, 0.0, 0, L)
             _fill_delayed(D1, histb, k, tau_steps, 0.5, 0, L)
             _fill_delayed(D2, histb, k, tau_steps, 1.0, 0, L)
-        _fill_noise(noise, key, k, sigma, 0, m)
+        _fill_noise(noise, L, key, k, sigma, 0, L)
         for stage in range(4):
             _rk4_rows(0, L, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                       npb, cb, delayed, a0, ah, a1, prm, noise, sq)
@@ -373,7 +345,7 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
                     _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
                     _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
                     _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-                _fill_noise(noise, keys[b], k, sigma, y0 * L, y1 * L)
+                _fill_noise(noise, L, keys[b], k, sigma, y0, y1)
                 _rk4_rows(y0, y1, 0, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                           npb, cb, delayed, a0, ah, a1, prm, noise, sq)
             for stage in range(1, 4):

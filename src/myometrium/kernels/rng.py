@@ -1,16 +1,37 @@
 """Counter-based Gaussian numbers for use inside kernels.
 
-A sample is a pure function of (key, stream, step, pair index), so the noise a member sees is
-independent of batch composition, thread count, chunk length and executor. The construction:
+A sample is a pure function of (key, stream, step, site), so the noise a member sees is independent
+of batch composition, thread count, chunk length, kernel and executor.
 
-* counter c = (stream << 62) | (step << 24) | pair  (pair < 2**24, so L**2 <= 2**25 sites; the step
-  field holds 38 bits = 2.7e11 steps; both limits are checked by the engine);
-* 64 random bits u = fmix(fmix(c * GOLDEN + key) ^ rotl(key, 32)), where fmix is the SplitMix64 /
-  MurmurHash3 finaliser (a bijection of 64-bit words): for one key the map c -> u is a bijection, and
-  the key enters non-linearly, so the streams of two keys are not shifted copies of each other;
-* Box--Muller on the two 32-bit halves, u1 in (0, 1] (offset by half an ulp of 2**-32, so the
-  largest |z| is sqrt(-2 ln 2**-33) = 6.76: tails beyond 6.76 sigma, probability 1.4e-11, are cut),
-  giving two independent standard normals for each pair of sites (cos and sin branches).
+Construction
+------------
+* Step seed: s = fmix(fmix(c * GOLDEN + key) ^ rotl(key, 32)) with c = (stream << 62) | step, where
+  fmix is the SplitMix64 / MurmurHash3 64-bit finaliser (a bijection). One 64-bit seed per (member,
+  stream, step), computed once per row; the key enters non-linearly, so two members' streams are not
+  shifted copies of each other.
+* Words: word j of a step is w_j = T(M(j ^ s_lo) + s_hi) (32-bit arithmetic), with M one
+  multiply-xorshift round and T Wellons' "triple32" hash (three multiply-xorshift rounds, measured
+  avalanche bias 0.021, the best known for that form). For one seed, j -> w_j is a bijection of 32-bit
+  words, so the words of one step are distinct; both seed halves enter, so two steps or members share
+  no field unless their 64-bit seeds collide. All of it vectorises with native 32-bit lanes (AVX2
+  ``vpmulld``), unlike 64-bit multiplies.
+* Pairs and sites: pair q uses words 2q (radius) and 2q + 1 (angle); L * ceil(L / 2) <= MAX_PAIRS.
+  Row y of an L-wide lattice has H = ceil(L / 2) pairs, q = y H + x for x < H; site (y, x) takes the
+  cos branch of pair y H + x if x < H, the sin branch of pair y H + x - H otherwise (for odd L the
+  last pair's sin branch is unused). A row's samples depend on the row only, so any split of the
+  rows between threads or sweeps gives the same numbers, and a row is filled by one contiguous loop.
+* Box--Muller in float32: u1 = (w >> 8 + ((w & 255) + 1/2) / 256) 2**-24 in (0, 1] (all 32 bits, so
+  the smallest u1 is 2**-33 and |z| <= sqrt(66 ln 2) = 6.76: tails beyond 6.76 sigma, probability
+  1.4e-11, are cut), theta = 2 pi w' 2**-32; ln by exponent/mantissa split and an atanh series, sin and
+  cos by Taylor polynomials on [0, pi/2) plus the quadrant. Float32 lanes are twice as many as float64
+  ones, and the polynomials half as long. The sample differs from the exact (float64 libm)
+  Box--Muller of the same words by less than 2e-6 wherever the pair's radius exceeds 0.02, and by
+  less than 3e-5 anywhere (u1 next to 1 is resolved to float32 spacing, 6e-8, which matters only for
+  radii ~1e-5; tested on 2**21 samples): far below any statistical effect. The result is
+  widened to float64. Every operation is IEEE (no fast-math), so vector and scalar code, and every
+  machine, give the same bits.
+
+``normal_pair`` is the same transform in float64 with libm, kept as the reference of that test.
 """
 
 from __future__ import annotations
@@ -18,20 +39,29 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, uint64
+from llvmlite import ir
+from numba import njit, types, uint64
+
+from .._numerics import FAST
+from numba.extending import intrinsic
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
-_TWO_M32 = 1.0 / 4294967296.0
-_TWO_PI = 2.0 * math.pi
+_LO32 = np.uint64(0xFFFFFFFF)
 
 STREAM_PROCESS = 0
 STREAM_OBSERVATION = 1
+#: pairs per step (words 2q, 2q + 1 < 2**25): L * ceil(L / 2) <= MAX_PAIRS, i.e. L <= 5792
 MAX_PAIRS = 1 << 24
+#: steps per stream (the step counter holds 62 bits; the engine keeps a margin)
 MAX_STEPS = 1 << 38
 
+_I32 = ir.IntType(32)
+_F32 = ir.FloatType()
 
+
+# ----------------------------------------------------------------------------- seeds and words
 @njit(inline="always", cache=True)
 def _fmix(z):
     z = (z ^ (z >> uint64(30))) * _M1
@@ -40,166 +70,207 @@ def _fmix(z):
 
 
 @njit(inline="always", cache=True)
-def random_bits(key, stream, step, pair):
-    c = (uint64(stream) << uint64(62)) | (uint64(step) << uint64(24)) | uint64(pair)
+def step_seed(key, stream, step):
+    """The 64-bit seed of (key, stream, step)."""
+    key = uint64(key)
+    c = (uint64(stream) << uint64(62)) | uint64(step)
     k2 = (key << uint64(32)) | (key >> uint64(32))
     return _fmix(_fmix(c * _GOLDEN + key) ^ k2)
 
 
+@intrinsic
+def _word(typingctx, j, slo, shi):
+    """w_j = triple32(M(j ^ s_lo) + s_hi) in 32-bit arithmetic (returned as int32 bits)."""
+    sig = types.int32(types.int64, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        j, lo, hi = (builder.trunc(a, _I32) for a in args)
+
+        def k(v):
+            return ir.Constant(_I32, v)
+
+        x = builder.xor(j, lo)
+        x = builder.mul(builder.xor(x, builder.lshr(x, k(16))), k(0x7FEB352D))
+        x = builder.add(x, hi)
+        x = builder.mul(builder.xor(x, builder.lshr(x, k(17))), k(0xED5AD4BB))
+        x = builder.mul(builder.xor(x, builder.lshr(x, k(11))), k(0xAC4C1B51))
+        x = builder.mul(builder.xor(x, builder.lshr(x, k(15))), k(0x31848BAB))
+        return builder.xor(x, builder.lshr(x, k(14)))
+
+    return sig, codegen
+
+
+@intrinsic
+def _field(typingctx, w, shift, mask):
+    """(w >>> shift) & mask of the 32-bit word w, as float32 and as int64 (exact: results < 2**30)."""
+    sig = types.Tuple((types.float32, types.int64))(types.int32, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        w, s, m = args
+        v = builder.and_(builder.lshr(w, builder.trunc(s, _I32)), builder.trunc(m, _I32))
+        out = (builder.sitofp(v, _F32), builder.zext(v, ir.IntType(64)))
+        return context.make_tuple(builder, signature.return_type, out)
+
+    return sig, codegen
+
+
+@intrinsic
+def _frexp1(typingctx, x):
+    """(m, e) with x = m 2**e, m in [1, 2), for a positive normal float32 x (bit manipulation)."""
+    sig = types.UniTuple(types.float32, 2)(types.float32)
+
+    def codegen(context, builder, signature, args):
+        b = builder.bitcast(args[0], _I32)
+        e = builder.sub(builder.lshr(b, ir.Constant(_I32, 23)), ir.Constant(_I32, 127))
+        mb = builder.or_(builder.and_(b, ir.Constant(_I32, 0x007FFFFF)), ir.Constant(_I32, 0x3F800000))
+        out = (builder.bitcast(mb, _F32), builder.sitofp(e, _F32))
+        return context.make_tuple(builder, signature.return_type, out)
+
+    return sig, codegen
+
+
 @njit(inline="always", cache=True)
-def normal_pair(key, stream, step, pair):
-    """Two independent N(0, 1) samples for (key, stream, step, pair)."""
-    u = random_bits(key, stream, step, pair)
-    u1 = (float(u >> uint64(32)) + 0.5) * _TWO_M32
-    u2 = float(u & uint64(0xFFFFFFFF)) * _TWO_M32
-    rad = math.sqrt(-2.0 * math.log(u1))
-    th = _TWO_PI * u2
-    return rad * math.cos(th), rad * math.sin(th)
+def words(key, stream, step, pair):
+    """The two 32-bit words (as int64 in [0, 2**32)) of ``pair`` at (key, stream, step)."""
+    s = step_seed(key, stream, step)
+    slo = int(s & _LO32)
+    shi = int(s >> uint64(32))
+    w1 = _word(2 * pair, slo, shi)
+    w2 = _word(2 * pair + 1, slo, shi)
+    return _field(w1, 0, 0xFFFFFFFF)[1], _field(w2, 0, 0xFFFFFFFF)[1]
 
 
-@njit(cache=True)
-def fill_normals(out, key, stream, step):
-    """Fill the flat array ``out`` (n sites) with the N(0,1) samples of ``step``: site i takes the
-    cos branch of pair i // 2 if i is even, the sin branch if odd."""
-    n = out.shape[0]
-    npairs = n // 2
-    for q in range(npairs):
-        a, b = normal_pair(key, stream, step, q)
-        out[2 * q] = a
-        out[2 * q + 1] = b
-    if n % 2 == 1:
-        a, b = normal_pair(key, stream, step, npairs)
-        out[n - 1] = a
-
-
-def normals(key: int, stream: int, step: int, n: int) -> np.ndarray:
-    """NumPy-facing wrapper: the ``n`` samples of ``step`` (used by the reference and tests)."""
-    out = np.empty(n)
-    fill_normals(out, np.uint64(key), np.uint64(stream), np.uint64(step))
-    return out
-
-
-# ----------------------------------------------------------------------------- vectorisable variant
-# The kernels use `normal_pair_fast`: the same Box--Muller map of the same random bits, with ln, sin
-# and cos computed by exact range reduction and polynomials (pure arithmetic and selects, so LLVM
-# vectorises a loop over sites; libm calls would keep it scalar). It agrees with `normal_pair` to
-# ~1e-15 relative (tested), i.e. it is the same generator up to round-off.
-
-_LN2 = 0.6931471805599453
-_SQRT2 = 1.4142135623730951
-_HALF_PI = 1.5707963267948966
-_TWO_M30 = 1.0 / 1073741824.0
+# ----------------------------------------------------------------------------- float32 Box--Muller
+_F = np.float32
+_ONE = _F(1.0)
+_HALF = _F(0.5)
+_TWO = _F(2.0)
+_THREE = _F(3.0)
+_MINUS_TWO = _F(-2.0)
+_ZERO = _F(0.0)
+_INV256 = _F(1.0 / 256.0)
+_TWO_M24 = _F(2.0**-24)
+_LN2 = _F(math.log(2.0))
+_SQRT2 = _F(math.sqrt(2.0))
+_HALF_PI_30 = _F(0.5 * math.pi / 2**30)
+# atanh series of ln on [1/sqrt 2, sqrt 2]: ln m = 2 s (1 + z/3 + z^2/5 + z^3/7 + z^4/9), s = (m-1)/(m+1),
+# z = s^2 <= 0.0295; next term z^5/11 < 2.1e-9 relative
+_K3, _K5, _K7, _K9 = _F(1 / 3), _F(1 / 5), _F(1 / 7), _F(1 / 9)
+# Taylor sin to x^11, cos to x^12 on [0, pi/2): truncation < 6e-8 (float32 epsilon)
+_S3, _S5, _S7, _S9, _S11 = _F(-1 / 6), _F(1 / 120), _F(-1 / 5040), _F(1 / 362880), _F(-1 / 39916800)
+_C2, _C4, _C6, _C8, _C10, _C12 = (_F(-1 / 2), _F(1 / 24), _F(-1 / 720), _F(1 / 40320), _F(-1 / 3628800),
+                                  _F(1 / 479001600))
 
 
 @njit(inline="always")
-def _ln_odd(n):
-    """ln(n) for an integer 1 <= n < 2**34 given as float64 (exact): range reduction by powers of two,
-    then ln x = 2 atanh(s), s = (x - 1)/(x + 1), |s| <= 0.1716, odd series to s**23 (< 1e-18)."""
-    x = n
-    k = 0.0
-    c = x >= 4294967296.0
-    x = x * 2.3283064365386963e-10 if c else x
-    k = k + 32.0 if c else k
-    c = x >= 65536.0
-    x = x * 1.52587890625e-05 if c else x
-    k = k + 16.0 if c else k
-    c = x >= 256.0
-    x = x * 0.00390625 if c else x
-    k = k + 8.0 if c else k
-    c = x >= 16.0
-    x = x * 0.0625 if c else x
-    k = k + 4.0 if c else k
-    c = x >= 4.0
-    x = x * 0.25 if c else x
-    k = k + 2.0 if c else k
-    c = x >= 2.0
-    x = x * 0.5 if c else x
-    k = k + 1.0 if c else k
-    c = x > _SQRT2
-    x = x * 0.5 if c else x
-    k = k + 1.0 if c else k
-    s = (x - 1.0) / (x + 1.0)
+def _ln32(u):
+    """ln u for a float32 u in (0, 1]."""
+    m, e = _frexp1(u)
+    big = m > _SQRT2
+    m = m * _HALF if big else m
+    e = e + _ONE if big else e
+    s = (m - _ONE) / (m + _ONE)
     z = s * s
-    p = 1.0 / 23.0
-    p = p * z + 1.0 / 21.0
-    p = p * z + 1.0 / 19.0
-    p = p * z + 1.0 / 17.0
-    p = p * z + 1.0 / 15.0
-    p = p * z + 1.0 / 13.0
-    p = p * z + 1.0 / 11.0
-    p = p * z + 1.0 / 9.0
-    p = p * z + 1.0 / 7.0
-    p = p * z + 1.0 / 5.0
-    p = p * z + 1.0 / 3.0
-    p = p * z + 1.0
-    return k * _LN2 + 2.0 * s * p
+    p = (((_K9 * z + _K7) * z + _K5) * z + _K3) * z + _ONE
+    return e * _LN2 + _TWO * s * p
 
 
 @njit(inline="always")
-def _sincos_quarter(x):
-    """sin x, cos x for 0 <= x < pi/2 by Taylor polynomials to x**23 / x**22 (error < 3e-16)."""
+def _box_muller32(w1, w2):
+    """The two N(0, 1) samples (cos and sin branch, float64) of the words w1 (radius), w2 (angle)."""
+    u1 = (_field(w1, 8, 0xFFFFFF)[0] + (_field(w1, 0, 0xFF)[0] + _HALF) * _INV256) * _TWO_M24
+    rad = np.sqrt(max(_MINUS_TWO * _ln32(u1), _ZERO))
+    q = _field(w2, 30, 3)[0]
+    x = _field(w2, 0, 0x3FFFFFFF)[0] * _HALF_PI_30
     z = x * x
-    s = -1.0 / 25852016738884976640000.0
-    s = s * z + 1.0 / 51090942171709440000.0
-    s = s * z - 1.0 / 121645100408832000.0
-    s = s * z + 1.0 / 355687428096000.0
-    s = s * z - 1.0 / 1307674368000.0
-    s = s * z + 1.0 / 6227020800.0
-    s = s * z - 1.0 / 39916800.0
-    s = s * z + 1.0 / 362880.0
-    s = s * z - 1.0 / 5040.0
-    s = s * z + 1.0 / 120.0
-    s = s * z - 1.0 / 6.0
-    s = s * z + 1.0
-    c = 1.0 / 1124000727777607680000.0
-    c = c * z - 1.0 / 2432902008176640000.0
-    c = c * z + 1.0 / 6402373705728000.0
-    c = c * z - 1.0 / 20922789888000.0
-    c = c * z + 1.0 / 87178291200.0
-    c = c * z - 1.0 / 479001600.0
-    c = c * z + 1.0 / 3628800.0
-    c = c * z - 1.0 / 40320.0
-    c = c * z + 1.0 / 720.0
-    c = c * z - 1.0 / 24.0
-    c = c * z + 0.5
-    c = 1.0 - z * c
-    return x * s, c
+    s = x * (((((_S11 * z + _S9) * z + _S7) * z + _S5) * z + _S3) * z + _ONE)
+    c = (((((_C12 * z + _C10) * z + _C8) * z + _C6) * z + _C4) * z + _C2) * z + _ONE
+    # theta = q pi/2 + x: cos theta = (c, -s, -c, s)[q], sin theta = (s, c, -s, -c)[q]
+    odd = (q == _ONE) or (q == _THREE)
+    cm = s if odd else c
+    sm = c if odd else s
+    cm = -cm if (q == _ONE or q == _TWO) else cm
+    sm = -sm if q >= _TWO else sm
+    return float(rad * cm), float(rad * sm)
+
+
+@njit(inline="always")
+def seed_halves(key, stream, step):
+    """The step seed of (key, stream, step) as the (low, high) 32-bit halves the word hash takes."""
+    s = step_seed(key, stream, step)
+    return int(s & _LO32), int(s >> uint64(32))
+
+
+@njit(inline="always")
+def normal_pair_seeded(slo, shi, pair):
+    """The two samples of ``pair`` under the seed halves (slo, shi)."""
+    return _box_muller32(_word(2 * pair, slo, shi), _word(2 * pair + 1, slo, shi))
 
 
 @njit(inline="always")
 def normal_pair_fast(key, stream, step, pair):
-    """Same samples as :func:`normal_pair` (to round-off), written so that loops vectorise."""
-    u = random_bits(key, stream, step, pair)
-    hi = u >> uint64(32)
-    lo = u & uint64(0xFFFFFFFF)
-    # u1 = (hi + 0.5) / 2**32 = (2 hi + 1) / 2**33
-    n = float(hi) * 2.0 + 1.0
-    ln_u1 = _ln_odd(n) - 33.0 * _LN2
-    rad = math.sqrt(-2.0 * ln_u1)
-    # theta = 2 pi lo / 2**32 = quadrant * pi/2 + x, x in [0, pi/2)
-    q = lo >> uint64(30)
-    x = float(lo & uint64(0x3FFFFFFF)) * _TWO_M30 * _HALF_PI
-    s, c = _sincos_quarter(x)
-    odd = (q & uint64(1)) == uint64(1)
-    cm = s if odd else c
-    sm = c if odd else s
-    cs = -1.0 if (q == uint64(1) or q == uint64(2)) else 1.0
-    ss = -1.0 if q >= uint64(2) else 1.0
-    return rad * cs * cm, rad * ss * sm
+    """The two N(0, 1) samples (cos branch, sin branch) of ``pair`` at (key, stream, step)."""
+    slo, shi = seed_halves(key, stream, step)
+    return normal_pair_seeded(slo, shi, pair)
+
+
+@njit(**FAST)
+def _fill_pairs(cos_out, sin_out, slo, shi, q0):
+    """cos_out[x], sin_out[x] = the two samples of pair q0 + x. The two outputs are disjoint views and
+    compiled ``noalias`` (see myometrium._numerics), so the loop vectorises."""
+    for x in range(cos_out.shape[0]):
+        cos_out[x], sin_out[x] = normal_pair_seeded(slo, shi, q0 + x)
+
+
+@njit(inline="always")
+def fill_row(out, slo, shi, y, L):
+    """out[:L] = the samples of row y of an L-wide lattice (see the module docstring)."""
+    H = (L + 1) // 2
+    q0 = y * H
+    n2 = L - H  # pairs whose both branches are used
+    _fill_pairs(out[:n2], out[H:H + n2], slo, shi, q0)
+    if H > n2:  # odd L: the last pair's cos branch only
+        out[H - 1] = normal_pair_seeded(slo, shi, q0 + H - 1)[0]
+
+
+@njit(cache=True, error_model="numpy")
+def fill_rows(out, key, stream, step, y0, y1):
+    """Rows [y0, y1) of the (L, L) array ``out`` = the samples of (key, stream, step)."""
+    L = out.shape[1]
+    slo, shi = seed_halves(key, stream, step)
+    for y in range(y0, y1):
+        fill_row(out[y], slo, shi, y, L)
+
+
+def normals(key: int, stream: int, step: int, L: int) -> np.ndarray:
+    """NumPy-facing wrapper: the (L, L) field of samples of ``step`` (used by the reference, tests)."""
+    out = np.empty((L, L))
+    fill_rows(out, np.uint64(key), np.uint64(stream), np.uint64(step), 0, L)
+    return out
 
 
 @njit(cache=True, error_model="numpy")
 def add_normals(out, keys, stream, first_step, stride, scale):
-    """out[b, j] += scale * xi(keys[b], stream, first_step + j * stride, site) for a record
-    buffer of shape (B, n, L, L): observation noise that depends only on (member, step, site)."""
-    B, n = out.shape[0], out.shape[1]
+    """out[b, j] += scale * xi(keys[b], stream, first_step + j * stride) for a record buffer of shape
+    (B, n, L, L): observation noise that depends only on (member, step, site)."""
+    B, n, L = out.shape[0], out.shape[1], out.shape[2]
+    row = np.empty(L)
     for b in range(B):
         for j in range(n):
-            m = out.shape[2] * out.shape[3]
-            flat = out[b, j].reshape(m)
-            step = first_step + j * stride
-            for q in range((m + 1) // 2):
-                a, c = normal_pair_fast(keys[b], stream, step, q)
-                flat[2 * q] += scale * a
-                if 2 * q + 1 < m:
-                    flat[2 * q + 1] += scale * c
+            slo, shi = seed_halves(keys[b], stream, first_step + j * stride)
+            for y in range(L):
+                fill_row(row, slo, shi, y, L)
+                for x in range(L):
+                    out[b, j, y, x] += scale * row[x]
+
+
+# ----------------------------------------------------------------------------- float64 reference
+@njit(cache=True)
+def normal_pair(key, stream, step, pair):
+    """The exact (float64, libm) Box--Muller transform of the same two words: the reference the
+    float32 kernel version is tested against."""
+    w1, w2 = words(key, stream, step, pair)
+    u1 = (float(w1) + 0.5) * 2.0**-32
+    rad = math.sqrt(-2.0 * math.log(u1))
+    th = 2.0 * math.pi * float(w2) * 2.0**-32
+    return rad * math.cos(th), rad * math.sin(th)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .._numerics import fma
 from ..params import CellParams, ControlParams, NoiseParams, TissueParams
 
 # Indices of the packed parameter record handed to kernels (one float64 array instead of many
@@ -34,19 +35,34 @@ def pack_params(
 
 
 @njit(inline="always", cache=True)
-def drift(V, g, Vp, mu, lap, n_p, ctrl, alpha, r, prm):
+def drift(V, g, Vp, mu, lap, npc, cg, alpha, r, prm):
     """Right-hand side of Eq. (1) at one site.
 
     ``lap`` is the discrete Laplacian (sum of the four neighbours minus 4V), ``r`` the measured
-    error V(t - tau) - V_T, ``ctrl`` the site's control weight (1 in C, 0 outside).
-    Returns (dV, dg, dVp, dmu).
+    error V(t - tau) - V_T, ``npc`` = n_p C_r the site's passive coupling and ``cg`` = c gamma its
+    control rate (c = 1 in C, 0 outside; the engine stores both products per site).
+    Returns (dV, dg, dVp, dmu) of
+
+        dV  = A V (V - omega)(1 - V) - g + n_p C_r (Vp - V) + D lap - mu
+        dg  = eps (V - g)
+        dVp = K (V_p^R - Vp) - C_r (Vp - V)
+        dmu = c gamma (alpha r - mu)
+
+    evaluated as: dV = (cubic - (g + mu)) + (D lap + n_p C_r (Vp - V)) with cubic = V (V (A (1 + omega)
+    - A V) - A omega) (Horner; two independent chains, for instruction-level parallelism), dVp =
+    K V_p^R - (K + C_r) Vp + C_r V, with the multiply-adds as exact IEEE fused multiply-adds (:func:`myometrium._numerics.fma`;
+    deterministic, not fast-math). This halves the additions, which bound the kernels' speed; the
+    results differ from the textbook order (``myometrium.reference``) only by round-off (tests:
+    < 1e-10 over 1,000 steps).
     """
     A = prm[P_A]
     Cr = prm[P_CR]
-    dV = A * V * (V - prm[P_OMEGA]) * (1.0 - V) - g + n_p * Cr * (Vp - V) + prm[P_D] * lap - mu
+    K = prm[P_K]
+    cubic = V * fma(V, fma(-A, V, A * (1.0 + prm[P_OMEGA])), -A * prm[P_OMEGA])
+    dV = (cubic - (g + mu)) + fma(prm[P_D], lap, npc * (Vp - V))
     dg = prm[P_EPS] * (V - g)
-    dVp = prm[P_K] * (prm[P_VPR] - Vp) - Cr * (Vp - V)
-    dmu = ctrl * prm[P_GAMMA] * (alpha * r - mu)
+    dVp = fma(Cr, V, fma(-(K + Cr), Vp, K * prm[P_VPR]))
+    dmu = cg * fma(alpha, r, -mu)
     return dV, dg, dVp, dmu
 
 

@@ -1,0 +1,47 @@
+"""Low-level numerical primitives for compiled code (no physics here).
+
+``fma(a, b, c)`` is the IEEE 754 fused multiply-add, a * b + c with one rounding, emitted as LLVM's
+``llvm.fma.f64`` intrinsic. It is *not* fast-math: the result is fully specified by IEEE 754-2008, the
+same in vectorised and scalar code and on every machine (without hardware FMA, LLVM calls the
+correctly rounded libm ``fma``). Fast-math ``contract`` would let the compiler fuse wherever it
+likes, so results would depend on how a loop was compiled; here every fusion is written out, so
+every kernel that evaluates the same expression gets the same bits.
+
+Why the kernels use it: on this machine (AMD Zen 1, two add and two multiply pipes) the RK4 stage
+arithmetic was bound by the additions (28 adds, 17 multiplies per site and stage); writing the
+multiply-adds as FMAs balances the pipes (BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+from llvmlite import ir
+from numba import types
+from numba.core import cpu as _cpu
+from numba.core.options import TargetOptions as _TargetOptions
+from numba.extending import intrinsic
+
+# Numba keeps an internal `noalias` compiler flag (it sets it itself for parfor bodies) but does not
+# expose it as a decorator option. Every function compiled with FAST receives distinct,
+# non-overlapping arrays (disjoint slots of one work array count as distinct), so marking their
+# array arguments `noalias` is valid; it lets LLVM vectorise the stencil loops without run-time
+# overlap checks.
+if not hasattr(_cpu.CPUTargetOptions, "noalias"):
+    _cpu.CPUTargetOptions.noalias = _TargetOptions.Mapping("noalias")
+
+FAST = dict(cache=True, error_model="numpy", noalias=True)
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c with a single rounding (float64)."""
+    if not all(isinstance(t, types.Float) for t in (a, b, c)):
+        return None
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        x, y, z = (context.cast(builder, v, t, types.float64) for v, t in zip(args, signature.args))
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, [x, y, z])
+
+    return sig, codegen

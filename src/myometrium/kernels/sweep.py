@@ -1,0 +1,325 @@
+"""Single-sweep RK4 kernel: all four stages of a time step in one pass over the rows, the stage
+values held in small ring buffers of rows instead of full-lattice work arrays.
+
+Private: call :func:`myometrium.engine.simulate` (``backend="sweep"``, the default layout of
+``"auto"`` for whole members per thread). Same contract as :func:`.lattice.advance_members` (same
+arguments, packed buffer ``P[b, slot, :L*L + PAD]``, delay ring buffer, recorders, accumulators,
+guard and status arrays) and the same results bit for bit: every site evaluates exactly the
+expressions of :func:`.lattice._first_site` / ``_mid_site`` / ``_last_site`` and
+:func:`.lattice._finish_rows`, in the same order, on the same inputs.
+
+Why
+---
+The four-pass kernel of :mod:`.lattice` streams ~20 full-lattice arrays per stage (one member at
+L = 64 has 23 slots = 736 kB, more than the 512 kB L2 of this machine), so it is bound by cache
+bandwidth, not arithmetic. Only V needs neighbours: the stage values of g, Vp, mu and the four RK4
+accumulators are site-local. Here the sweep at position i runs
+
+    stage 1 on row i,  stage 2 on row i - 1,  stage 3 on row i - 2,  stage 4 (+ finish) on row i - 3,
+
+so a row's local stage state lives for four positions (rings of 4 rows) and each stage's V output is
+read by the next stage three times within two positions (rings of 4 rows). Per step the full arrays
+are read and written once (V, g, Vp, mu, n_p, c and, in the analysis window, the accumulators); the
+rings (~14 rows) stay in L1.
+
+Periodic wrap
+-------------
+Stage 2 of row 0 needs stage-1 V of row L - 1, which the sweep reaches last. A prologue (positions
+-3 .. -1) computes stage 1 of rows L-3 .. L-1, stage 2 of rows L-2, L-1 and stage 3 of row L-1 from the
+old state: halo rows for the start of the sweep, recomputed later as real rows (2.3% extra work at
+L = 64; identical values, since their inputs are identical). At the end of the sweep, row L - 1 needs
+row 0's stage values (kept in three wrap rows W1..W3 when row 0 is computed) and, for its stage 1, the
+old V of row 0 (saved in OLD0 before stage 4 overwrites it). Ring slots are indexed by the unwrapped
+row index (-3 .. L-1) & 3. Needs L >= 4; smaller lattices use the four-pass kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
+from .lattice import (
+    _FAST,
+    S_C,
+    S_G,
+    S_MU,
+    S_NP,
+    S_S1,
+    S_S2,
+    S_SMU2,
+    S_V,
+    S_VP,
+    S_VREF,
+    STATUS_DIVERGED,
+    STATUS_OK,
+    _lagrange4,
+    _record,
+)
+from .rk4 import laplacian, stage_first, stage_last, stage_mid
+from .rng import STREAM_PROCESS, fill_row, seed_halves
+
+__all__ = ["MIN_L", "advance_members"]
+
+#: Smallest lattice the sweep handles (ring of 4 rows); smaller ones run the four-pass kernel.
+MIN_L = 4
+_WRAP = 4  # ring slots 0..3 hold rows by (row & 3); slot 4 keeps row 0's value for the wrap
+_NROW = 5
+_RPAD = 24  # doubles between ring rows, so the ~30 rows in use do not share cache sets
+
+
+@njit(inline="always")
+def _delayed_row(out, hist, k, tau_steps, c, y, L):
+    """out[x] = V(t_k - tau + c h) at row y: the row restriction of lattice._fill_delayed."""
+    m = hist.shape[0]
+    s = k - tau_steps + c
+    base = y * L
+    if s <= 0.0:
+        for x in range(L):
+            out[x] = hist[0, base + x]
+        return
+    j0 = int(math.floor(s)) - 1
+    j0 = max(j0, 0)
+    if j0 + 3 > k:
+        j0 = k - 3
+    u = s - j0
+    i0 = j0 % m
+    i1 = (j0 + 1) % m
+    i2 = (j0 + 2) % m
+    i3 = (j0 + 3) % m
+    for x in range(L):
+        q = base + x
+        out[x] = _lagrange4(hist[i0, q], hist[i1, q], hist[i2, q], hist[i3, q], u)
+
+
+@njit(inline="always")
+def _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, rd, use_rd, R1, SG, SVP, SMU, AV, AG, AVP, AMU,
+        alpha, coef, prm, VT):
+    """Stage 1 at site (y, x) (lattice._first_site): V and its neighbours from the haloed copies of
+    the old V rows in ring R0 (logical x at column x + 1), the outputs into ring slot o."""
+    v = R0[o, x + 1]
+    lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
+    r = (rd[x] if use_rd else v) - VT
+    AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], R1[o, x + 1], SG[o, x], SVP[o, x], SMU[o, x] = stage_first(
+        v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef, prm)
+
+
+@njit(inline="always")
+def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, SG, SVP, SMU, AV, AG, AVP, AMU,
+        alpha, coef, prm, VT):
+    """Stages 2 and 3 at site (y, x) (lattice._mid_site) on ring rows (om, o, oq) of Ri, into Ro[o]."""
+    v = Ri[o, x + 1]
+    lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
+    r = (rd[x] if use_rd else v) - VT
+    AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], Ro[o, x + 1], SG[o, x], SVP[o, x], SMU[o, x] = stage_mid(
+        v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, coef,
+        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], prm)
+
+
+@njit(inline="always")
+def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, SG, SVP, SMU, AV, AG, AVP, AMU,
+        alpha, h6, prm, VT, xi, sq):
+    """Stage 4 at site (y, x) (lattice._last_site), updating the state in place."""
+    v = Ri[o, x + 1]
+    lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
+    r = (rd[x] if use_rd else v) - VT
+    V[y, x], g[y, x], Vp[y, x], mu[y, x] = stage_last(
+        v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
+        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[x], sq, prm)
+
+
+@njit(inline="always")
+def _halo(R, o, L):
+    """Periodic halo columns of ring row o: column 0 = logical x = L - 1, column L + 1 = x = 0."""
+    R[o, 0] = R[o, L]
+    R[o, L + 1] = R[o, 1]
+
+
+@njit(**_FAST)
+def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
+                R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, NZ,
+                k, a0, ah, a1, prm, key, tau_steps, acc_on):
+    """One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
+
+    Every array argument is a distinct allocation or a disjoint part of one (``noalias`` is valid).
+    Rings are (5, w) with slots 0..3 by (unwrapped row) & 3 and slot ``_WRAP`` for row 0's values,
+    kept for row L - 1. R0 holds copies of the old V rows, R1..R3 the stage V outputs; their rows
+    carry periodic halo columns (logical x at column x + 1), so every row is one branch-free loop
+    over x in [0, L). Returns the first bad flat site in row order or -1."""
+    L = V.shape[1]
+    h = prm[P_DT]
+    VT = prm[P_VT]
+    vmax = prm[P_VMAX]
+    sigma = prm[P_SIGMA]
+    sq = sigma * math.sqrt(h)
+    h6 = h / 6.0
+    half = 0.5 * h
+    delayed = tau_steps > 0.0
+    mh = hist.shape[0]
+    hslot = (k + 1) % mh
+    if sigma == 0.0:
+        for x in range(L):
+            NZ[x] = 0.0
+    slo, shi = seed_halves(key, STREAM_PROCESS, k)
+    # old V rows -4 and -3 (that is L-4, L-3) for stage 1 of row -3
+    for r in range(-4, -2):
+        o = r & 3
+        yy = r % L
+        for x in range(L):
+            R0[o, x + 1] = V[yy, x]
+        _halo(R0, o, L)
+    bad = -1
+    for i in range(-3, L + 3):
+        # ---- stage 1 on row r = i (rows -3..-1 are the halo copies of rows L-3..L-1)
+        r = i
+        if r <= L - 1:
+            # bring in old V of row r + 1 (row L is row 0, saved before stage 4 overwrote it)
+            oq = (r + 1) & 3
+            if r + 1 == L:
+                for x in range(L + 2):
+                    R0[oq, x] = R0[_WRAP, x]
+            else:
+                yq = (r + 1) % L
+                for x in range(L):
+                    R0[oq, x + 1] = V[yq, x]
+                _halo(R0, oq, L)
+                if r + 1 == 0:
+                    for x in range(L + 2):
+                        R0[_WRAP, x] = R0[oq, x]
+            y = r % L
+            o = r & 3
+            if delayed:
+                _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
+            for x in range(L):
+                _s1(x, R0, (r - 1) & 3, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, SG, SVP, SMU, AV, AG,
+                    AVP, AMU, a0, half, prm, VT)
+            _halo(R1, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R1[_WRAP, x] = R1[0, x]
+        # ---- stage 2 on row i - 1
+        r = i - 1
+        if -2 <= r <= L - 1:
+            y = r % L
+            o = r & 3
+            oq = _WRAP if r == L - 1 else (r + 1) & 3
+            if delayed:
+                _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
+            for x in range(L):
+                _s2(x, R1, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, SG, SVP, SMU, AV, AG,
+                    AVP, AMU, ah, half, prm, VT)
+            _halo(R2, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R2[_WRAP, x] = R2[0, x]
+        # ---- stage 3 on row i - 2
+        r = i - 2
+        if -1 <= r <= L - 1:
+            y = r % L
+            o = r & 3
+            oq = _WRAP if r == L - 1 else (r + 1) & 3
+            if delayed:
+                _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
+            for x in range(L):
+                _s2(x, R2, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, SG, SVP, SMU, AV, AG,
+                    AVP, AMU, ah, h, prm, VT)
+            _halo(R3, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R3[_WRAP, x] = R3[0, x]
+        # ---- stage 4 and finish on row i - 3
+        r = i - 3
+        if r < 0:
+            continue
+        y = r
+        o = r & 3
+        oq = _WRAP if r == L - 1 else (r + 1) & 3
+        if delayed:
+            _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
+        if sigma != 0.0:
+            fill_row(NZ, slo, shi, y, L)
+        for x in range(L):
+            _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV, AG, AVP, AMU,
+                a1, h6, prm, VT, NZ, sq)
+        # finish (lattice._finish_rows on row y)
+        if bad < 0:
+            for x in range(L):
+                if not (abs(V[y, x]) < vmax):
+                    bad = y * L + x
+                    break
+        if delayed:
+            for x in range(L):
+                hist[hslot, y * L + x] = V[y, x]
+        if acc_on:
+            for x in range(L):
+                dv = V[y, x] - vref[y, x]
+                s1[y, x] += dv
+                s2[y, x] += dv * dv
+                smu2[y, x] += mu[y, x] * mu[y, x]
+    return bad
+
+
+@njit(cache=True)
+def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
+                  rec_stride, recV, recMu, rec_mu_on, out):
+    """Advance member ``b`` by ``n`` steps (see lattice._member_chunk)."""
+    m = L * L
+    V = Pb[S_V, :m].reshape((L, L))
+    g = Pb[S_G, :m].reshape((L, L))
+    Vp = Pb[S_VP, :m].reshape((L, L))
+    mu = Pb[S_MU, :m].reshape((L, L))
+    npb = Pb[S_NP, :m].reshape((L, L))
+    cb = Pb[S_C, :m].reshape((L, L))
+    vref = Pb[S_VREF, :m].reshape((L, L))
+    s1 = Pb[S_S1, :m].reshape((L, L))
+    s2 = Pb[S_S2, :m].reshape((L, L))
+    smu2 = Pb[S_SMU2, :m].reshape((L, L))
+    # one allocation for every ring (11 rings of 5 padded rows), the delayed values and the noise of
+    # one row; rows padded so the ~45 rows in use do not alias in cache
+    w = L + 2 + _RPAD
+    rw = _NROW * w
+    Q = np.zeros(11 * rw + 2 * w)
+    R0 = Q[0 * rw:1 * rw].reshape((_NROW, w))
+    R1 = Q[1 * rw:2 * rw].reshape((_NROW, w))
+    R2 = Q[2 * rw:3 * rw].reshape((_NROW, w))
+    R3 = Q[3 * rw:4 * rw].reshape((_NROW, w))
+    SG = Q[4 * rw:5 * rw].reshape((_NROW, w))
+    SVP = Q[5 * rw:6 * rw].reshape((_NROW, w))
+    SMU = Q[6 * rw:7 * rw].reshape((_NROW, w))
+    AV = Q[7 * rw:8 * rw].reshape((_NROW, w))
+    AG = Q[8 * rw:9 * rw].reshape((_NROW, w))
+    AVP = Q[9 * rw:10 * rw].reshape((_NROW, w))
+    AMU = Q[10 * rw:11 * rw].reshape((_NROW, w))
+    base = 11 * rw
+    RD = Q[base:base + w]
+    NZ = Q[base + w:base + 2 * w]
+    for j in range(n):
+        k = k0 + j
+        bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
+                          R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, NZ,
+                          k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
+                          tau_steps, acc_on)
+        if bad >= 0:
+            out[0] = k + 1
+            out[1] = bad
+            return 1
+        _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, V, mu)
+    return 0
+
+
+@njit(parallel=True, cache=True)
+def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
+                    rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site):
+    """Same contract and results as :func:`.lattice.advance_members` (one member per thread)."""
+    B = P.shape[0]
+    for b in prange(B):
+        if not active[b] or status[b] != STATUS_OK:
+            continue
+        out = np.zeros(2, dtype=np.int64)
+        if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
+                         rec_stride, recV, recMu, rec_mu_on, out):
+            status[b] = STATUS_DIVERGED
+            bad_step[b] = out[0]
+            bad_site[b] = out[1]

@@ -1,0 +1,46 @@
+"""The single-sweep kernel (kernels/sweep.py) gives the four-pass kernel's bits, and the Numba cache
+guard (myometrium._jitcache) drops machine code compiled from other sources."""
+
+import numpy as np
+import pytest
+from test_fused import _assert_same, _cfg, _run
+
+from myometrium import _jitcache
+
+
+@pytest.mark.parametrize("L", [4, 5, 8, 33])
+@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
+def test_sweep_bit_identical(L, noisy):
+    """Final fields, window statistics and recorded V, V_obs, mu of backend "sweep" equal backend
+    "members" exactly (two members with different gain ramps, chunks crossing T_eq, the periodic
+    wrap of the ring buffers at every L, odd L for the vector-loop remainders)."""
+    cfg = _cfg(L, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    ref = _run(cfg, "members", noisy)
+    assert np.abs(ref["V"].values).max() > 0.05
+    _assert_same(ref, _run(cfg, "sweep", noisy), noisy)
+
+
+def test_sweep_is_the_auto_choice_for_whole_members():
+    cfg = _cfg(8, sigma=0.05, tau=0.0)
+    _assert_same(_run(cfg, "auto", False), _run(cfg, "sweep", False), False)
+
+
+def test_jitcache_deletes_stale_machine_code(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub" / "__pycache__").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    stale = [pkg / "sub" / "__pycache__" / "b.f-1.py311.nbi", pkg / "sub" / "__pycache__" / "b.f-1.py311.1.nbc"]
+    keep = pkg / "sub" / "__pycache__" / "b.cpython-311.pyc"
+    for f in (*stale, keep):
+        f.write_bytes(b"0")
+    stamp = pkg / "__pycache__" / "numba-sources.sha1"
+    assert _jitcache.ensure_fresh(pkg, stamp)  # first import: no stamp, caches dropped
+    assert not any(f.exists() for f in stale) and keep.exists()
+    for f in stale:
+        f.write_bytes(b"0")
+    assert not _jitcache.ensure_fresh(pkg, stamp)  # unchanged sources: caches kept
+    assert all(f.exists() for f in stale)
+    (pkg / "a.py").write_text("x = 3\n")  # an edit anywhere in the package
+    assert _jitcache.ensure_fresh(pkg, stamp)
+    assert not any(f.exists() for f in stale)
