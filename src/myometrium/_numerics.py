@@ -45,3 +45,18 @@ def fma(typingctx, a, b, c):
         return builder.call(fn, [x, y, z])
 
     return sig, codegen
+
+
+@intrinsic
+def fma32(typingctx, a, b, c):
+    """a * b + c with a single rounding (float32; ``llvm.fma.f32``)."""
+    if not all(t == types.float32 for t in (a, b, c)):
+        return None
+    sig = types.float32(types.float32, types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        f = ir.FloatType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [f], ir.FunctionType(f, [f, f, f]))
+        return builder.call(fn, list(args))
+
+    return sig, codegen

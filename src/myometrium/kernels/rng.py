@@ -23,7 +23,7 @@ Construction
 * Box--Muller in float32: u1 = (w >> 8 + ((w & 255) + 1/2) / 256) 2**-24 in (0, 1] (all 32 bits, so
   the smallest u1 is 2**-33 and |z| <= sqrt(66 ln 2) = 6.76: tails beyond 6.76 sigma, probability
   1.4e-11, are cut), theta = 2 pi w' 2**-32; ln by exponent/mantissa split and an atanh series, sin and
-  cos by Taylor polynomials on [0, pi/2) plus the quadrant. Float32 lanes are twice as many as float64
+  cos by Taylor polynomials on [0, pi/2) plus the quadrant (Estrin's scheme with float32 FMAs). Float32 lanes are twice as many as float64
   ones, and the polynomials half as long. The sample differs from the exact (float64 libm)
   Box--Muller of the same words by less than 2e-6 wherever the pair's radius exceeds 0.02, and by
   less than 3e-5 anywhere (u1 next to 1 is resolved to float32 spacing, 6e-8, which matters only for
@@ -42,7 +42,7 @@ import numpy as np
 from llvmlite import ir
 from numba import njit, types, uint64
 
-from .._numerics import FAST
+from .._numerics import FAST, fma32
 from numba.extending import intrinsic
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -171,8 +171,10 @@ def _ln32(u):
     e = e + _ONE if big else e
     s = (m - _ONE) / (m + _ONE)
     z = s * s
-    p = (((_K9 * z + _K7) * z + _K5) * z + _K3) * z + _ONE
-    return e * _LN2 + _TWO * s * p
+    z2 = z * z
+    # Estrin's scheme with FMAs: a shorter dependency chain than Horner's (this loop is latency-bound)
+    p = fma32(z2, fma32(_K9, z2, fma32(_K7, z, _K5)), fma32(_K3, z, _ONE))
+    return fma32(e, _LN2, _TWO * s * p)
 
 
 @njit(inline="always")
@@ -183,8 +185,10 @@ def _box_muller32(w1, w2):
     q = _field(w2, 30, 3)[0]
     x = _field(w2, 0, 0x3FFFFFFF)[0] * _HALF_PI_30
     z = x * x
-    s = x * (((((_S11 * z + _S9) * z + _S7) * z + _S5) * z + _S3) * z + _ONE)
-    c = (((((_C12 * z + _C10) * z + _C8) * z + _C6) * z + _C4) * z + _C2) * z + _ONE
+    z2 = z * z
+    z4 = z2 * z2
+    s = x * fma32(z4, fma32(_S11, z, _S9), fma32(z2, fma32(_S7, z, _S5), fma32(_S3, z, _ONE)))
+    c = fma32(z4, fma32(z2, _C12, fma32(_C10, z, _C8)), fma32(z2, fma32(_C6, z, _C4), fma32(_C2, z, _ONE)))
     # theta = q pi/2 + x: cos theta = (c, -s, -c, s)[q], sin theta = (s, c, -s, -c)[q]
     odd = (q == _ONE) or (q == _THREE)
     cm = s if odd else c

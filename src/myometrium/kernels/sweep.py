@@ -125,9 +125,14 @@ def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, SG, SVP, SMU, AV
     v = Ri[o, x + 1]
     lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
-    V[y, x], g[y, x], Vp[y, x], mu[y, x] = stage_last(
+    vn, gn, pn, mn = stage_last(
         v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
         AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[x], sq, prm)
+    V[y, x] = vn
+    g[y, x] = gn
+    Vp[y, x] = pn
+    mu[y, x] = mn
+    return vn, mn
 
 
 @njit(inline="always")
@@ -240,11 +245,25 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
         if sigma != 0.0:
             fill_row(NZ, slo, shi, y, L)
-        for x in range(L):
-            _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV, AG, AVP, AMU,
-                a1, h6, prm, VT, NZ, sq)
-        # finish (lattice._finish_rows on row y)
-        if bad < 0:
+        # stage 4 fused with the finish of lattice._finish_rows: the guard counts bad sites (an
+        # integer sum vectorises; the first bad site is searched only if there is one) and, in the
+        # analysis window, the window sums are updated while V and mu are in registers
+        nb = 0
+        if acc_on:
+            for x in range(L):
+                vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
+                             AG, AVP, AMU, a1, h6, prm, VT, NZ, sq)
+                nb += 0 if abs(vn) < vmax else 1
+                dv = vn - vref[y, x]
+                s1[y, x] += dv
+                s2[y, x] += dv * dv
+                smu2[y, x] += mn * mn
+        else:
+            for x in range(L):
+                vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
+                             AG, AVP, AMU, a1, h6, prm, VT, NZ, sq)
+                nb += 0 if abs(vn) < vmax else 1
+        if nb > 0 and bad < 0:
             for x in range(L):
                 if not (abs(V[y, x]) < vmax):
                     bad = y * L + x
@@ -252,12 +271,6 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         if delayed:
             for x in range(L):
                 hist[hslot, y * L + x] = V[y, x]
-        if acc_on:
-            for x in range(L):
-                dv = V[y, x] - vref[y, x]
-                s1[y, x] += dv
-                s2[y, x] += dv * dv
-                smu2[y, x] += mu[y, x] * mu[y, x]
     return bad
 
 
