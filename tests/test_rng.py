@@ -62,17 +62,22 @@ def test_standard_normal(sample):
 
 
 def test_site_mapping_is_the_documented_one():
-    """Row y of an L-wide field: site x < H = ceil(L/2) is the cos branch of pair y H + x, site x >= H
-    the sin branch of pair y H + x - H (odd and even L)."""
+    """Flat site i of an n-site field: the cos branch of pair i if i < P = ceil(n/2), the sin branch
+    of pair i - P otherwise (odd and even n), and a field split into parts is the same field."""
+    from myometrium.kernels.rng import fill_field
+
     for L in (1, 4, 7):
         key, step = 99, 12
-        field = normals(key, 0, step, L)
-        H = (L + 1) // 2
-        for y in range(L):
-            for x in range(L):
-                q = y * H + (x if x < H else x - H)
-                a, b = normal_pair_fast(np.uint64(key), uint64(0), step, q)
-                assert field[y, x] == (a if x < H else b)
+        field = normals(key, 0, step, L).ravel()
+        n = L * L
+        P = (n + 1) // 2
+        for i in range(n):
+            a, b = normal_pair_fast(np.uint64(key), uint64(0), step, i if i < P else i - P)
+            assert field[i] == (a if i < P else b)
+        parts = np.full(n, np.nan)
+        for part in range(3):
+            fill_field(parts, np.uint64(key), np.uint64(0), np.uint64(step), part, 3)
+        np.testing.assert_array_equal(parts, field)
 
 
 def test_independence_across_sites_steps_members_and_streams():
@@ -86,7 +91,7 @@ def test_independence_across_sites_steps_members_and_streams():
     pairs = {
         "x-neighbour": (f[:, :, :-1], f[:, :, 1:]),
         "y-neighbour": (f[:, :-1, :], f[:, 1:, :]),
-        "cos/sin branch": (f[:, :, : L // 2], f[:, :, L // 2:]),
+        "cos/sin branch": (f[:, : L // 2], f[:, L // 2:]),
         "next step": (f[:-1], f[1:]),
         "other member": (f, g),
         "other stream": (f, o),
@@ -95,5 +100,5 @@ def test_independence_across_sites_steps_members_and_streams():
         r = np.corrcoef(a.ravel(), b.ravel())[0, 1]
         assert abs(r) < tol, (name, r)
     # squares too (Box--Muller radius shared by the two branches of a pair must not leak)
-    a, b = f[:, :, : L // 2] ** 2, f[:, :, L // 2:] ** 2
+    a, b = f[:, : L // 2] ** 2, f[:, L // 2:] ** 2
     assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < tol

@@ -18,8 +18,8 @@ Bit-identity
 ------------
 Every stage is the lead's own :func:`.lattice._rk4_rows` called on a block of rows (so the per-site
 floating-point expressions are those of ``_first_site / _mid_site / _last_site``), the delayed
-values of a block are filled by :func:`.lattice._fill_delayed` on it and its noise by
-:func:`.lattice._fill_noise` on its rows (the generator's rows are independent), and every
+values of a block are filled by :func:`.lattice._fill_delayed` on it, the step's noise field by
+:func:`.lattice._fill_noise` before the sweep (in parallel parts for the row kernel), and every
 stage reads exactly the values the four-pass order gives it. Dependencies of the
 in-place buffers (S1, S3 = stage-0 / stage-2 output share slot SA; S2 = SB; V is overwritten by
 stage 3):
@@ -139,7 +139,7 @@ def plan(L, nblocks, rows):
 
     Returns ``(sweep, n_sweep, epi, n_epi)``: ``sweep[g, :n_sweep[g]]`` and ``epi[g, :n_epi[g]]``
     are items (code, y0, y1) on rows [y0, y1): code 0..3 = RK4 stage (stage 0 also fills the rows'
-    delayed values and noise), ``FINISH`` = finish the rows. All sweeps may run in parallel, then
+    delayed values), ``FINISH`` = finish the rows. All sweeps may run in parallel, then
     all epilogues.
     """
     G = max(1, min(nblocks, L // MIN_BAND))
@@ -214,12 +214,10 @@ def _run_items(items, cnt, W, noise, histb, L, k, a0, ah, a1, prm, key, tau_step
             if r >= 0 and (bad < 0 or r < bad):
                 bad = r
             continue
-        if s == 0:
-            if delayed:
-                _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
-                _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
-                _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-            _fill_noise(noise, L, key, k, sigma, y0, y1)
+        if s == 0 and delayed:
+            _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
+            _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
+            _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
         _rk4_rows(y0, y1, s, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                   npb, cb, delayed, a0, ah, a1, prm, noise, sq)
     return bad
@@ -242,6 +240,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
         a0 = alpha_row[2 * j]
         ah = alpha_row[2 * j + 1]
         a1 = alpha_row[2 * j + 2]
+        _fill_noise(noise, key, k, prm[P_SIGMA], 0, 1)
         bad = _run_items(sweep[0], n_sweep[0], W, noise, histb, L, k, a0, ah, a1, prm, key, tau_steps, acc_on)
         if n_epi[0] > 0:
             bad = _min_bad(bad, _run_items(epi[0], n_epi[0], W, noise, histb, L, k, a0, ah, a1, prm, key,
@@ -294,6 +293,8 @@ def advance_rows_tiled(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_step
             a0 = alpha_tab[b, 2 * j]
             ah = alpha_tab[b, 2 * j + 1]
             a1 = alpha_tab[b, 2 * j + 2]
+            for t in prange(G):
+                _fill_noise(noise, key, k, prm[P_SIGMA], t, G)
             for t in prange(G):
                 bads[t] = _run_items(sweep[t], n_sweep[t], W, noise, histb, L, k, a0, ah, a1, prm, key,
                                      tau_steps, acc_on)

@@ -38,7 +38,7 @@ from numba import njit, prange
 from .._numerics import FAST
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
-from .rng import STREAM_PROCESS, fill_row, seed_halves
+from .rng import STREAM_PROCESS, fill_field
 
 _FAST = FAST  # compile options of the stencil loops (see myometrium._numerics)
 
@@ -160,14 +160,12 @@ def _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AM
 
 
 @njit(cache=True)
-def _fill_noise(noise, L, key, step, sigma, y0, y1):
-    """N(0,1) samples of ``step`` for rows [y0, y1) of the flat (L*L) ``noise``; nothing when
-    sigma == 0 (rows are independent: see kernels.rng)."""
+def _fill_noise(noise, key, step, sigma, part, nparts):
+    """Part ``part`` of ``nparts`` of the N(0,1) field of ``step`` into the flat ``noise``; nothing
+    when sigma == 0 (kernels.rng: the parts together are the whole field, whatever nparts)."""
     if sigma == 0.0:
         return
-    slo, shi = seed_halves(key, STREAM_PROCESS, step)
-    for y in range(y0, y1):
-        fill_row(noise[y * L:(y + 1) * L], slo, shi, y, L)
+    fill_field(noise, key, STREAM_PROCESS, step, part, nparts)
 
 
 @njit(inline="always")
@@ -282,7 +280,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
             _fill_delayed(D0, histb, k, tau_steps, 0.0, 0, L)
             _fill_delayed(D1, histb, k, tau_steps, 0.5, 0, L)
             _fill_delayed(D2, histb, k, tau_steps, 1.0, 0, L)
-        _fill_noise(noise, L, key, k, sigma, 0, L)
+        _fill_noise(noise, key, k, sigma, 0, 1)
         for stage in range(4):
             _rk4_rows(0, L, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                       npb, cb, delayed, a0, ah, a1, prm, noise, sq)
@@ -345,7 +343,7 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
                     _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
                     _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
                     _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-                _fill_noise(noise, L, keys[b], k, sigma, y0, y1)
+                _fill_noise(noise, keys[b], k, sigma, t, nblocks)
                 _rk4_rows(y0, y1, 0, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
                           npb, cb, delayed, a0, ah, a1, prm, noise, sq)
             for stage in range(1, 4):

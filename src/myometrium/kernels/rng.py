@@ -7,7 +7,7 @@ Construction
 ------------
 * Step seed: s = fmix(fmix(c * GOLDEN + key) ^ rotl(key, 32)) with c = (stream << 62) | step, where
   fmix is the SplitMix64 / MurmurHash3 64-bit finaliser (a bijection). One 64-bit seed per (member,
-  stream, step), computed once per row; the key enters non-linearly, so two members' streams are not
+  stream, step), computed once per field; the key enters non-linearly, so two members' streams are not
   shifted copies of each other.
 * Words: word j of a step is w_j = T(M(j ^ s_lo) + s_hi) (32-bit arithmetic), with M one
   multiply-xorshift round and T Wellons' "triple32" hash (three multiply-xorshift rounds, measured
@@ -15,11 +15,11 @@ Construction
   words, so the words of one step are distinct; both seed halves enter, so two steps or members share
   no field unless their 64-bit seeds collide. All of it vectorises with native 32-bit lanes (AVX2
   ``vpmulld``), unlike 64-bit multiplies.
-* Pairs and sites: pair q uses words 2q (radius) and 2q + 1 (angle); L * ceil(L / 2) <= MAX_PAIRS.
-  Row y of an L-wide lattice has H = ceil(L / 2) pairs, q = y H + x for x < H; site (y, x) takes the
-  cos branch of pair y H + x if x < H, the sin branch of pair y H + x - H otherwise (for odd L the
-  last pair's sin branch is unused). A row's samples depend on the row only, so any split of the
-  rows between threads or sweeps gives the same numbers, and a row is filled by one contiguous loop.
+* Pairs and sites: pair q uses words 2q (radius) and 2q + 1 (angle). A field of n = L * L sites
+  (flat index i = y L + x) has P = ceil(n / 2) pairs; site i < P takes the cos branch of pair i, site
+  i >= P the sin branch of pair i - P (for odd n the last pair's sin branch is unused). Any split of
+  the pairs between threads gives the same numbers, and a field is filled by two long contiguous
+  loops.
 * Box--Muller in float32: u1 = (w >> 8 + ((w & 255) + 1/2) / 256) 2**-24 in (0, 1] (all 32 bits, so
   the smallest u1 is 2**-33 and |z| <= sqrt(66 ln 2) = 6.76: tails beyond 6.76 sigma, probability
   1.4e-11, are cut), theta = 2 pi w' 2**-32; ln by exponent/mantissa split and an atanh series, sin and
@@ -52,7 +52,7 @@ _LO32 = np.uint64(0xFFFFFFFF)
 
 STREAM_PROCESS = 0
 STREAM_OBSERVATION = 1
-#: pairs per step (words 2q, 2q + 1 < 2**25): L * ceil(L / 2) <= MAX_PAIRS, i.e. L <= 5792
+#: pairs per step (words 2q, 2q + 1 < 2**25): ceil(L * L / 2) <= MAX_PAIRS, i.e. L <= 5792
 MAX_PAIRS = 1 << 24
 #: steps per stream (the step counter holds 62 bits; the engine keeps a margin)
 MAX_STEPS = 1 << 38
@@ -219,38 +219,56 @@ def normal_pair_fast(key, stream, step, pair):
 
 
 @njit(**FAST)
-def _fill_pairs(cos_out, sin_out, slo, shi, q0):
-    """cos_out[x], sin_out[x] = the two samples of pair q0 + x. The two outputs are disjoint views and
-    compiled ``noalias`` (see myometrium._numerics), so the loop vectorises."""
+def _hash_pairs(w1, w2, slo, shi, q0):
+    """w1[x], w2[x] = the two words of pair q0 + x (int32 bits)."""
+    for x in range(w1.shape[0]):
+        w1[x] = _word(2 * (q0 + x), slo, shi)
+        w2[x] = _word(2 * (q0 + x) + 1, slo, shi)
+
+
+@njit(**FAST)
+def _transform_pairs(cos_out, sin_out, w1, w2):
+    """cos_out[x], sin_out[x] = the Box--Muller samples of the words w1[x], w2[x]."""
     for x in range(cos_out.shape[0]):
-        cos_out[x], sin_out[x] = normal_pair_seeded(slo, shi, q0 + x)
+        cos_out[x], sin_out[x] = _box_muller32(w1[x], w2[x])
 
 
-@njit(inline="always")
-def fill_row(out, slo, shi, y, L):
-    """out[:L] = the samples of row y of an L-wide lattice (see the module docstring)."""
-    H = (L + 1) // 2
-    q0 = y * H
-    n2 = L - H  # pairs whose both branches are used
-    _fill_pairs(out[:n2], out[H:H + n2], slo, shi, q0)
-    if H > n2:  # odd L: the last pair's cos branch only
-        out[H - 1] = normal_pair_seeded(slo, shi, q0 + H - 1)[0]
+@njit(cache=True)
+def fill_pairs(out, slo, shi, p0, p1):
+    """Samples of pairs [p0, p1) of the flat field ``out`` (n sites, P = ceil(n / 2) pairs): pair p
+    gives site p its cos branch and site P + p its sin branch (if P + p < n). Two passes, words then
+    transform, each one long vectorised loop with a short dependency chain (one fused pass was
+    latency-bound; per-row calls paid more in call and view overhead than the 32 pairs of a row
+    cost at L = 64)."""
+    n = out.shape[0]
+    P = (n + 1) // 2
+    m = p1 - p0
+    if m <= 0:
+        return
+    w = np.empty((2, m), dtype=np.int32)
+    _hash_pairs(w[0], w[1], slo, shi, p0)
+    both = min(p1, n - P) - p0  # pairs p0 .. p0 + both - 1 have both branches in the field
+    if both > 0:
+        _transform_pairs(out[p0:p0 + both], out[P + p0:P + p0 + both], w[0, :both], w[1, :both])
+    for j in range(max(both, 0), m):  # the last pair of an odd field: cos branch only
+        out[p0 + j] = _box_muller32(w[0, j], w[1, j])[0]
 
 
-@njit(cache=True, error_model="numpy")
-def fill_rows(out, key, stream, step, y0, y1):
-    """Rows [y0, y1) of the (L, L) array ``out`` = the samples of (key, stream, step)."""
-    L = out.shape[1]
+@njit(cache=True)
+def fill_field(out, key, stream, step, part, nparts):
+    """Part ``part`` of ``nparts`` (contiguous blocks of pairs) of the flat field of (key, stream,
+    step): parts can be filled by different threads, together they give the whole field."""
+    n = out.shape[0]
+    P = (n + 1) // 2
     slo, shi = seed_halves(key, stream, step)
-    for y in range(y0, y1):
-        fill_row(out[y], slo, shi, y, L)
+    fill_pairs(out, slo, shi, (part * P) // nparts, ((part + 1) * P) // nparts)
 
 
 def normals(key: int, stream: int, step: int, L: int) -> np.ndarray:
     """NumPy-facing wrapper: the (L, L) field of samples of ``step`` (used by the reference, tests)."""
-    out = np.empty((L, L))
-    fill_rows(out, np.uint64(key), np.uint64(stream), np.uint64(step), 0, L)
-    return out
+    out = np.empty(L * L)
+    fill_field(out, np.uint64(key), np.uint64(stream), np.uint64(step), 0, 1)
+    return out.reshape(L, L)
 
 
 @njit(cache=True, error_model="numpy")
@@ -258,14 +276,13 @@ def add_normals(out, keys, stream, first_step, stride, scale):
     """out[b, j] += scale * xi(keys[b], stream, first_step + j * stride) for a record buffer of shape
     (B, n, L, L): observation noise that depends only on (member, step, site)."""
     B, n, L = out.shape[0], out.shape[1], out.shape[2]
-    row = np.empty(L)
+    field = np.empty(L * L)
     for b in range(B):
         for j in range(n):
-            slo, shi = seed_halves(keys[b], stream, first_step + j * stride)
-            for y in range(L):
-                fill_row(row, slo, shi, y, L)
-                for x in range(L):
-                    out[b, j, y, x] += scale * row[x]
+            fill_field(field, keys[b], stream, first_step + j * stride, 0, 1)
+            flat = out[b, j].reshape(L * L)
+            for i in range(L * L):
+                flat[i] += scale * field[i]
 
 
 # ----------------------------------------------------------------------------- float64 reference

@@ -46,6 +46,7 @@ from .lattice import (
     S_C,
     S_G,
     S_MU,
+    S_NOISE,
     S_NP,
     S_S1,
     S_S2,
@@ -59,7 +60,7 @@ from .lattice import (
     _record,
 )
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
-from .rng import STREAM_PROCESS, fill_row, seed_halves
+from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["MIN_L", "advance_members"]
 
@@ -127,7 +128,7 @@ def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, SG, SVP, SMU, AV
     r = (rd[x] if use_rd else v) - VT
     vn, gn, pn, mn = stage_last(
         v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
-        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[x], sq, prm)
+        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[y, x], sq, prm)
     V[y, x] = vn
     g[y, x] = gn
     Vp[y, x] = pn
@@ -144,7 +145,7 @@ def _halo(R, o, L):
 
 @njit(**_FAST)
 def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
-                R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, NZ,
+                R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, XI,
                 k, a0, ah, a1, prm, key, tau_steps, acc_on):
     """One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
 
@@ -164,10 +165,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
     delayed = tau_steps > 0.0
     mh = hist.shape[0]
     hslot = (k + 1) % mh
-    if sigma == 0.0:
-        for x in range(L):
-            NZ[x] = 0.0
-    slo, shi = seed_halves(key, STREAM_PROCESS, k)
+    if sigma != 0.0:  # the step's noise field (kernels.rng); with sigma = 0 the slot stays zero
+        fill_field(XI.reshape(L * L), key, STREAM_PROCESS, k, 0, 1)
     # old V rows -4 and -3 (that is L-4, L-3) for stage 1 of row -3
     for r in range(-4, -2):
         o = r & 3
@@ -243,8 +242,6 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         oq = _WRAP if r == L - 1 else (r + 1) & 3
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
-        if sigma != 0.0:
-            fill_row(NZ, slo, shi, y, L)
         # stage 4 fused with the finish of lattice._finish_rows: the guard counts bad sites (an
         # integer sum vectorises; the first bad site is searched only if there is one) and, in the
         # analysis window, the window sums are updated while V and mu are in registers
@@ -252,7 +249,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
-                             AG, AVP, AMU, a1, h6, prm, VT, NZ, sq)
+                             AG, AVP, AMU, a1, h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -261,7 +258,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
-                             AG, AVP, AMU, a1, h6, prm, VT, NZ, sq)
+                             AG, AVP, AMU, a1, h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -289,11 +286,11 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     s1 = Pb[S_S1, :m].reshape((L, L))
     s2 = Pb[S_S2, :m].reshape((L, L))
     smu2 = Pb[S_SMU2, :m].reshape((L, L))
-    # one allocation for every ring (11 rings of 5 padded rows), the delayed values and the noise of
-    # one row; rows padded so the ~45 rows in use do not alias in cache
+    # one allocation for every ring (11 rings of 5 padded rows) and the delayed values of one row;
+    # rows padded so the ~45 rows in use do not alias in cache
     w = L + 2 + _RPAD
     rw = _NROW * w
-    Q = np.zeros(11 * rw + 2 * w)
+    Q = np.zeros(11 * rw + w)
     R0 = Q[0 * rw:1 * rw].reshape((_NROW, w))
     R1 = Q[1 * rw:2 * rw].reshape((_NROW, w))
     R2 = Q[2 * rw:3 * rw].reshape((_NROW, w))
@@ -307,11 +304,11 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     AMU = Q[10 * rw:11 * rw].reshape((_NROW, w))
     base = 11 * rw
     RD = Q[base:base + w]
-    NZ = Q[base + w:base + 2 * w]
+    XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
     for j in range(n):
         k = k0 + j
         bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
-                          R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, NZ,
+                          R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, XI,
                           k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
                           tau_steps, acc_on)
         if bad >= 0:
