@@ -32,12 +32,15 @@ CASES = [
 SCALING = [32, 64, 128, 256, 512]
 
 
-def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0) -> SimulationConfig:
+def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0, window: bool = True) -> SimulationConfig:
+    integ = IntegrationParams(dt=0.1, steps=steps)
+    if not window:  # a one-step analysis window: (almost) no window sums accumulated
+        integ = IntegrationParams(dt=0.1, steps=steps, equilibration=steps - 1)
     return SimulationConfig(
         tissue=TissueParams(L=L, D=D, nc=0.7),
         control=ControlParams(alpha=0.3),
         noise=NoiseParams(sigma=0.05 if noise else 0.0),
-        integration=IntegrationParams(dt=0.1, steps=steps),
+        integration=integ,
         members=members,
         seed=1,
     )
@@ -48,14 +51,15 @@ def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0) -> Si
 REPEATS = 3
 
 
-def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=REPEATS) -> float:
+def _engine_rate(L, members, noise, site_steps, observers=(), D=1.0, repeats=REPEATS, backend="auto",
+                 window=True) -> float:
     steps = max(50, int(site_steps / (L * L * members)))
-    cfg = _config(L, members, noise, steps, D)
+    cfg = _config(L, members, noise, steps, D, window)
     best = 0.0
     for _ in range(repeats):
         obs = [o() for o in observers]
         t0 = time.perf_counter()
-        simulate(cfg, observers=obs)
+        simulate(cfg, observers=obs, backend=backend)
         dt = time.perf_counter() - t0
         best = max(best, steps * L * L * members / dt)
     return best
@@ -71,6 +75,22 @@ def _reference_rate(L, noise, site_steps, repeats=REPEATS) -> float:
         reference.integrate(tissue, cfg.alpha_schedule, steps, 0.1, cfg.cell, cfg.control, cfg.tissue.D,
                             sigma=cfg.noise.sigma, noise_key=7)
         best = max(best, steps * L * L / (time.perf_counter() - t0))
+    return best
+
+
+def _generator_ns(L: int = 64, fields: int = 2000) -> float:
+    """CPU ns per Gaussian sample of the kernels' generator alone (whole 64 x 64 fields, one thread)."""
+    from .kernels.rng import STREAM_PROCESS, fill_field
+
+    out = np.empty(L * L)
+    key, stream = np.uint64(1), np.uint64(STREAM_PROCESS)
+    fill_field(out, key, stream, np.uint64(0), 0, 1)
+    best = float("inf")
+    for _ in range(REPEATS):
+        t0 = time.process_time()
+        for k in range(fields):
+            fill_field(out, key, stream, np.uint64(k), 0, 1)
+        best = min(best, (time.process_time() - t0) / (fields * L * L) * 1e9)
     return best
 
 
@@ -117,14 +137,18 @@ def run_benchmarks(quick: bool = False) -> dict:
         "batch16_L64_deterministic": base,
         "no_stencil_D0": _engine_rate(64, 16, False, eng_ss, D=0.0),
         "with_noise": _engine_rate(64, 16, True, eng_ss),
+        "no_window_sums": _engine_rate(64, 16, False, eng_ss, window=False),
         "with_rolling_power_observer": _engine_rate(
             64, 16, False, eng_ss, observers=[lambda: RollingPower(window=4096, step=512)]),
+        "four_pass_kernel": _engine_rate(64, 16, False, eng_ss, backend="members"),
+        "four_pass_kernel_with_noise": _engine_rate(64, 16, True, eng_ss, backend="members"),
     }
     rate16 = cases[2]["engine_site_steps_per_s"]
     return {
         "cases": cases,
         "scaling": scaling,
         "breakdown_site_steps_per_s": breakdown,
+        "noise_generator_ns_per_sample": _generator_ns(),
         "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
         "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
         "machine": machine(),
