@@ -11,26 +11,34 @@ expressions of :func:`.lattice._first_site` / ``_mid_site`` / ``_last_site`` and
 Why
 ---
 The four-pass kernel of :mod:`.lattice` streams ~20 full-lattice arrays per stage (one member at
-L = 64 has 23 slots = 736 kB, more than the 512 kB L2 of this machine), so it is bound by cache
-bandwidth, not arithmetic. Only V needs neighbours: the stage values of g, Vp, mu and the four RK4
-accumulators are site-local. Here the sweep at position i runs
+L = 64 has 23 slots = 736 kB, more than the 512 kB L2 of this machine). Only V needs neighbours: the
+stage values of g, Vp, mu and the four RK4 accumulators are site-local. Here the sweep at position i
+runs
 
-    stage 1 on row i,  stage 2 on row i - 1,  stage 3 on row i - 2,  stage 4 (+ finish) on row i - 3,
+    stage 1 on row i,  stage 2 on row i-1,  stage 3 on row i-2,  stage 4 (+ finish) on row i-3,
 
-so a row's local stage state lives for four positions (rings of 4 rows) and each stage's V output is
-read by the next stage three times within two positions (rings of 4 rows). Per step the full arrays
-are read and written once (V, g, Vp, mu, n_p, c and, in the analysis window, the accumulators); the
-rings (~14 rows) stay in L1.
+so a row's local stage state lives for four positions and each stage's V output is read by the next
+stage within two positions: rings of 4 rows (+ 1 wrap row) hold them, in L1. Per step the full
+arrays are read and written once (V, g, Vp, mu, n_p C_r, c gamma and, in the analysis window, the
+window sums). Measured 1.26e8 vs 9.7e7 site-steps/s for the four-pass kernel (batch 16, L = 64;
+BENCHMARKS.md).
+
+Layout
+------
+R0 holds copies of the old V rows, R1..R3 the stage-1..3 V outputs; their rows carry periodic halo
+columns (logical x at column x + 1), so each row is one branch-free vector loop over x in [0, L)
+(the scalar edge sites of a peeled loop cost ~40% of a row at L = 64). The seven site-local rings
+share one flat array with a compile-time row length (see ``_W``). Ring slots are indexed by the
+unwrapped row index & 3.
 
 Periodic wrap
 -------------
 Stage 2 of row 0 needs stage-1 V of row L - 1, which the sweep reaches last. A prologue (positions
--3 .. -1) computes stage 1 of rows L-3 .. L-1, stage 2 of rows L-2, L-1 and stage 3 of row L-1 from the
-old state: halo rows for the start of the sweep, recomputed later as real rows (2.3% extra work at
-L = 64; identical values, since their inputs are identical). At the end of the sweep, row L - 1 needs
-row 0's stage values (kept in three wrap rows W1..W3 when row 0 is computed) and, for its stage 1, the
-old V of row 0 (saved in OLD0 before stage 4 overwrites it). Ring slots are indexed by the unwrapped
-row index (-3 .. L-1) & 3. Needs L >= 4; smaller lattices use the four-pass kernel.
+-3 .. -1) computes stage 1 of rows L-3 .. L-1, stage 2 of rows L-2, L-1 and stage 3 of row L-1 from
+the old state: halo rows for the start of the sweep, recomputed later as real rows (2.3% extra work
+at L = 64; identical values, since their inputs are identical). At the end of the sweep, row L - 1
+needs row 0's stage values and, for its stage 1, row 0's old V: both are kept in the rings' wrap
+slot (``_WRAP``) when row 0 is computed. Needs L >= 4; smaller lattices use the four-pass kernel.
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, uint64
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .lattice import (
@@ -68,6 +76,16 @@ __all__ = ["MIN_L", "advance_members"]
 MIN_L = 4
 _WRAP = 4  # ring slots 0..3 hold rows by (row & 3); slot 4 keeps row 0's value for the wrap
 _NROW = 5
+#: The seven site-local rings (stage values of g, Vp, mu and the four RK4 accumulators) live in one
+#: flat array LOC: slot o of the ring holds seven rows of _W doubles, field f of row-slot o at
+#: LOC[o * _LOCROW + f + x]. _W is a compile-time constant, so one base pointer and constant offsets
+#: address all seven in the stage loops (seven separate arrays need seven registers and spill; +3.5%
+#: measured, BENCHMARKS.md); the indices are unsigned, since Numba's wraparound of signed indices
+#: stops the loops from vectorising. _W = 8192 + 8 puts the seven rows in different cache sets, and
+#: exceeds the largest L the noise generator allows (5792).
+_W = 8200
+_LOCROW = np.uint64(7 * _W)
+_SG, _SVP, _SMU, _AV, _AG, _AVP, _AMU = (np.uint64(f * _W) for f in range(7))
 _RPAD = 24  # doubles between ring rows, so the ~30 rows in use do not share cache sets
 
 
@@ -96,39 +114,59 @@ def _delayed_row(out, hist, k, tau_steps, c, y, L):
 
 
 @njit(inline="always")
-def _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, rd, use_rd, R1, SG, SVP, SMU, AV, AG, AVP, AMU,
-        alpha, coef, prm, VT):
+def _get(LOC, b, xu):
+    """The seven site-local values (sg, sp, sm, aV, ag, ap, am) of ring slot base b at site xu."""
+    return (LOC[b + _SG + xu], LOC[b + _SVP + xu], LOC[b + _SMU + xu], LOC[b + _AV + xu],
+            LOC[b + _AG + xu], LOC[b + _AVP + xu], LOC[b + _AMU + xu])
+
+
+@njit(inline="always")
+def _put(LOC, b, xu, aV, ag, ap, am, sg, sp, sm):
+    LOC[b + _AV + xu] = aV
+    LOC[b + _AG + xu] = ag
+    LOC[b + _AVP + xu] = ap
+    LOC[b + _AMU + xu] = am
+    LOC[b + _SG + xu] = sg
+    LOC[b + _SVP + xu] = sp
+    LOC[b + _SMU + xu] = sm
+
+
+@njit(inline="always")
+def _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, rd, use_rd, R1, LOC, b, alpha, coef, prm, VT):
     """Stage 1 at site (y, x) (lattice._first_site): V and its neighbours from the haloed copies of
     the old V rows in ring R0 (logical x at column x + 1), the outputs into ring slot o."""
     v = R0[o, x + 1]
     lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
-    AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], R1[o, x + 1], SG[o, x], SVP[o, x], SMU[o, x] = stage_first(
+    aV, ag, ap, am, R1[o, x + 1], sg, sp, sm = stage_first(
         v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef, prm)
+    _put(LOC, b, uint64(x), aV, ag, ap, am, sg, sp, sm)
 
 
 @njit(inline="always")
-def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, SG, SVP, SMU, AV, AG, AVP, AMU,
-        alpha, coef, prm, VT):
-    """Stages 2 and 3 at site (y, x) (lattice._mid_site) on ring rows (om, o, oq) of Ri, into Ro[o]."""
+def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, LOC, b, alpha, coef, prm, VT):
+    """Stages 2 and 3 at site (y, x) (lattice._mid_site): ring rows (om, o, oq) of Ri into Ro[o]."""
+    xu = uint64(x)
     v = Ri[o, x + 1]
     lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
-    AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], Ro[o, x + 1], SG[o, x], SVP[o, x], SMU[o, x] = stage_mid(
-        v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, coef,
-        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], prm)
+    sg, sp, sm, aV, ag, ap, am = _get(LOC, b, xu)
+    aV, ag, ap, am, Ro[o, x + 1], sg, sp, sm = stage_mid(
+        v, sg, sp, sm, lap, npb[y, x], cb[y, x], alpha, r, coef, aV, ag, ap, am,
+        V[y, x], g[y, x], Vp[y, x], mu[y, x], prm)
+    _put(LOC, b, xu, aV, ag, ap, am, sg, sp, sm)
 
 
 @njit(inline="always")
-def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, SG, SVP, SMU, AV, AG, AVP, AMU,
-        alpha, h6, prm, VT, xi, sq):
+def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, LOC, b, alpha, h6, prm, VT, xi, sq):
     """Stage 4 at site (y, x) (lattice._last_site), updating the state in place."""
     v = Ri[o, x + 1]
     lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
+    sg, sp, sm, aV, ag, ap, am = _get(LOC, b, uint64(x))
     vn, gn, pn, mn = stage_last(
-        v, SG[o, x], SVP[o, x], SMU[o, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
-        AV[o, x], AG[o, x], AVP[o, x], AMU[o, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[y, x], sq, prm)
+        v, sg, sp, sm, lap, npb[y, x], cb[y, x], alpha, r, h6, aV, ag, ap, am,
+        V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[y, x], sq, prm)
     V[y, x] = vn
     g[y, x] = gn
     Vp[y, x] = pn
@@ -145,7 +183,7 @@ def _halo(R, o, L):
 
 @njit(**_FAST)
 def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
-                R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, XI,
+                R0, R1, R2, R3, LOC, RD, XI,
                 k, a0, ah, a1, prm, key, tau_steps, acc_on):
     """One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
 
@@ -194,11 +232,13 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                         R0[_WRAP, x] = R0[oq, x]
             y = r % L
             o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
             for x in range(L):
-                _s1(x, R0, (r - 1) & 3, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, SG, SVP, SMU, AV, AG,
-                    AVP, AMU, a0, half, prm, VT)
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
+                    prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -208,12 +248,14 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         if -2 <= r <= L - 1:
             y = r % L
             o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
             for x in range(L):
-                _s2(x, R1, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, SG, SVP, SMU, AV, AG,
-                    AVP, AMU, ah, half, prm, VT)
+                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                    prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -223,12 +265,14 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         if -1 <= r <= L - 1:
             y = r % L
             o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
             for x in range(L):
-                _s2(x, R2, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, SG, SVP, SMU, AV, AG,
-                    AVP, AMU, ah, h, prm, VT)
+                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                    prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -239,6 +283,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             continue
         y = r
         o = r & 3
+        om = (r - 1) & 3
+        bo = uint64(o) * _LOCROW
         oq = _WRAP if r == L - 1 else (r + 1) & 3
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
@@ -248,8 +294,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         nb = 0
         if acc_on:
             for x in range(L):
-                vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
-                             AG, AVP, AMU, a1, h6, prm, VT, XI, sq)
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
+                             h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -257,8 +303,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                 smu2[y, x] += mn * mn
         else:
             for x in range(L):
-                vn, mn = _s4(x, R3, (r - 1) & 3, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, SG, SVP, SMU, AV,
-                             AG, AVP, AMU, a1, h6, prm, VT, XI, sq)
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
+                             h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -295,20 +341,14 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     R1 = Q[1 * rw:2 * rw].reshape((_NROW, w))
     R2 = Q[2 * rw:3 * rw].reshape((_NROW, w))
     R3 = Q[3 * rw:4 * rw].reshape((_NROW, w))
-    SG = Q[4 * rw:5 * rw].reshape((_NROW, w))
-    SVP = Q[5 * rw:6 * rw].reshape((_NROW, w))
-    SMU = Q[6 * rw:7 * rw].reshape((_NROW, w))
-    AV = Q[7 * rw:8 * rw].reshape((_NROW, w))
-    AG = Q[8 * rw:9 * rw].reshape((_NROW, w))
-    AVP = Q[9 * rw:10 * rw].reshape((_NROW, w))
-    AMU = Q[10 * rw:11 * rw].reshape((_NROW, w))
+    LOC = np.zeros(_NROW * 7 * _W)
     base = 11 * rw
     RD = Q[base:base + w]
     XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
     for j in range(n):
         k = k0 + j
         bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
-                          R0, R1, R2, R3, SG, SVP, SMU, AV, AG, AVP, AMU, RD, XI,
+                          R0, R1, R2, R3, LOC, RD, XI,
                           k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
                           tau_steps, acc_on)
         if bad >= 0:
