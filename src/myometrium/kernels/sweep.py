@@ -243,7 +243,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             if r == 0:
                 for x in range(L + 2):
                     R1[_WRAP, x] = R1[0, x]
-        # ---- stage 2 on row i - 1
+        # ---- stage 2 on row i - 1 (stages 2 and 3 are written out twice on purpose: the same code as
+        # one inline helper called twice measured 10% slower, 1.15e8 vs 1.28e8 site-steps/s)
         r = i - 1
         if -2 <= r <= L - 1:
             y = r % L
