@@ -265,6 +265,7 @@ def simulate(
     # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
     use_cells = L == 1 and backend in ("auto", "cells")
 
+    sweep_ws = None  # the sweep kernel's work space, allocated once per run
     # chunk boundaries: multiples of `chunk`, plus T_eq (the analysis window starts on a boundary)
     bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
     bar = None
@@ -292,6 +293,10 @@ def simulate(
                 C.advance_cells(*args)
             elif use_rows:
                 kern.advance_rows(*args, nthreads)
+            elif kern is SW:
+                if sweep_ws is None:
+                    sweep_ws = np.zeros((B, SW.workspace_size(L)))
+                kern.advance_members(*args, sweep_ws)
             else:
                 kern.advance_members(*args)
             bad = np.flatnonzero(status != K.STATUS_OK)
