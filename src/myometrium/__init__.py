@@ -6,6 +6,7 @@ robustness, control and birth onset*.
 
 __version__ = "0.2.0"
 
-from . import _jitcache
+from . import _codegen, _jitcache
 
+_codegen.configure()  # before anything is compiled: the SIMD width of the kernels
 _jitcache.ensure_fresh()

@@ -13,7 +13,7 @@ import time
 import numba
 import numpy as np
 
-from . import reference
+from . import _codegen, reference
 from .engine import simulate
 from .observers import RollingPower
 from .params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
@@ -103,6 +103,8 @@ def machine() -> dict:
         "numba_threads": numba.get_num_threads(),
         "numba": numba.__version__,
         "numpy": np.__version__,
+        # "512": kernels compiled for 512-bit vectors (myometrium._codegen); "default": LLVM's choice
+        "simd_width": _codegen.state,
     }
     try:
         with open("/proc/cpuinfo") as fh:
