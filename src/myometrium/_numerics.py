@@ -14,6 +14,7 @@ multiply-adds as FMAs balances the pipes (BENCHMARKS.md).
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cpu as _cpu
@@ -60,3 +61,20 @@ def fma32(typingctx, a, b, c):
         return builder.call(fn, list(args))
 
     return sig, codegen
+
+
+#: Bytes: a cache line, and the width of a 512-bit vector.
+ALIGN_BYTES = 64
+
+
+def zeros_aligned(shape, dtype=np.float64) -> np.ndarray:
+    """``np.zeros(shape)`` whose first element starts on a 64-byte boundary (NumPy guarantees 16).
+
+    The kernels' arrays are laid out so that their rows start on cache lines; with 512-bit vectors an
+    unaligned load spans two lines (the aligned layout measured 1.3x faster for the sweep kernel,
+    BENCHMARKS.md)."""
+    dt = np.dtype(dtype)
+    n = int(np.prod(shape))
+    raw = np.zeros(n * dt.itemsize + ALIGN_BYTES, dtype=np.uint8)
+    off = (-raw.ctypes.data) % ALIGN_BYTES
+    return raw[off:off + n * dt.itemsize].view(dt).reshape(shape)

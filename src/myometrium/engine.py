@@ -22,6 +22,7 @@ import numpy as np
 import xarray as xr
 
 from . import __version__
+from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
 from .kernels import cell as C
 from .kernels import fused as F
@@ -211,7 +212,7 @@ def simulate(
     prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, ip.vmax)
     # one padded allocation per batch holds every per-site array of every member (see kernels.lattice)
     n_site = L * L
-    P = np.zeros((B, K.N_SLOTS, n_site + K.PAD))
+    P = zeros_aligned((B, K.N_SLOTS, n_site + K.PAD))  # slots on cache lines where L*L % 8 == 0
 
     def slot(i: int) -> np.ndarray:
         return P[:, i, :n_site].reshape(B, L, L)
@@ -226,7 +227,7 @@ def simulate(
 
     tau_steps = tau / dt
     m = int(math.ceil(tau_steps)) + 5 if tau > 0 else 1
-    hist = np.zeros((B, m, n_site + K.PAD)) if tau > 0 else np.zeros((B, 1, 1))
+    hist = zeros_aligned((B, m, n_site + K.PAD)) if tau > 0 else np.zeros((B, 1, 1))
     if tau > 0:
         hist[:, :, :n_site] = st.V.reshape(B, 1, n_site)
     acc_count = np.zeros(B, dtype=np.int64)
@@ -295,7 +296,7 @@ def simulate(
                 kern.advance_rows(*args, nthreads)
             elif kern is SW:
                 if sweep_ws is None:
-                    sweep_ws = np.zeros((B, SW.workspace_size(L)))
+                    sweep_ws = SW.workspace(B, L)
                 kern.advance_members(*args, sweep_ws)
             else:
                 kern.advance_members(*args)

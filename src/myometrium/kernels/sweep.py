@@ -48,6 +48,7 @@ import math
 import numpy as np
 from numba import njit, prange, uint64
 
+from .._numerics import zeros_aligned
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .lattice import (
     _FAST,
@@ -87,6 +88,17 @@ _W = 8200
 _LOCROW = np.uint64(7 * _W)
 _SG, _SVP, _SMU, _AV, _AG, _AVP, _AMU = (np.uint64(f * _W) for f in range(7))
 _RPAD = 24  # doubles between ring rows, so the ~30 rows in use do not share cache sets
+#: Alignment: ring rows are a multiple of 8 doubles long and start 7 doubles past a 64-byte boundary,
+#: so column 1 (logical x = 0), the centre of every stencil, and the site-local rows all start on a
+#: cache line (with 512-bit vectors an unaligned load spans two lines).
+_ALIGN = 8
+_ROFF = 7
+
+
+@njit(cache=True)
+def _row_len(L):
+    """Length of a ring row (halo columns and padding included), a multiple of _ALIGN."""
+    return -(-(L + 2 + _RPAD) // _ALIGN) * _ALIGN
 
 
 @njit(inline="always")
@@ -319,9 +331,14 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
 
 
 def workspace_size(L: int) -> int:
-    """Doubles of work space one member needs (see :func:`advance_members`)."""
-    w = L + 2 + _RPAD
-    return _NROW * 7 * _W + 4 * _NROW * w + w
+    """Doubles of work space one member needs (see :func:`advance_members`): a multiple of 8."""
+    w = _row_len(L)
+    return _NROW * 7 * _W + 4 * _NROW * w + w + _ALIGN
+
+
+def workspace(B: int, L: int) -> np.ndarray:
+    """Zeroed (B, workspace_size(L)) work space whose rows start on 64-byte boundaries."""
+    return zeros_aligned((B, workspace_size(L)))
 
 
 @njit(cache=True)
@@ -345,13 +362,14 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     # one row; rows padded so the rows in use do not alias in cache
     nloc = _NROW * 7 * _W
     LOC = wsb[:nloc]
-    w = L + 2 + _RPAD
+    w = _row_len(L)
     rw = _NROW * w
-    R0 = wsb[nloc + 0 * rw:nloc + 1 * rw].reshape((_NROW, w))
-    R1 = wsb[nloc + 1 * rw:nloc + 2 * rw].reshape((_NROW, w))
-    R2 = wsb[nloc + 2 * rw:nloc + 3 * rw].reshape((_NROW, w))
-    R3 = wsb[nloc + 3 * rw:nloc + 4 * rw].reshape((_NROW, w))
-    RD = wsb[nloc + 4 * rw:nloc + 4 * rw + w]
+    r0 = nloc + _ROFF
+    R0 = wsb[r0 + 0 * rw:r0 + 1 * rw].reshape((_NROW, w))
+    R1 = wsb[r0 + 1 * rw:r0 + 2 * rw].reshape((_NROW, w))
+    R2 = wsb[r0 + 2 * rw:r0 + 3 * rw].reshape((_NROW, w))
+    R3 = wsb[r0 + 3 * rw:r0 + 4 * rw].reshape((_NROW, w))
+    RD = wsb[r0 + 4 * rw + 1:r0 + 4 * rw + 1 + L]
     XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
     for j in range(n):
         k = k0 + j
@@ -371,8 +389,9 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
 def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
                     rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws):
     """Same contract and results as :func:`.lattice.advance_members` (one member per thread), plus
-    ``ws`` (B, workspace_size(L)): work space the caller allocates once per run (a 2.3 MB allocation
-    per member and chunk cost 40% at L = 16 with 16-step chunks)."""
+    ``ws`` (B, workspace_size(L)): work space the caller allocates once per run with
+    :func:`workspace` (a 2.3 MB allocation per member and chunk cost 40% at L = 16 with 16-step
+    chunks)."""
     B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:
