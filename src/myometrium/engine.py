@@ -21,7 +21,7 @@ import numba
 import numpy as np
 import xarray as xr
 
-from . import __version__
+from . import __version__, _codegen
 from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
 from .kernels import cell as C
@@ -254,10 +254,15 @@ def simulate(
     recMu = np.zeros((B, nrec_max, L, L)) if rec_mu_on else np.zeros((B, 1, 1, 1))
 
     nthreads = numba.get_num_threads()
-    use_rows = backend in ("rows", "fused-rows") or (backend == "auto" and B < nthreads and L >= 96)
     # "auto" takes the wavefront kernels where they measured faster (benchmarks/bench_fused.py, 1 and 2
-    # threads): rows of one member split across threads (1.04-2.3x at L = 96..512), one member per
-    # thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128)
+    # threads, AMD Zen 1 with AVX2): rows of one member split across threads (1.04-2.3x at L = 96..512),
+    # one member per thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128). With 512-bit vectors
+    # (myometrium._codegen; Intel Skylake-SP) the single-sweep kernel on one thread measured faster than
+    # the wavefront on two for one member (L = 512: 5.1-5.8e7 vs 4.4e7 site-steps/s; L = 256: 5.9-6.4e7
+    # vs 5.8e7), so there "auto" keeps whole members per thread.
+    rows_pay = _codegen.state != "512"
+    use_rows = backend in ("rows", "fused-rows") or (
+        backend == "auto" and B < nthreads and L >= 96 and rows_pay)
     fused = backend in ("fused", "fused-rows") or (backend == "auto" and (use_rows or L >= 256))
     kern = F if fused else K
     # whole members per thread: the single-sweep kernel (ring buffers of rows; kernels/sweep.py)
