@@ -37,7 +37,8 @@ print(json.dumps(out))
 
 
 def _run(width):
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME")}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "MYOMETRIUM_SIMD_APPLIED")}
     env["MYOMETRIUM_VECTOR_WIDTH"] = width
     res = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
                          timeout=900, check=True)
@@ -57,6 +58,8 @@ def test_bad_width_setting_warns_and_falls_back(monkeypatch):
     from myometrium import _codegen
 
     monkeypatch.setattr(_codegen, "state", _codegen.state)  # restored after the test
+    monkeypatch.delenv("NUMBA_CPU_FEATURES", raising=False)  # as set by the import of myometrium
+    monkeypatch.delenv("MYOMETRIUM_SIMD_APPLIED", raising=False)
     monkeypatch.setenv("MYOMETRIUM_VECTOR_WIDTH", "1024")
     with pytest.warns(UserWarning, match="MYOMETRIUM_VECTOR_WIDTH must be one of auto, 256; got '1024'"):
         state = _codegen.configure()
@@ -68,3 +71,34 @@ def test_bad_width_setting_warns_and_falls_back(monkeypatch):
     else:
         expected = "512" if ll.get_host_cpu_features().get("avx512f", False) else "default"
     assert state == expected  # the 'auto' decision
+
+
+WORKER = r"""
+import numba
+from numba import njit
+from myometrium import _codegen
+from myometrium.runtime import executors
+before = numba.core.config.CPU_FEATURES
+executors._init_worker()  # what every process-pool worker runs first
+@njit
+def f(x):
+    return x + 1
+assert f(1) == 2  # a compilation after the worker set NUMBA_NUM_THREADS=1
+assert numba.get_num_threads() == 1
+print(_codegen.state, numba.core.config.CPU_FEATURES == before)
+"""
+
+
+def test_pool_worker_compiles_and_keeps_the_width():
+    """Regression: a compilation in a pool worker re-read NUMBA_* variables, and failed with 'Cannot
+    set NUMBA_NUM_THREADS ... once the threads have been launched' (and would have reset the width)."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "MYOMETRIUM_SIMD_APPLIED",
+                        "MYOMETRIUM_VECTOR_WIDTH", "NUMBA_NUM_THREADS")}
+    res = subprocess.run([sys.executable, "-c", WORKER], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    state, kept = res.stdout.split()
+    assert kept == "True"
+    ll.initialize_native_target()
+    assert state == ("512" if ll.get_host_cpu_features().get("avx512f", False) else "default")

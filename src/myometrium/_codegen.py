@@ -15,7 +15,8 @@ two processes, one per width, and compares the bits.
 
 Choosing: ``MYOMETRIUM_VECTOR_WIDTH=auto`` (default: 512-bit where the CPU has AVX-512F, nothing
 changed elsewhere) or ``256`` (LLVM's own choice). A user's own ``NUMBA_CPU_NAME`` or
-``NUMBA_CPU_FEATURES`` always wins. The setting is process-wide (Numba has one code generator per
+``NUMBA_CPU_FEATURES`` always wins. The setting is made through ``NUMBA_CPU_FEATURES`` in
+``os.environ`` (so child processes inherit it), and is process-wide (Numba has one code generator per
 process), so it also applies to the user's own ``@njit`` code compiled in the same process; and it
 takes effect only if nothing was compiled before ``import myometrium`` (otherwise Numba's code
 generator already exists and the kernels use its width).
@@ -27,6 +28,7 @@ import os
 import warnings
 
 ENV = "MYOMETRIUM_VECTOR_WIDTH"
+_MARK = "MYOMETRIUM_SIMD_APPLIED"  # marks a NUMBA_CPU_FEATURES that this module set
 CHOICES = ("auto", "256")
 
 #: What :func:`configure` decided, for the benchmark report: "512", "default", "user" or "too-late".
@@ -44,7 +46,9 @@ def configure() -> str:
         warnings.warn(f"{ENV} must be one of {', '.join(CHOICES)}; got {choice!r}: using 'auto'",
                       stacklevel=2)
         choice = "auto"
-    if os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_CPU_NAME"):
+    if os.environ.get(_MARK) == "512" and os.environ.get("NUMBA_CPU_FEATURES"):
+        state = "512"  # set by this module in a parent process (a worker of the process pool)
+    elif os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_CPU_NAME"):
         state = "user"
     elif "_toplevel_target_context" in cpu_target.__dict__:
         state = "too-late"  # something was compiled before import myometrium
@@ -60,7 +64,14 @@ def configure() -> str:
             state = "default"
             return state
         if features.get("avx512f", False) and config.ENABLE_AVX:
-            config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+            flat = features.flatten() + ",-prefer-256-bit"
+            # in the environment too: Numba re-reads its settings from the environment whenever a
+            # NUMBA_* variable changes (the process pool's workers set NUMBA_NUM_THREADS), which would
+            # reset a value set only in numba.config; and spawned workers inherit it, so they load
+            # the parent's cached kernels instead of compiling their own
+            os.environ["NUMBA_CPU_FEATURES"] = flat
+            os.environ[_MARK] = "512"
+            config.CPU_FEATURES = flat
             state = "512"
         else:
             state = "default"

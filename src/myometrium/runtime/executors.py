@@ -161,6 +161,11 @@ def _execute(task: Task, nthreads: int | None = None, store_root: str | None = N
 
 def _init_worker() -> None:
     os.environ.update(_ONE_THREAD_ENV)
+    # Numba re-reads NUMBA_* variables at its next compilation and refuses a NUMBA_NUM_THREADS that
+    # differs from the running thread pool's: read them now, before the pool is launched
+    import numba
+
+    numba.core.config.reload_config()
     _set_threads(1)
 
 
