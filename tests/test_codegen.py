@@ -25,20 +25,22 @@ cfg = SimulationConfig(
     noise=NoiseParams(sigma=0.05, sigma_obs=0.01),
     integration=IntegrationParams(dt=0.1, steps=60, equilibration=20),
     seed=5, members=2)
-out = {"state": _codegen.state}
-for backend in ("sweep",):
-    ds = simulate(cfg, observers=[MemoryRecorder(("V", "mu"), stride=7)], chunk=25, backend=backend)
-    h = hashlib.sha256()
-    for v in sorted(ds.data_vars):
-        h.update(v.encode()); h.update(np.ascontiguousarray(ds[v].values).tobytes())
-    out[backend] = h.hexdigest()
-print(json.dumps(out))
+ds = simulate(cfg, observers=[MemoryRecorder(("V", "mu"), stride=7)], chunk=25, backend="sweep")
+h = hashlib.sha256()
+for v in sorted(ds.data_vars):
+    h.update(v.encode()); h.update(np.ascontiguousarray(ds[v].values).tobytes())
+print(json.dumps({"state": _codegen.state, "sweep": h.hexdigest()}))
 """
 
 
+def _clean_env(*extra):
+    """The environment without the CPU settings that importing myometrium here has made."""
+    drop = ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "MYOMETRIUM_SIMD_APPLIED", *extra)
+    return {k: v for k, v in os.environ.items() if k not in drop}
+
+
 def _run(width):
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "MYOMETRIUM_SIMD_APPLIED")}
+    env = _clean_env()
     env["MYOMETRIUM_VECTOR_WIDTH"] = width
     res = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
                          timeout=900, check=True)
@@ -92,9 +94,7 @@ print(_codegen.state, numba.core.config.CPU_FEATURES == before)
 def test_pool_worker_compiles_and_keeps_the_width():
     """Regression: a compilation in a pool worker re-read NUMBA_* variables, and failed with 'Cannot
     set NUMBA_NUM_THREADS ... once the threads have been launched' (and would have reset the width)."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "MYOMETRIUM_SIMD_APPLIED",
-                        "MYOMETRIUM_VECTOR_WIDTH", "NUMBA_NUM_THREADS")}
+    env = _clean_env("MYOMETRIUM_VECTOR_WIDTH", "NUMBA_NUM_THREADS")
     res = subprocess.run([sys.executable, "-c", WORKER], env=env, capture_output=True, text=True,
                          timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
