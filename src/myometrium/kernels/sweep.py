@@ -82,9 +82,13 @@ _NROW = 5
 #: LOC[o * _LOCROW + f + x]. _W is a compile-time constant, so one base pointer and constant offsets
 #: address all seven in the stage loops (seven separate arrays need seven registers and spill; +3.5%
 #: measured, BENCHMARKS.md); the indices are unsigned, since Numba's wraparound of signed indices
-#: stops the loops from vectorising. _W = 8192 + 8 puts the seven rows in different cache sets, and
-#: exceeds the largest L the noise generator allows (5792).
-_W = 8200
+#: stops the loops from vectorising. _W must exceed the largest L the noise generator allows (5792).
+#: _W = 6216 (49,728 bytes = 12 pages + 9 cache lines): the seven rows of a slot start 9 lines apart
+#: modulo 4 kB, so at L = 64 (8 lines a row) they and the four slots in use spread over all 64 L1
+#: sets without overfilling any (the former 8200, 1 line apart, put up to 16 rows in one 8-way set)
+#: and fewer loads share their low 12 address bits with a store still in flight ("4K aliasing";
+#: model in BENCHMARKS.md). Measured 1.10-1.35e8 vs 0.89-1.18e8 site-steps/s (batch 16, L = 64).
+_W = 6216
 _LOCROW = np.uint64(7 * _W)
 _SG, _SVP, _SMU, _AV, _AG, _AVP, _AMU = (np.uint64(f * _W) for f in range(7))
 _RPAD = 24  # doubles between ring rows, so the ~30 rows in use do not share cache sets
