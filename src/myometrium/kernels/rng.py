@@ -180,6 +180,13 @@ def _ln32(u):
 @njit(inline="always")
 def _box_muller32(w1, w2):
     """The two N(0, 1) samples (cos and sin branch, float64) of the words w1 (radius), w2 (angle)."""
+    c, s = _box_muller32f(w1, w2)
+    return float(c), float(s)
+
+
+@njit(inline="always")
+def _box_muller32f(w1, w2):
+    """The two samples of :func:`_box_muller32` as float32 (widening to float64 is exact)."""
     u1 = (_field(w1, 8, 0xFFFFFF)[0] + (_field(w1, 0, 0xFF)[0] + _HALF) * _INV256) * _TWO_M24
     rad = np.sqrt(max(_MINUS_TWO * _ln32(u1), _ZERO))
     q = _field(w2, 30, 3)[0]
@@ -195,7 +202,7 @@ def _box_muller32(w1, w2):
     sm = c if odd else s
     cm = -cm if (q == _ONE or q == _TWO) else cm
     sm = -sm if q >= _TWO else sm
-    return float(rad * cm), float(rad * sm)
+    return rad * cm, rad * sm
 
 
 @njit(inline="always")
@@ -228,9 +235,18 @@ def _hash_pairs(w1, w2, slo, shi, q0):
 
 @njit(**FAST)
 def _transform_pairs(cos_out, sin_out, w1, w2):
-    """cos_out[x], sin_out[x] = the Box--Muller samples of the words w1[x], w2[x]."""
+    """cos_out[x], sin_out[x] = the Box--Muller samples (float32) of the words w1[x], w2[x]. A loop
+    of float32 only: LLVM then takes 16 lanes of a 512-bit vector (with float64 outputs it took 8, the
+    float64 width; 3.6 vs 2.9 ns a sample measured, BENCHMARKS.md)."""
     for x in range(cos_out.shape[0]):
-        cos_out[x], sin_out[x] = _box_muller32(w1[x], w2[x])
+        cos_out[x], sin_out[x] = _box_muller32f(w1[x], w2[x])
+
+
+@njit(**FAST)
+def _widen(out, a):
+    """out[x] = a[x] (float32 to float64, exact)."""
+    for x in range(out.shape[0]):
+        out[x] = a[x]
 
 
 @njit(cache=True)
@@ -249,7 +265,10 @@ def fill_pairs(out, slo, shi, p0, p1):
     _hash_pairs(w[0], w[1], slo, shi, p0)
     both = min(p1, n - P) - p0  # pairs p0 .. p0 + both - 1 have both branches in the field
     if both > 0:
-        _transform_pairs(out[p0:p0 + both], out[P + p0:P + p0 + both], w[0, :both], w[1, :both])
+        f = np.empty((2, both), dtype=np.float32)
+        _transform_pairs(f[0], f[1], w[0, :both], w[1, :both])
+        _widen(out[p0:p0 + both], f[0])
+        _widen(out[P + p0:P + p0 + both], f[1])
     for j in range(max(both, 0), m):  # the last pair of an odd field: cos branch only
         out[p0 + j] = _box_muller32(w[0, j], w[1, j])[0]
 
