@@ -1,11 +1,17 @@
 """The single-sweep kernel (kernels/sweep.py) gives the four-pass kernel's bits, and the Numba cache
 guard (myometrium._jitcache) drops machine code compiled from other sources."""
 
+import types
+
 import numpy as np
 import pytest
-from test_fused import _assert_same, _cfg, _run
+from test_fused import _assert_same, _cfg, _run, three_threads  # noqa: F401 (a fixture)
 
-from myometrium import _jitcache
+from myometrium import _jitcache, engine
+from myometrium.engine import simulate
+from myometrium.errors import SimulationDiverged
+from myometrium.kernels import sweep as SW
+from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams
 
 
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
@@ -23,6 +29,58 @@ def test_sweep_bit_identical(L, noisy):
 def test_sweep_is_the_auto_choice_for_whole_members():
     cfg = _cfg(8, sigma=0.05, tau=0.0)
     _assert_same(_run(cfg, "auto", False), _run(cfg, "sweep", False), False)
+
+
+@pytest.mark.parametrize("L", [4, 7, 33])
+@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
+def test_sweep_rows_bit_identical(L, noisy, three_threads):
+    """Backend "sweep-rows" (bands of rows of one member in parallel, old and new state in two
+    buffers) equals backend "sweep" exactly with 3 bands (of 1-2 rows at L = 4: every band reads
+    rows of the others and of the periodic wrap) and chunks of 9 steps (odd: the copy back)."""
+    cfg = _cfg(L, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    ref = _run(cfg, "sweep", noisy)
+    assert np.abs(ref["V"].values).max() > 0.05
+    _assert_same(ref, _run(cfg, "sweep-rows", noisy), noisy)
+
+
+@pytest.mark.parametrize("G", [1, 2, 5])
+def test_sweep_rows_any_band_count(G, monkeypatch):
+    """One member, 1, 2 or 5 bands: the same bits as the whole-member sweep."""
+    cfg = _cfg(20, sigma=0.05, tau=0.0, members=1)
+    ref = _run(cfg, "sweep", True)
+    monkeypatch.setattr(SW, "bands", lambda L, nthreads: G)
+    _assert_same(ref, _run(cfg, "sweep-rows", True), True)
+
+
+def test_sweep_rows_divergence_reported_like_members(three_threads):
+    """A runaway voltage is reported with the member, step, site and value of the four-pass kernel."""
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=16, D=1.0, nc=0.2, init_amplitude=0.3),
+        control=ControlParams(alpha=0.1),
+        integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
+        seed=5,
+        members=2,
+    )
+    with pytest.raises(SimulationDiverged) as ref:
+        simulate(cfg, backend="members")
+    with pytest.raises(SimulationDiverged) as got:
+        simulate(cfg, backend="sweep-rows")
+    assert ref.value.step < 400
+    assert (got.value.member, got.value.step, got.value.site, got.value.value) == (
+        ref.value.member, ref.value.step, ref.value.site, ref.value.value)
+
+
+def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):
+    """With 512-bit code and fewer members than threads at L >= ROWS_MIN_L, "auto" runs the bands."""
+    monkeypatch.setattr(engine, "ROWS_MIN_L", 8)
+    monkeypatch.setattr(engine._codegen, "state", "512")
+    monkeypatch.setattr(engine, "numba", types.SimpleNamespace(get_num_threads=lambda: 2))
+    calls = []
+    real = SW.advance_rows
+    monkeypatch.setattr(SW, "advance_rows", lambda *a: calls.append(a[-1]) or real(*a))
+    cfg = _cfg(12, sigma=0.05, tau=0.0, members=1)
+    _assert_same(_run(cfg, "sweep", False), _run(cfg, "auto", False), False)
+    assert calls and set(calls) == {2}
 
 
 def test_jitcache_deletes_stale_machine_code(tmp_path):

@@ -74,7 +74,13 @@ def _as_list(x, n, name):
 
 
 #: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
-BACKENDS = ("auto", "sweep", "members", "rows", "fused", "fused-rows", "cells")
+#: Smallest L at which "auto" splits the rows of a member across threads (with 512-bit code). Per step
+#: the bands pay two parallel-region launches, which small lattices do not repay: one member on two
+#: threads against the whole-member sweep on one, Intel Skylake-SP, 2026-12-16: L = 32 0.61x, 48 0.80x,
+#: 64 1.17-1.27x, 128 1.31x, 256 1.56x, 512 1.66x (BENCHMARKS.md).
+ROWS_MIN_L = 64
+
+BACKENDS = ("auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells")
 
 
 def simulate(
@@ -127,6 +133,8 @@ def simulate(
         :mod:`.kernels.fused` (one sweep over the rows per step; bit-identical results).
         ``"sweep"`` (chosen by ``"auto"`` for one member per thread, L >= 4): all four stages in
         one pass with ring buffers of rows, :mod:`.kernels.sweep` (bit-identical; the fastest).
+        ``"sweep-rows"`` (chosen by ``"auto"`` for fewer members than threads at L >= ``ROWS_MIN_L``
+        with 512-bit code): the same sweep on bands of rows of one member, one band per thread.
 
     Returns
     -------
@@ -259,10 +267,15 @@ def simulate(
     # one member per thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128). With 512-bit vectors
     # (myometrium._codegen; Intel Skylake-SP) the single-sweep kernel on one thread measured faster than
     # the wavefront on two for one member (L = 512: 5.1-5.8e7 vs 4.4e7 site-steps/s; L = 256: 5.9-6.4e7
-    # vs 5.8e7), so there "auto" keeps whole members per thread.
+    # vs 5.8e7); there "auto" takes the single sweep on bands of rows instead ("sweep-rows", faster than
+    # both from L = 64, see ROWS_MIN_L). With 256-bit code "sweep-rows" was not measured against the
+    # wavefront, so "auto" keeps the wavefront there.
     rows_pay = _codegen.state != "512"
     use_rows = backend in ("rows", "fused-rows") or (
         backend == "auto" and B < nthreads and L >= 96 and rows_pay)
+    # bands of rows of one member swept in parallel (kernels/sweep.advance_rows)
+    sweep_rows = L >= SW.MIN_L and (backend == "sweep-rows" or (
+        backend == "auto" and B < nthreads and L >= ROWS_MIN_L and not rows_pay))
     fused = backend in ("fused", "fused-rows") or (backend == "auto" and (use_rows or L >= 256))
     kern = F if fused else K
     # whole members per thread: the single-sweep kernel (ring buffers of rows; kernels/sweep.py)
@@ -297,6 +310,10 @@ def simulate(
             )
             if use_cells:
                 C.advance_cells(*args)
+            elif sweep_rows:
+                if sweep_ws is None:
+                    sweep_ws = SW.workspace(SW.bands(L, nthreads), L)
+                SW.advance_rows(*args, sweep_ws, sweep_ws.shape[0])
             elif use_rows:
                 kern.advance_rows(*args, nthreads)
             elif kern is SW:

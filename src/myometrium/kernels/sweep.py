@@ -39,6 +39,15 @@ the old state: halo rows for the start of the sweep, recomputed later as real ro
 at L = 64; identical values, since their inputs are identical). At the end of the sweep, row L - 1
 needs row 0's stage values and, for its stage 1, row 0's old V: both are kept in the rings' wrap
 slot (``_WRAP``) when row 0 is computed. Needs L >= 4; smaller lattices use the four-pass kernel.
+
+Bands of rows (``backend="sweep-rows"``)
+----------------------------------------
+:func:`advance_rows` splits the rows of one member into bands swept in parallel by
+:func:`_band_step`: the old state is read from one buffer and the new written to another, so a band
+may read any row of the old state during the step; it recomputes the stage values of the three rows
+beyond each of its ends (stage 1 on 3 rows, stage 2 on 2, stage 3 on 1 per end: 12 extra row-stages
+per band and step) instead of taking them from a wrap slot. Same expressions on the same inputs, so
+the same bits for any number of bands.
 """
 
 from __future__ import annotations
@@ -59,7 +68,11 @@ from .lattice import (
     S_NP,
     S_S1,
     S_S2,
+    S_SA,
+    S_SB,
+    S_SG,
     S_SMU2,
+    S_SVP,
     S_V,
     S_VP,
     S_VREF,
@@ -71,7 +84,7 @@ from .lattice import (
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
 
-__all__ = ["MIN_L", "advance_members"]
+__all__ = ["MIN_L", "advance_members", "advance_rows", "bands"]
 
 #: Smallest lattice the sweep handles (ring of 4 rows); smaller ones run the four-pass kernel.
 MIN_L = 4
@@ -174,8 +187,10 @@ def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, LOC, b, alph
 
 
 @njit(inline="always")
-def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, LOC, b, alpha, h6, prm, VT, xi, sq):
-    """Stage 4 at site (y, x) (lattice._last_site), updating the state in place."""
+def _s4(x, Ri, om, o, oq, V, g, Vp, mu, Vn, gn_, Vpn, mun, npb, cb, y, rd, use_rd, LOC, b, alpha, h6,
+        prm, VT, xi, sq):
+    """Stage 4 at site (y, x) (lattice._last_site): the new state into (Vn, gn_, Vpn, mun), which are
+    the old-state arrays themselves for the in-place sweep."""
     v = Ri[o, x + 1]
     lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
@@ -183,10 +198,10 @@ def _s4(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, LOC, b, alpha, h
     vn, gn, pn, mn = stage_last(
         v, sg, sp, sm, lap, npb[y, x], cb[y, x], alpha, r, h6, aV, ag, ap, am,
         V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[y, x], sq, prm)
-    V[y, x] = vn
-    g[y, x] = gn
-    Vp[y, x] = pn
-    mu[y, x] = mn
+    Vn[y, x] = vn
+    gn_[y, x] = gn
+    Vpn[y, x] = pn
+    mun[y, x] = mn
     return vn, mn
 
 
@@ -311,7 +326,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         nb = 0
         if acc_on:
             for x in range(L):
-                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
                              h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
@@ -320,7 +335,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                 smu2[y, x] += mn * mn
         else:
             for x in range(L):
-                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
                              h6, prm, VT, XI, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
@@ -345,6 +360,24 @@ def workspace(B: int, L: int) -> np.ndarray:
     return zeros_aligned((B, workspace_size(L)))
 
 
+@njit(inline="always")
+def _rings(wsb, L):
+    """The views of one work space row: the flat site-local rings, then the four V rings (5 padded
+    rows each) and the delayed values of one row; rows padded so the rows in use do not alias in
+    cache."""
+    nloc = _NROW * 7 * _W
+    LOC = wsb[:nloc]
+    w = _row_len(L)
+    rw = _NROW * w
+    r0 = nloc + _ROFF
+    R0 = wsb[r0 + 0 * rw:r0 + 1 * rw].reshape((_NROW, w))
+    R1 = wsb[r0 + 1 * rw:r0 + 2 * rw].reshape((_NROW, w))
+    R2 = wsb[r0 + 2 * rw:r0 + 3 * rw].reshape((_NROW, w))
+    R3 = wsb[r0 + 3 * rw:r0 + 4 * rw].reshape((_NROW, w))
+    RD = wsb[r0 + 4 * rw + 1:r0 + 4 * rw + 1 + L]
+    return LOC, R0, R1, R2, R3, RD
+
+
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
                   rec_stride, recV, recMu, rec_mu_on, out, wsb):
@@ -362,18 +395,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     s1 = Pb[S_S1, :m].reshape((L, L))
     s2 = Pb[S_S2, :m].reshape((L, L))
     smu2 = Pb[S_SMU2, :m].reshape((L, L))
-    # the flat site-local rings, then the four V rings (5 padded rows each) and the delayed values of
-    # one row; rows padded so the rows in use do not alias in cache
-    nloc = _NROW * 7 * _W
-    LOC = wsb[:nloc]
-    w = _row_len(L)
-    rw = _NROW * w
-    r0 = nloc + _ROFF
-    R0 = wsb[r0 + 0 * rw:r0 + 1 * rw].reshape((_NROW, w))
-    R1 = wsb[r0 + 1 * rw:r0 + 2 * rw].reshape((_NROW, w))
-    R2 = wsb[r0 + 2 * rw:r0 + 3 * rw].reshape((_NROW, w))
-    R3 = wsb[r0 + 3 * rw:r0 + 4 * rw].reshape((_NROW, w))
-    RD = wsb[r0 + 4 * rw + 1:r0 + 4 * rw + 1 + L]
+    LOC, R0, R1, R2, R3, RD = _rings(wsb, L)
     XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
     for j in range(n):
         k = k0 + j
@@ -406,3 +428,189 @@ def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, 
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]
+
+
+# ----------------------------------------------------------------------------- one member, rows in bands
+@njit(**_FAST)
+def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist,
+               R0, R1, R2, R3, LOC, RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on):
+    """Rows [y0, y1) of one RK4 step, read from the old state (V, g, Vp, mu) and written to the new
+    (Vn, gn, Vpn, mun): the sweep of :func:`_sweep_step` on a band of rows. With distinct old and new
+    arrays nothing a band reads is written during the step, so bands can run in parallel: a band
+    computes the stage values of the three rows on either side that its own rows need (stage 1 on
+    rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows) from the
+    old state, periodic in y, and needs no wrap slot. The noise field XI is filled beforehand.
+    Returns the first bad flat site of the band in row order or -1."""
+    L = V.shape[1]
+    h = prm[P_DT]
+    VT = prm[P_VT]
+    vmax = prm[P_VMAX]
+    sq = prm[P_SIGMA] * math.sqrt(h)
+    h6 = h / 6.0
+    half = 0.5 * h
+    delayed = tau_steps > 0.0
+    mh = hist.shape[0]
+    hslot = (k + 1) % mh
+    for r in range(y0 - 4, y0 - 2):  # old V rows y0-4, y0-3 for stage 1 of row y0-3
+        o = r & 3
+        yy = r % L
+        for x in range(L):
+            R0[o, x + 1] = V[yy, x]
+        _halo(R0, o, L)
+    bad = -1
+    for i in range(y0 - 3, y1 + 3):
+        # ---- stage 1 on row i (old V of row i + 1 brought into the ring first)
+        r = i
+        oq = (r + 1) & 3
+        yq = (r + 1) % L
+        for x in range(L):
+            R0[oq, x + 1] = V[yq, x]
+        _halo(R0, oq, L)
+        y = r % L
+        o = r & 3
+        om = (r - 1) & 3
+        bo = uint64(o) * _LOCROW
+        if delayed:
+            _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
+        for x in range(L):
+            _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, prm, VT)
+        _halo(R1, o, L)
+        # ---- stage 2 on row i - 1
+        r = i - 1
+        if r >= y0 - 2:
+            y = r % L
+            o = r & 3
+            om = (r - 1) & 3
+            oq = (r + 1) & 3
+            bo = uint64(o) * _LOCROW
+            if delayed:
+                _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
+            for x in range(L):
+                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                    prm, VT)
+            _halo(R2, o, L)
+        # ---- stage 3 on row i - 2
+        r = i - 2
+        if r >= y0 - 1:
+            y = r % L
+            o = r & 3
+            om = (r - 1) & 3
+            oq = (r + 1) & 3
+            bo = uint64(o) * _LOCROW
+            if delayed:
+                _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
+            for x in range(L):
+                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                    prm, VT)
+            _halo(R3, o, L)
+        # ---- stage 4 and finish on row i - 3 (the band's rows)
+        r = i - 3
+        if r < y0:
+            continue
+        y = r % L
+        o = r & 3
+        om = (r - 1) & 3
+        oq = (r + 1) & 3
+        bo = uint64(o) * _LOCROW
+        if delayed:
+            _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
+        nb = 0
+        if acc_on:
+            for x in range(L):
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, y, RD, delayed,
+                             LOC, bo, a1, h6, prm, VT, XI, sq)
+                nb += 0 if abs(vn) < vmax else 1
+                dv = vn - vref[y, x]
+                s1[y, x] += dv
+                s2[y, x] += dv * dv
+                smu2[y, x] += mn * mn
+        else:
+            for x in range(L):
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, y, RD, delayed,
+                             LOC, bo, a1, h6, prm, VT, XI, sq)
+                nb += 0 if abs(vn) < vmax else 1
+        if nb > 0 and bad < 0:
+            for x in range(L):
+                if not (abs(Vn[y, x]) < vmax):
+                    bad = y * L + x
+                    break
+        if delayed:
+            for x in range(L):
+                hist[hslot, y * L + x] = Vn[y, x]
+    return bad
+
+
+@njit(inline="always")
+def _state(Pb, m, L, i0, i1, i2, i3):
+    return (Pb[i0, :m].reshape((L, L)), Pb[i1, :m].reshape((L, L)), Pb[i2, :m].reshape((L, L)),
+            Pb[i3, :m].reshape((L, L)))
+
+
+def bands(L: int, nthreads: int) -> int:
+    """Bands of rows one member is split into by :func:`advance_rows`: one per thread, each of at
+    least one row."""
+    return max(1, min(int(nthreads), int(L)))
+
+
+@njit(parallel=True, cache=True)
+def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
+                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws, nbands):
+    """Same contract and results as :func:`advance_members`, for members one after another, the rows
+    of each split into ``nbands`` bands (``ws`` has one work space row per band) swept in parallel:
+    per step, the noise field in parallel parts, then the bands. The bands read the old state and
+    write the new one into a second buffer (slots S_SA, S_SB, S_SG, S_SVP, the four-pass kernel's
+    stage arrays, unused here), so the two swap every step; an odd number of steps ends with a copy
+    back. Band t holds rows [t L // G, (t + 1) L // G); any G gives the same bits."""
+    B = P.shape[0]
+    m = L * L
+    G = nbands
+    bads = np.full(G, -1, dtype=np.int64)
+    sigma = prm[P_SIGMA]
+    for b in range(B):
+        if not active[b] or status[b] != STATUS_OK:
+            continue
+        Pb = P[b]
+        histb = hist[b]
+        key = keys[b]
+        A = _state(Pb, m, L, S_V, S_G, S_VP, S_MU)
+        Bs = _state(Pb, m, L, S_SA, S_SB, S_SG, S_SVP)
+        npb = Pb[S_NP, :m].reshape((L, L))
+        cb = Pb[S_C, :m].reshape((L, L))
+        vref = Pb[S_VREF, :m].reshape((L, L))
+        s1 = Pb[S_S1, :m].reshape((L, L))
+        s2 = Pb[S_S2, :m].reshape((L, L))
+        smu2 = Pb[S_SMU2, :m].reshape((L, L))
+        xi_flat = Pb[S_NOISE, :m]
+        XI = xi_flat.reshape((L, L))
+        in_b = False  # the current state is in Bs
+        for j in range(n):
+            k = k0 + j
+            a0 = alpha_tab[b, 2 * j]
+            ah = alpha_tab[b, 2 * j + 1]
+            a1 = alpha_tab[b, 2 * j + 2]
+            if sigma != 0.0:
+                for t in prange(G):
+                    fill_field(xi_flat, key, STREAM_PROCESS, k, t, G)
+            src = Bs if in_b else A
+            dst = A if in_b else Bs
+            for t in prange(G):
+                LOC, R0, R1, R2, R3, RD = _rings(ws[t], L)
+                bads[t] = _band_step(src[0], src[1], src[2], src[3], dst[0], dst[1], dst[2], dst[3],
+                                     npb, cb, vref, s1, s2, smu2, histb, R0, R1, R2, R3, LOC, RD, XI,
+                                     (t * L) // G, ((t + 1) * L) // G, k, a0, ah, a1, prm, tau_steps,
+                                     acc_on)
+            in_b = not in_b
+            bad = -1
+            for t in range(G):
+                if bads[t] >= 0:
+                    bad = bads[t]
+                    break
+            if bad >= 0:
+                status[b] = STATUS_DIVERGED
+                bad_step[b] = k + 1
+                bad_site[b] = bad
+                break
+            _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, dst[0], dst[3])
+        if in_b:
+            for q in range(4):
+                A[q][:, :] = Bs[q]
