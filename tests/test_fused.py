@@ -182,7 +182,7 @@ def test_auto_row_layout_matches_members(three_threads):
     _assert_same(simulate(cfg, backend="members", chunk=4), simulate(cfg, backend="auto", chunk=4), False)
 
 
-@pytest.mark.parametrize("backend", ["fused", "fused-rows"])
+@pytest.mark.parametrize("backend", ["fused", "fused-rows", "sweep", "sweep-rows"])
 def test_fused_divergence_reported_like_members(backend, three_threads):
     """A runaway voltage (vmax below the oscillation amplitude) is reported with the same member,
     step and site as by the four-pass kernel."""

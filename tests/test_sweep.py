@@ -8,10 +8,7 @@ import pytest
 from test_fused import _assert_same, _cfg, _run, three_threads  # noqa: F401 (a fixture)
 
 from myometrium import _jitcache, engine
-from myometrium.engine import simulate
-from myometrium.errors import SimulationDiverged
 from myometrium.kernels import sweep as SW
-from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams
 
 
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
@@ -50,24 +47,6 @@ def test_sweep_rows_any_band_count(G, monkeypatch):
     ref = _run(cfg, "sweep", True)
     monkeypatch.setattr(SW, "bands", lambda L, nthreads: G)
     _assert_same(ref, _run(cfg, "sweep-rows", True), True)
-
-
-def test_sweep_rows_divergence_reported_like_members(three_threads):
-    """A runaway voltage is reported with the member, step, site and value of the four-pass kernel."""
-    cfg = SimulationConfig(
-        tissue=TissueParams(L=16, D=1.0, nc=0.2, init_amplitude=0.3),
-        control=ControlParams(alpha=0.1),
-        integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
-        seed=5,
-        members=2,
-    )
-    with pytest.raises(SimulationDiverged) as ref:
-        simulate(cfg, backend="members")
-    with pytest.raises(SimulationDiverged) as got:
-        simulate(cfg, backend="sweep-rows")
-    assert ref.value.step < 400
-    assert (got.value.member, got.value.step, got.value.site, got.value.value) == (
-        ref.value.member, ref.value.step, ref.value.site, ref.value.value)
 
 
 def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):

@@ -440,7 +440,12 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
     computes the stage values of the three rows on either side that its own rows need (stage 1 on
     rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows) from the
     old state, periodic in y, and needs no wrap slot. The noise field XI is filled beforehand.
-    Returns the first bad flat site of the band in row order or -1."""
+    Returns the first bad flat site of the band in row order or -1.
+
+    A function of its own rather than the in-place sweep's: whole members run through it (the
+    lattice as one band, double-buffered) measured 7-11% slower than :func:`_sweep_step` (batch 16,
+    L = 64, interleaved A/B), which reads and writes the state in place and takes the wrap rows from
+    the ring's wrap slot."""
     L = V.shape[1]
     h = prm[P_DT]
     VT = prm[P_VT]
