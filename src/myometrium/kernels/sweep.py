@@ -445,7 +445,9 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
     A function of its own rather than the in-place sweep's: whole members run through it (the
     lattice as one band, double-buffered) measured 7-11% slower than :func:`_sweep_step` (batch 16,
     L = 64, interleaved A/B), which reads and writes the state in place and takes the wrap rows from
-    the ring's wrap slot."""
+    the ring's wrap slot. Its stage blocks repeat those of :func:`_sweep_step` on purpose: the row
+    loops of both moved into shared inline helpers (a mid-stage row and a last-stage row) measured
+    0.74-0.75x (batch 16, L = 64, deterministic and with noise, interleaved A/B in one process)."""
     L = V.shape[1]
     h = prm[P_DT]
     VT = prm[P_VT]
