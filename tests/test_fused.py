@@ -175,11 +175,13 @@ def test_fused_rows_matches_rows_one_member(three_threads):
     _assert_same(_run(cfg, "rows", True), _run(cfg, "fused-rows", True), True)
 
 
-def test_auto_row_layout_matches_members(three_threads):
-    """backend="auto" with fewer members than threads at L >= 96 takes the row-parallel wavefront
-    kernel (default sweep blocks, 3 bands of 32 rows); it equals the member kernel bit for bit."""
+def test_row_layouts_match_members_at_default_blocks(three_threads):
+    """One member of L = 96 in 3 bands of 32 rows: the row-parallel wavefront (default sweep blocks)
+    and backend="auto" (which takes the banded single sweep there) equal the member kernel bit for bit."""
     cfg = _cfg(96, sigma=0.05, tau=0.0, members=1, steps=6, equilibration=3)
-    _assert_same(simulate(cfg, backend="members", chunk=4), simulate(cfg, backend="auto", chunk=4), False)
+    ref = simulate(cfg, backend="members", chunk=4)
+    for backend in ("fused-rows", "auto"):
+        _assert_same(ref, simulate(cfg, backend=backend, chunk=4), False)
 
 
 @pytest.mark.parametrize("backend", ["fused", "fused-rows", "sweep", "sweep-rows"])

@@ -50,9 +50,8 @@ def test_sweep_rows_any_band_count(G, monkeypatch):
 
 
 def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):
-    """With 512-bit code and fewer members than threads at L >= ROWS_MIN_L, "auto" runs the bands."""
+    """With fewer members than threads at L >= ROWS_MIN_L, "auto" runs the bands."""
     monkeypatch.setattr(engine, "ROWS_MIN_L", 8)
-    monkeypatch.setattr(engine._codegen, "state", "512")
     monkeypatch.setattr(engine, "numba", types.SimpleNamespace(get_num_threads=lambda: 2))
     calls = []
     real = SW.advance_rows

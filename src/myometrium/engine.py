@@ -21,7 +21,7 @@ import numba
 import numpy as np
 import xarray as xr
 
-from . import __version__, _codegen
+from . import __version__
 from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
 from .kernels import cell as C
@@ -73,13 +73,14 @@ def _as_list(x, n, name):
     return [x] * n
 
 
-#: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
-#: Smallest L at which "auto" splits the rows of a member across threads (with 512-bit code). Per step
-#: the bands pay two parallel-region launches, which small lattices do not repay: one member on two
-#: threads against the whole-member sweep on one, Intel Skylake-SP, 2026-12-16: L = 32 0.61x, 48 0.80x,
-#: 64 1.17-1.27x, 128 1.31x, 256 1.56x, 512 1.66x (BENCHMARKS.md).
+#: Smallest L at which "auto" splits the rows of a member across threads. Per step the bands pay two
+#: parallel-region launches, which small lattices do not repay: one member on two threads against
+#: the whole-member sweep on one, Intel Skylake-SP, 2026-12-16, 512-bit code: L = 32 0.61x, 48 0.80x,
+#: 64 1.17-1.27x, 128 1.31x, 256 1.56x, 512 1.66x; 256-bit code: 48 1.44x, 64 1.50x, 96 1.48x
+#: (BENCHMARKS.md).
 ROWS_MIN_L = 64
 
+#: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
 BACKENDS = ("auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells")
 
 
@@ -125,7 +126,7 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "sweep", "members", "rows", "fused", "fused-rows", "cells"}
+    backend : {"auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells"}
         Parallel layout: one member per thread, or rows of each member split across threads.
         ``"cells"`` (chosen by ``"auto"`` when L == 1): isolated cells kept in registers, see
         :mod:`.kernels.cell` (bit-identical to ``"members"``).
@@ -133,8 +134,8 @@ def simulate(
         :mod:`.kernels.fused` (one sweep over the rows per step; bit-identical results).
         ``"sweep"`` (chosen by ``"auto"`` for one member per thread, L >= 4): all four stages in
         one pass with ring buffers of rows, :mod:`.kernels.sweep` (bit-identical; the fastest).
-        ``"sweep-rows"`` (chosen by ``"auto"`` for fewer members than threads at L >= ``ROWS_MIN_L``
-        with 512-bit code): the same sweep on bands of rows of one member, one band per thread.
+        ``"sweep-rows"`` (chosen by ``"auto"`` for fewer members than threads at L >= ``ROWS_MIN_L``):
+        the same sweep on bands of rows of one member, one band per thread.
 
     Returns
     -------
@@ -262,24 +263,18 @@ def simulate(
     recMu = np.zeros((B, nrec_max, L, L)) if rec_mu_on else np.zeros((B, 1, 1, 1))
 
     nthreads = numba.get_num_threads()
-    # "auto" takes the wavefront kernels where they measured faster (benchmarks/bench_fused.py, 1 and 2
-    # threads, AMD Zen 1 with AVX2): rows of one member split across threads (1.04-2.3x at L = 96..512),
-    # one member per thread for L >= 256 (1.15-1.9x; equal at L = 64 and 128). With 512-bit vectors
-    # (myometrium._codegen; Intel Skylake-SP) the single-sweep kernel on one thread measured faster than
-    # the wavefront on two for one member (L = 512: 5.1-5.8e7 vs 4.4e7 site-steps/s; L = 256: 5.9-6.4e7
-    # vs 5.8e7); there "auto" takes the single sweep on bands of rows instead ("sweep-rows", faster than
-    # both from L = 64, see ROWS_MIN_L). With 256-bit code "sweep-rows" was not measured against the
-    # wavefront, so "auto" keeps the wavefront there.
-    rows_pay = _codegen.state != "512"
-    use_rows = backend in ("rows", "fused-rows") or (
-        backend == "auto" and B < nthreads and L >= 96 and rows_pay)
-    # bands of rows of one member swept in parallel (kernels/sweep.advance_rows)
+    # Fewer members than threads: "auto" splits the rows of each member into bands swept in parallel
+    # by the single-sweep kernel ("sweep-rows", from L = ROWS_MIN_L). On the Intel Skylake-SP machine
+    # it beat the row-parallel wavefront ("fused-rows", which "auto" took before) with 256-bit code by
+    # 1.4-1.8x at L = 128..512 (5.9e7 vs 3.5e7 at 128, 5.6e7 vs 3.2e7 at 512) and the one-thread sweep
+    # by 1.29-1.65x from L = 48; with 512-bit code see ROWS_MIN_L. Not measured on AVX2-only CPUs.
+    use_rows = backend in ("rows", "fused-rows")
     sweep_rows = L >= SW.MIN_L and (backend == "sweep-rows" or (
-        backend == "auto" and B < nthreads and L >= ROWS_MIN_L and not rows_pay))
-    fused = backend in ("fused", "fused-rows") or (backend == "auto" and (use_rows or L >= 256))
+        backend == "auto" and B < nthreads and L >= ROWS_MIN_L))
+    fused = backend in ("fused", "fused-rows")
     kern = F if fused else K
     # whole members per thread: the single-sweep kernel (ring buffers of rows; kernels/sweep.py)
-    if backend == "sweep" or (backend == "auto" and not use_rows and L >= SW.MIN_L):
+    if backend == "sweep" or (backend == "auto" and L >= SW.MIN_L):
         kern = SW if L >= SW.MIN_L else K
     # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
     use_cells = L == 1 and backend in ("auto", "cells")
