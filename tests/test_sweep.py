@@ -80,3 +80,18 @@ def test_jitcache_deletes_stale_machine_code(tmp_path):
     (pkg / "a.py").write_text("x = 3\n")  # an edit anywhere in the package
     assert _jitcache.ensure_fresh(pkg, stamp)
     assert not any(f.exists() for f in stale)
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
+def test_fixed_L_copies_bit_identical(noisy, three_threads, monkeypatch):
+    """The kernels compiled with L = 64 fixed (sweep.FIXED_L, the paper's lattice) give the generic
+    kernels' bits, for whole members and for bands of rows."""
+    assert 64 in SW.FIXED_L and SW.kernels_for(64)[0] is not SW.advance_members
+    cfg = _cfg(64, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    fixed = {b: _run(cfg, b, noisy) for b in ("sweep", "sweep-rows")}
+    monkeypatch.setattr(SW, "FIXED_L", ())
+    assert SW.kernels_for(64) == (SW.advance_members, SW.advance_rows)
+    ref = _run(cfg, "sweep", noisy)
+    assert np.abs(ref["V"].values).max() > 0.05
+    for ds in fixed.values():
+        _assert_same(ref, ds, noisy)

@@ -308,13 +308,13 @@ def simulate(
             elif sweep_rows:
                 if sweep_ws is None:
                     sweep_ws = SW.workspace(SW.bands(L, nthreads), L)
-                SW.advance_rows(*args, sweep_ws, sweep_ws.shape[0])
+                SW.kernels_for(L)[1](*args, sweep_ws, sweep_ws.shape[0])
             elif use_rows:
                 kern.advance_rows(*args, nthreads)
             elif kern is SW:
                 if sweep_ws is None:
                     sweep_ws = SW.workspace(B, L)
-                kern.advance_members(*args, sweep_ws)
+                SW.kernels_for(L)[0](*args, sweep_ws)
             else:
                 kern.advance_members(*args)
             bad = np.flatnonzero(status != K.STATUS_OK)

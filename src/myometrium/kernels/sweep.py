@@ -53,6 +53,7 @@ the same bits for any number of bands.
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 from numba import njit, prange, uint64
@@ -84,10 +85,17 @@ from .lattice import (
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
 
-__all__ = ["MIN_L", "advance_members", "advance_rows", "bands"]
+__all__ = ["FIXED_L", "MIN_L", "advance_members", "advance_rows", "bands", "kernels_for"]
 
 #: Smallest lattice the sweep handles (ring of 4 rows); smaller ones run the four-pass kernel.
 MIN_L = 4
+#: Lattice sizes that get copies of the kernels compiled for that L alone (:func:`kernels_for`): with
+#: the row length a constant, LLVM drops the remainder loops and run-time trip-count checks of the
+#: ~10 row loops per sweep position. L = 64 (the paper's lattice): 1.10x (interleaved A/B, batch 16,
+#: BENCHMARKS.md). Any other L runs the generic kernels; each size listed here costs its own
+#: compilation (about a minute, cached on disk) the first time it is used.
+FIXED_L = (64,)
+_FIXED_L = 0  # 0: the row length is read from the arrays; the copies of kernels_for replace it by L
 _WRAP = 4  # ring slots 0..3 hold rows by (row & 3); slot 4 keeps row 0's value for the wrap
 _NROW = 5
 #: The seven site-local rings (stage values of g, Vp, mu and the four RK4 accumulators) live in one
@@ -223,7 +231,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
     kept for row L - 1. R0 holds copies of the old V rows, R1..R3 the stage V outputs; their rows
     carry periodic halo columns (logical x at column x + 1), so every row is one branch-free loop
     over x in [0, L). Returns the first bad flat site in row order or -1."""
-    L = V.shape[1]
+    L = _FIXED_L if _FIXED_L else V.shape[1]  # a compile-time constant in the copies of kernels_for
     h = prm[P_DT]
     VT = prm[P_VT]
     vmax = prm[P_VMAX]
@@ -448,7 +456,7 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
     the ring's wrap slot. Its stage blocks repeat those of :func:`_sweep_step` on purpose: the row
     loops of both moved into shared inline helpers (a mid-stage row and a last-stage row) measured
     0.74-0.75x (batch 16, L = 64, deterministic and with noise, interleaved A/B in one process)."""
-    L = V.shape[1]
+    L = _FIXED_L if _FIXED_L else V.shape[1]  # a compile-time constant in the copies of kernels_for
     h = prm[P_DT]
     VT = prm[P_VT]
     vmax = prm[P_VMAX]
@@ -621,3 +629,40 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
         if in_b:
             for q in range(4):
                 A[q][:, :] = Bs[q]
+
+
+# ----------------------------------------------------------------------------- copies for fixed L
+def _copy(disp, name, **glob):
+    """A new Numba dispatcher of ``disp``'s Python function, compiled with the module globals in
+    ``glob`` replaced: Numba freezes a global's value into the machine code, so a global integer
+    becomes a compile-time constant. The copy has its own qualified name, hence its own entries in
+    Numba's on-disk cache."""
+    f = disp.py_func
+    g = dict(f.__globals__)
+    g.update(glob)
+    nf = types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
+    nf.__qualname__ = name
+    nf.__module__ = f.__module__
+    nf.__doc__ = f.__doc__
+    opts = {k: v for k, v in disp.targetoptions.items() if k != "nopython"}  # njit sets it
+    return njit(cache=True, **opts)(nf)
+
+
+_BY_L = {}
+
+
+def kernels_for(L: int):
+    """``(advance_members, advance_rows)`` for lattice size ``L``: copies compiled with L fixed (see
+    :data:`FIXED_L`) if L is listed there, else the generic kernels. Same expressions in the same
+    order, so the same bits (tests/test_sweep.py)."""
+    L = int(L)
+    if L not in FIXED_L:
+        return advance_members, advance_rows
+    if L not in _BY_L:
+        step = _copy(_sweep_step, f"_sweep_step_L{L}", _FIXED_L=L)
+        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _sweep_step=step)
+        members = _copy(advance_members, f"advance_members_L{L}", _member_chunk=chunk)
+        band = _copy(_band_step, f"_band_step_L{L}", _FIXED_L=L)
+        rows = _copy(advance_rows, f"advance_rows_L{L}", _band_step=band)
+        _BY_L[L] = (members, rows)
+    return _BY_L[L]
