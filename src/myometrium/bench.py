@@ -123,6 +123,8 @@ def run_benchmarks(quick: bool = False) -> dict:
     ref_ss = 2e5 if quick else 1e6
     simulate(_config(8, 2, True, 20))  # compile outside the timings
     simulate(_config(128, 1, True, 20))
+    simulate(_config(64, 2, True, 20))  # the L = 64 copies of the sweep kernels (kernels.sweep.FIXED_L)
+    simulate(_config(64, 1, True, 20))
     cases = []
     for name, L, members, noise in CASES:
         e = _engine_rate(L, members, noise, eng_ss)
