@@ -280,6 +280,7 @@ def simulate(
     use_cells = L == 1 and backend in ("auto", "cells")
 
     sweep_ws = None  # the sweep kernel's work space, allocated once per run
+    sweep_members, sweep_bands = SW.kernels_for(L)  # copies compiled for this L where there are some
     # chunk boundaries: multiples of `chunk`, plus T_eq (the analysis window starts on a boundary)
     bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
     bar = None
@@ -308,13 +309,13 @@ def simulate(
             elif sweep_rows:
                 if sweep_ws is None:
                     sweep_ws = SW.workspace(SW.bands(L, nthreads), L)
-                SW.kernels_for(L)[1](*args, sweep_ws, sweep_ws.shape[0])
+                sweep_bands(*args, sweep_ws, sweep_ws.shape[0])
             elif use_rows:
                 kern.advance_rows(*args, nthreads)
             elif kern is SW:
                 if sweep_ws is None:
                     sweep_ws = SW.workspace(B, L)
-                SW.kernels_for(L)[0](*args, sweep_ws)
+                sweep_members(*args, sweep_ws)
             else:
                 kern.advance_members(*args)
             bad = np.flatnonzero(status != K.STATUS_OK)
