@@ -8,7 +8,9 @@ import pytest
 from test_fused import _assert_same, _cfg, _run, three_threads  # noqa: F401 (a fixture)
 
 from myometrium import _jitcache, engine
+from myometrium.errors import SimulationDiverged
 from myometrium.kernels import sweep as SW
+from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams
 
 
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
@@ -82,12 +84,13 @@ def test_jitcache_deletes_stale_machine_code(tmp_path):
     assert not any(f.exists() for f in stale)
 
 
-@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
-def test_fixed_L_copies_bit_identical(noisy, three_threads, monkeypatch):
+@pytest.mark.parametrize(("sigma", "tau", "noisy"), [(0.0, 0.0, False), (0.05, 0.0, True), (0.05, 0.35, True)],
+                         ids=["deterministic", "noise+record", "noise+delay+record"])
+def test_fixed_L_copies_bit_identical(sigma, tau, noisy, three_threads, monkeypatch):
     """The kernels compiled with L = 64 fixed (sweep.FIXED_L, the paper's lattice) give the generic
     kernels' bits, for whole members and for bands of rows."""
     assert 64 in SW.FIXED_L and SW.kernels_for(64)[0] is not SW.advance_members
-    cfg = _cfg(64, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    cfg = _cfg(64, sigma=sigma, tau=tau)
     fixed = {b: _run(cfg, b, noisy) for b in ("sweep", "sweep-rows")}
     monkeypatch.setattr(SW, "FIXED_L", ())
     assert SW.kernels_for(64) == (SW.advance_members, SW.advance_rows)
@@ -95,3 +98,22 @@ def test_fixed_L_copies_bit_identical(noisy, three_threads, monkeypatch):
     assert np.abs(ref["V"].values).max() > 0.05
     for ds in fixed.values():
         _assert_same(ref, ds, noisy)
+
+
+def test_fixed_L_divergence_reported_like_members():
+    """A runaway voltage on the L = 64 lattice (the kernels compiled for L = 64) is reported with
+    the four-pass kernel's member, step, site and value."""
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=64, D=1.0, nc=0.2, init_amplitude=0.3),
+        control=ControlParams(alpha=0.1),
+        integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
+        seed=5,
+        members=2,
+    )
+    with pytest.raises(SimulationDiverged) as ref:
+        engine.simulate(cfg, backend="members")
+    with pytest.raises(SimulationDiverged) as got:
+        engine.simulate(cfg, backend="sweep")
+    assert ref.value.step < 400
+    assert (got.value.member, got.value.step, got.value.site, got.value.value) == (
+        ref.value.member, ref.value.step, ref.value.site, ref.value.value)

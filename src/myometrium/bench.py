@@ -16,6 +16,7 @@ import numpy as np
 from . import _codegen, reference
 from .engine import simulate
 from .observers import RollingPower
+from .model.equations import pack_params
 from .params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
 from .tissue import member_rng, realise_tissue
 
@@ -94,6 +95,38 @@ def _generator_ns(L: int = 64, fields: int = 2000) -> float:
     return best
 
 
+#: Sites per block of the arithmetic-bound probe: 6 arrays of 512 doubles (24 kB) stay in L1.
+BOUND_SITES = 512
+
+
+def arithmetic_bound(threads: int, site_steps: float = 2e8, repeats: int = REPEATS) -> float:
+    """Site-steps per second of :func:`myometrium.kernels.bound.advance_cells` on ``threads``
+    threads (one block of BOUND_SITES sites each): the lattice site-step's floating-point work alone,
+    states in registers. Best of ``repeats``."""
+    from .kernels import bound
+
+    cfg = _config(64, 1, False, 1)
+    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, 0.1, cfg.integration.vmax)
+    S = np.zeros((threads, 6, BOUND_SITES))
+    S[:, 0] = 0.05
+    S[:, 4] = cfg.cell.Cr
+    S[:, 5, ::2] = cfg.control.gamma  # half the sites controlled
+    steps = max(10, int(site_steps / (threads * BOUND_SITES)))
+    bound.advance_cells(S.copy(), 0.3, prm, 1)  # compile
+    saved = numba.get_num_threads()
+    numba.set_num_threads(min(threads, saved))
+    try:
+        best = 0.0
+        for _ in range(repeats):
+            W = S.copy()
+            t0 = time.perf_counter()
+            bound.advance_cells(W, 0.3, prm, steps)
+            best = max(best, steps * threads * BOUND_SITES / (time.perf_counter() - t0))
+    finally:
+        numba.set_num_threads(saved)
+    return best
+
+
 def machine() -> dict:
     info = {
         "platform": platform.platform(),
@@ -148,11 +181,18 @@ def run_benchmarks(quick: bool = False) -> dict:
         "four_pass_kernel_with_noise": _engine_rate(64, 16, True, eng_ss, backend="members"),
     }
     rate16 = cases[2]["engine_site_steps_per_s"]
+    nthreads = numba.get_num_threads()
+    bound1 = arithmetic_bound(1)
+    bound_all = arithmetic_bound(nthreads)
     return {
         "cases": cases,
         "scaling": scaling,
         "breakdown_site_steps_per_s": breakdown,
         "noise_generator_ns_per_sample": _generator_ns(),
+        # the lattice site-step's floating-point work alone (kernels/bound.py), measured in this run:
+        # the machine's arithmetic rate now; the engine's batch-16 rate as a fraction of it
+        "arithmetic_bound_site_steps_per_s": {"1_thread": bound1, f"{nthreads}_threads": bound_all},
+        "batch16_fraction_of_arithmetic_bound": rate16 / bound_all,
         "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
         "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
         "machine": machine(),

@@ -133,6 +133,12 @@ def register(app: typer.Typer) -> None:
                     f"{c['name']:<28} engine {c['engine_site_steps_per_s']:.3g}  "
                     f"reference {c['reference_site_steps_per_s']:.3g}  ratio {c['ratio']:.1f}"
                 )
+            b = res["arithmetic_bound_site_steps_per_s"]
+            typer.echo(
+                "arithmetic bound (the site-step's FP work alone) "
+                + ", ".join(f"{k.replace('_', ' ')} {v:.3g}" for k, v in b.items())
+                + f"; batch 16 at {res['batch16_fraction_of_arithmetic_bound']:.2f} of it"
+            )
             typer.echo(json.dumps(res["machine"]))
 
 
