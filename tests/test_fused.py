@@ -184,12 +184,13 @@ def test_row_layouts_match_members_at_default_blocks(three_threads):
         _assert_same(ref, simulate(cfg, backend=backend, chunk=4), False)
 
 
+@pytest.mark.parametrize("L", [16, 64])  # 64: the kernels compiled for L = 64 (sweep.FIXED_L)
 @pytest.mark.parametrize("backend", ["fused", "fused-rows", "sweep", "sweep-rows"])
-def test_fused_divergence_reported_like_members(backend, three_threads):
+def test_fused_divergence_reported_like_members(backend, L, three_threads):
     """A runaway voltage (vmax below the oscillation amplitude) is reported with the same member,
     step and site as by the four-pass kernel."""
     cfg = SimulationConfig(
-        tissue=TissueParams(L=16, D=1.0, nc=0.2, init_amplitude=0.3),
+        tissue=TissueParams(L=L, D=1.0, nc=0.2, init_amplitude=0.3),
         control=ControlParams(alpha=0.1),
         integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
         seed=5,

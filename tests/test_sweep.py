@@ -8,9 +8,7 @@ import pytest
 from test_fused import _assert_same, _cfg, _run, three_threads  # noqa: F401 (a fixture)
 
 from myometrium import _jitcache, engine
-from myometrium.errors import SimulationDiverged
 from myometrium.kernels import sweep as SW
-from myometrium.params import ControlParams, IntegrationParams, SimulationConfig, TissueParams
 
 
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
@@ -99,21 +97,3 @@ def test_fixed_L_copies_bit_identical(sigma, tau, noisy, three_threads, monkeypa
     for ds in fixed.values():
         _assert_same(ref, ds, noisy)
 
-
-def test_fixed_L_divergence_reported_like_members():
-    """A runaway voltage on the L = 64 lattice (the kernels compiled for L = 64) is reported with
-    the four-pass kernel's member, step, site and value."""
-    cfg = SimulationConfig(
-        tissue=TissueParams(L=64, D=1.0, nc=0.2, init_amplitude=0.3),
-        control=ControlParams(alpha=0.1),
-        integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
-        seed=5,
-        members=2,
-    )
-    with pytest.raises(SimulationDiverged) as ref:
-        engine.simulate(cfg, backend="members")
-    with pytest.raises(SimulationDiverged) as got:
-        engine.simulate(cfg, backend="sweep")
-    assert ref.value.step < 400
-    assert (got.value.member, got.value.step, got.value.site, got.value.value) == (
-        ref.value.member, ref.value.step, ref.value.site, ref.value.value)
