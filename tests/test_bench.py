@@ -10,7 +10,13 @@ from myometrium import bench
 from myometrium.engine import simulate
 from myometrium.kernels import bound
 from myometrium.model.equations import pack_params
-from myometrium.params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from myometrium.params import (
+    ControlParams,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
 from myometrium.tissue import Tissue
 
 
@@ -26,7 +32,8 @@ def test_arithmetic_bound_probe_is_the_cell_kernels_arithmetic():
     init[:, 0] = rng.uniform(-0.3, 0.3, n)
     init[:, 1] = rng.uniform(-0.1, 0.1, n)
     init[:, 2] = rng.uniform(0.0, 0.5, n)
-    tissues = [Tissue(n_p[k].reshape(1, 1), ctrl[k].reshape(1, 1), init[k].reshape(4, 1, 1)) for k in range(n)]
+    tissues = [Tissue(n_p[k].reshape(1, 1), ctrl[k].reshape(1, 1), init[k].reshape(4, 1, 1))
+               for k in range(n)]
     cfg = SimulationConfig(
         tissue=TissueParams(L=1, D=1.0, nc=0.5),
         control=ControlParams(alpha=alpha),
@@ -35,7 +42,8 @@ def test_arithmetic_bound_probe_is_the_cell_kernels_arithmetic():
         members=n,
     )
     ds = simulate(cfg, tissues=tissues)
-    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, cfg.integration.dt, cfg.integration.vmax)
+    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, cfg.integration.dt,
+                      cfg.integration.vmax)
     S = np.zeros((1, 6, n))
     S[0, :4] = init.T
     S[0, 4] = n_p * cfg.cell.Cr

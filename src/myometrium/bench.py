@@ -106,13 +106,15 @@ def arithmetic_bound(threads: int, site_steps: float = 2e8, repeats: int = REPEA
     from .kernels import bound
 
     cfg = _config(64, 1, False, 1)
-    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, 0.1, cfg.integration.vmax)
+    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, cfg.integration.dt,
+                      cfg.integration.vmax)
+    alpha = cfg.control.alpha
     S = np.zeros((threads, 6, BOUND_SITES))
     S[:, 0] = 0.05
     S[:, 4] = cfg.cell.Cr
     S[:, 5, ::2] = cfg.control.gamma  # half the sites controlled
     steps = max(10, int(site_steps / (threads * BOUND_SITES)))
-    bound.advance_cells(S.copy(), 0.3, prm, 1)  # compile
+    bound.advance_cells(S.copy(), alpha, prm, 1)  # compile
     saved = numba.get_num_threads()
     numba.set_num_threads(min(threads, saved))
     try:
@@ -120,7 +122,7 @@ def arithmetic_bound(threads: int, site_steps: float = 2e8, repeats: int = REPEA
         for _ in range(repeats):
             W = S.copy()
             t0 = time.perf_counter()
-            bound.advance_cells(W, 0.3, prm, steps)
+            bound.advance_cells(W, alpha, prm, steps)
             best = max(best, steps * threads * BOUND_SITES / (time.perf_counter() - t0))
     finally:
         numba.set_num_threads(saved)
@@ -183,7 +185,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     rate16 = cases[2]["engine_site_steps_per_s"]
     nthreads = numba.get_num_threads()
     bound1 = arithmetic_bound(1)
-    bound_all = arithmetic_bound(nthreads)
+    bound_all = arithmetic_bound(nthreads) if nthreads > 1 else bound1
     return {
         "cases": cases,
         "scaling": scaling,
