@@ -60,3 +60,10 @@ def test_arithmetic_bound_restores_the_thread_count():
     r = bench.arithmetic_bound(1, site_steps=1e5, repeats=1)
     assert numba.get_num_threads() == before
     assert np.isfinite(r) and r > 0
+
+
+def test_numpy_calibration_times_numpy_sampler():
+    """The machine calibration is a time per sample of NumPy's sampler: finite, and above what any
+    sampler can reach (0.1 ns is a fraction of one clock cycle)."""
+    ns = bench.numpy_normal_ns(n=4096, repeats=2)
+    assert np.isfinite(ns) and 0.1 < ns < 1e4

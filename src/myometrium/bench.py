@@ -95,6 +95,24 @@ def _generator_ns(L: int = 64, fields: int = 2000) -> float:
     return best
 
 
+def numpy_normal_ns(n: int = 1 << 20, repeats: int = REPEATS) -> float:
+    """Wall ns per sample of NumPy's own Gaussian sampler (``Generator.standard_normal`` into a
+    preallocated array, one thread; best of ``repeats``). Not a figure of this package: a calibration
+    of the machine by code that is the same everywhere, so that rates measured on two machines can be
+    compared (issue 2 of the project quotes about 10 ns for the machine its rate targets were set on;
+    the development VM gives 18-19 ns, BENCHMARKS.md)."""
+    rng = np.random.default_rng(0)
+    out = np.empty(n)
+    rng.standard_normal(out=out)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(8):
+            rng.standard_normal(out=out)
+        best = min(best, (time.perf_counter() - t0) / (8 * n) * 1e9)
+    return best
+
+
 #: Sites per block of the arithmetic-bound probe: 6 arrays of 512 doubles (24 kB) stay in L1.
 BOUND_SITES = 512
 
@@ -191,6 +209,8 @@ def run_benchmarks(quick: bool = False) -> dict:
         "scaling": scaling,
         "breakdown_site_steps_per_s": breakdown,
         "noise_generator_ns_per_sample": _generator_ns(),
+        # NumPy's generator: a calibration of the machine by code that is not this package's
+        "numpy_normal_ns_per_sample": numpy_normal_ns(),
         # the lattice site-step's floating-point work alone (kernels/bound.py), measured in this run:
         # the machine's arithmetic rate now; the engine's batch-16 rate as a fraction of it
         "arithmetic_bound_site_steps_per_s": {"1_thread": bound1, f"{nthreads}_threads": bound_all},
