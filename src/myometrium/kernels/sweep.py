@@ -233,6 +233,11 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
     carry periodic halo columns (logical x at column x + 1), so every row is one branch-free loop
     over x in [0, L). Returns the first bad flat site in row order or -1."""
     L = _FIXED_L if _FIXED_L else V.shape[1]  # a compile-time constant in the copies of kernels_for
+    # the row copies (into ring R0, into the delay history) loop to the run-time row length: with L
+    # a constant LLVM unrolls them fully, into 64 scalar loads and stores, before its loop vectoriser
+    # runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they become memcpy
+    # calls (1.07x, BENCHMARKS.md)
+    n_row = V.shape[1]
     h = prm[P_DT]
     VT = prm[P_VT]
     vmax = prm[P_VMAX]
@@ -249,7 +254,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
     for r in range(-4, -2):
         o = r & 3
         yy = r % L
-        for x in range(L):
+        for x in range(n_row):
             R0[o, x + 1] = V[yy, x]
         _halo(R0, o, L)
     bad = -1
@@ -264,7 +269,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                     R0[oq, x] = R0[_WRAP, x]
             else:
                 yq = (r + 1) % L
-                for x in range(L):
+                for x in range(n_row):
                     R0[oq, x + 1] = V[yq, x]
                 _halo(R0, oq, L)
                 if r + 1 == 0:
@@ -353,7 +358,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                     bad = y * L + x
                     break
         if delayed:
-            for x in range(L):
+            for x in range(n_row):  # a loop, not 64 scalar copies (see n_row)
                 hist[hslot, y * L + x] = V[y, x]
     return bad
 
@@ -458,6 +463,8 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
     loops of both moved into shared inline helpers (a mid-stage row and a last-stage row) measured
     0.74-0.75x (batch 16, L = 64, deterministic and with noise, interleaved A/B in one process)."""
     L = _FIXED_L if _FIXED_L else V.shape[1]  # a compile-time constant in the copies of kernels_for
+    # row copies to the run-time row length, as in _sweep_step
+    n_row = V.shape[1]
     h = prm[P_DT]
     VT = prm[P_VT]
     vmax = prm[P_VMAX]
@@ -470,7 +477,7 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
     for r in range(y0 - 4, y0 - 2):  # old V rows y0-4, y0-3 for stage 1 of row y0-3
         o = r & 3
         yy = r % L
-        for x in range(L):
+        for x in range(n_row):
             R0[o, x + 1] = V[yy, x]
         _halo(R0, o, L)
     bad = -1
@@ -479,7 +486,7 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
         r = i
         oq = (r + 1) & 3
         yq = (r + 1) % L
-        for x in range(L):
+        for x in range(n_row):
             R0[oq, x + 1] = V[yq, x]
         _halo(R0, oq, L)
         y = r % L
@@ -551,7 +558,7 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                     bad = y * L + x
                     break
         if delayed:
-            for x in range(L):
+            for x in range(n_row):  # a loop, not 64 scalar copies (see n_row)
                 hist[hslot, y * L + x] = Vn[y, x]
     return bad
 
