@@ -316,3 +316,23 @@ def test_batch_size_from_per_member_lists_and_errors_pickle():
     assert str(e) == "n_c must be in [0, 1]; got 2.0 (fix it)"
     d = pickle.loads(pickle.dumps(SimulationDiverged(1, 2, (3, 4), float("nan"), 1e3)))
     assert d.site == (3, 4) and "member 1" in str(d)
+
+
+def test_rolling_power_block_sums_match_numpy_bit_for_bit():
+    """kernels.reduce.block_sums (RollingPower's accumulation) against the NumPy expression it
+    replaced: the same sums in the same order, so the same bits (blocks of 1, 17 and the rest)."""
+    from myometrium.kernels.reduce import block_sums
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(3, 50, 5, 7)) * 0.3 + 0.1
+    ref = x[:, 0] + rng.normal(size=(3, 5, 7)) * 0.01
+    b1 = rng.normal(size=ref.shape)
+    b2 = b1**2
+    c1, c2 = b1.copy(), b2.copy()
+    for j, take in ((0, 1), (1, 17), (18, 32)):
+        seg = x[:, j : j + take] - ref[:, None]
+        c1 += seg.sum(axis=1)
+        c2 += (seg * seg).sum(axis=1)
+        block_sums(x, ref, j, take, b1, b2)
+    np.testing.assert_array_equal(b1, c1)
+    np.testing.assert_array_equal(b2, c2)

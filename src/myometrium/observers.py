@@ -21,6 +21,7 @@ import numpy as np
 import xarray as xr
 
 from .errors import ParameterError
+from .kernels.reduce import block_sums
 
 __all__ = [
     "AbstractObserver",
@@ -136,9 +137,7 @@ class RollingPower(AbstractObserver):
         j = 0
         while j < n:
             take = min(self.step - self._in_block, n - j)
-            seg = x[:, j : j + take] - self._ref[:, None]
-            self._b1 += seg.sum(axis=1)
-            self._b2 += (seg * seg).sum(axis=1)
+            block_sums(x, self._ref, j, take, self._b1, self._b2)
             self._in_block += take
             j += take
             if self._in_block == self.step:
