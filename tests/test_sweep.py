@@ -11,13 +11,18 @@ from myometrium import _jitcache, engine
 from myometrium.kernels import sweep as SW
 
 
+_CASES = pytest.mark.parametrize(("sigma", "tau", "noisy"), [(0.0, 0.0, False), (0.05, 0.0, True), (0.05, 0.35, True)],
+                                 ids=["deterministic", "noise+record", "noise+delay+record"])
+
+
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
-@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
-def test_sweep_bit_identical(L, noisy):
+@_CASES
+def test_sweep_bit_identical(L, sigma, tau, noisy):
     """Final fields, window statistics and recorded V, V_obs, mu of backend "sweep" equal backend
     "members" exactly (two members with different gain ramps, chunks crossing T_eq, the periodic
-    wrap of the ring buffers at every L, odd L for the vector-loop remainders)."""
-    cfg = _cfg(L, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    wrap of the ring buffers at every L, odd L for the vector-loop remainders). Without delay the
+    sweep recomputes the site-local stage values (sweep._r1 .. _r3), with delay it carries them."""
+    cfg = _cfg(L, sigma=sigma, tau=tau)
     ref = _run(cfg, "members", noisy)
     assert np.abs(ref["V"].values).max() > 0.05
     _assert_same(ref, _run(cfg, "sweep", noisy), noisy)
@@ -29,12 +34,12 @@ def test_sweep_is_the_auto_choice_for_whole_members():
 
 
 @pytest.mark.parametrize("L", [4, 7, 33])
-@pytest.mark.parametrize("noisy", [False, True], ids=["deterministic", "noise+delay+record"])
-def test_sweep_rows_bit_identical(L, noisy, three_threads):
+@_CASES
+def test_sweep_rows_bit_identical(L, sigma, tau, noisy, three_threads):
     """Backend "sweep-rows" (bands of rows of one member in parallel, old and new state in two
     buffers) equals backend "sweep" exactly with 3 bands (of 1-2 rows at L = 4: every band reads
     rows of the others and of the periodic wrap) and chunks of 9 steps (odd: the copy back)."""
-    cfg = _cfg(L, sigma=0.05 if noisy else 0.0, tau=0.35 if noisy else 0.0)
+    cfg = _cfg(L, sigma=sigma, tau=tau)
     ref = _run(cfg, "sweep", noisy)
     assert np.abs(ref["V"].values).max() > 0.05
     _assert_same(ref, _run(cfg, "sweep-rows", noisy), noisy)
@@ -82,8 +87,7 @@ def test_jitcache_deletes_stale_machine_code(tmp_path):
     assert not any(f.exists() for f in stale)
 
 
-@pytest.mark.parametrize(("sigma", "tau", "noisy"), [(0.0, 0.0, False), (0.05, 0.0, True), (0.05, 0.35, True)],
-                         ids=["deterministic", "noise+record", "noise+delay+record"])
+@_CASES
 def test_fixed_L_copies_bit_identical(sigma, tau, noisy, three_threads, monkeypatch):
     """The kernels compiled with L = 64 fixed (sweep.FIXED_L, the paper's lattice) give the generic
     kernels' bits, for whole members and for bands of rows."""

@@ -18,7 +18,10 @@ runs
     stage 1 on row i,  stage 2 on row i-1,  stage 3 on row i-2,  stage 4 (+ finish) on row i-3,
 
 so a row's local stage state lives for four positions and each stage's V output is read by the next
-stage within two positions: rings of 4 rows (+ 1 wrap row) hold them, in L1. Per step the full
+stage within two positions: rings of 4 rows (+ 1 wrap row) hold them, in L1. Without delay, stages 2
+and 3 recompute the site-local stage values from the old state and the V stage inputs (which the
+rings hold anyway) instead of reading them back (``_r1`` .. ``_r3``): the same bits with about half
+the ring traffic, 1.06x (BENCHMARKS.md). Per step the full
 arrays are read and written once (V, g, Vp, mu, n_p C_r, c gamma and, in the analysis window, the
 window sums). Measured 1.26e8 vs 9.7e7 site-steps/s for the four-pass kernel (batch 16, L = 64;
 BENCHMARKS.md).
@@ -58,8 +61,8 @@ import types
 import numpy as np
 from numba import njit, prange, uint64
 
-from .._numerics import zeros_aligned
-from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
+from .._numerics import fma, zeros_aligned
+from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
 from .lattice import (
     _FAST,
     S_C,
@@ -195,6 +198,68 @@ def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, LOC, b, alph
     _put(LOC, b, xu, aV, ag, ap, am, sg, sp, sm)
 
 
+# ---- tau = 0: the site-local stage values recomputed instead of carried
+# Without delay, stages 1-3 carry only aV through the rings: stage k recomputes the stage values of
+# the site-local variables (g, Vp, mu) from the old state and the V stage inputs V_1 (the old V, in
+# the state arrays), V_2 and V_3 (the centres of rings R1 and R2, kept there for the neighbours),
+# and stage 3 leaves stage 4 its local stage values and accumulators, as before. Same expressions
+# (model.equations.drift, the fma of kernels/rk4's stage functions, the accumulators summed in the
+# same order) on the same inputs, so the same bits; per 8 site-steps ~45 fewer loads and stores for
+# ~20 more FP operations (BENCHMARKS.md). With a delay the measured error r of the mu chain is the
+# delayed V of each stage, which would have to be kept for every stage: the carrying stage functions
+# (_s1, _s2) serve that case.
+@njit(inline="always")
+def _loc1(v1, G, P, M, npc, cg, a, coef, VT, prm):
+    """Stage 1's local derivatives at V_1 and the stage-2 local values."""
+    _, kg, kp, km = drift(v1, G, P, M, 0.0, npc, cg, a, v1 - VT, prm)
+    return kg, kp, km, fma(coef, kg, G), fma(coef, kp, P), fma(coef, km, M)
+
+
+@njit(inline="always")
+def _locn(vk, Gk, Pk, Mk, G, P, M, npc, cg, a, coef, VT, prm):
+    """Stage k's local derivatives at (V_k, Gk, Pk, Mk) and the stage-(k+1) local values."""
+    _, kg, kp, km = drift(vk, Gk, Pk, Mk, 0.0, npc, cg, a, vk - VT, prm)
+    return kg, kp, km, fma(coef, kg, G), fma(coef, kp, P), fma(coef, km, M)
+
+
+@njit(inline="always")
+def _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, b, alpha, coef, prm, VT):
+    v = R0[o, x + 1]
+    lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
+    dV, _, _, _ = drift(v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, v - VT, prm)
+    LOC[b + _AV + uint64(x)] = dV
+    R1[o, x + 1] = fma(coef, dV, v)
+
+
+@njit(inline="always")
+def _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, b, a0, ah, half, prm, VT):
+    xu = uint64(x)
+    v1, G, P, M, npc, cg = V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x]
+    _, _, _, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
+    v = R1[o, x + 1]
+    lap = laplacian(R1[om, x + 1], R1[oq, x + 1], R1[o, x], R1[o, x + 2], v)
+    dV, _, _, _ = drift(v, G2, P2, M2, lap, npc, cg, ah, v - VT, prm)
+    LOC[b + _AV + xu] = LOC[b + _AV + xu] + 2.0 * dV
+    R2[o, x + 1] = fma(half, dV, v1)
+
+
+@njit(inline="always")
+def _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, b, a0, ah, half, h, prm, VT):
+    """Stage 3: recomputes the local chain of stages 1 and 2, and hands stage 4 its local stage
+    values and accumulators through the rings (stage 4 would otherwise recompute three stages)."""
+    xu = uint64(x)
+    v1, G, P, M, npc, cg = V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x]
+    k1g, k1p, k1m, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
+    k2g, k2p, k2m, G3, P3, M3 = _locn(R1[o, x + 1], G2, P2, M2, G, P, M, npc, cg, ah, half, VT, prm)
+    v = R2[o, x + 1]
+    lap = laplacian(R2[om, x + 1], R2[oq, x + 1], R2[o, x], R2[o, x + 2], v)
+    dV, k3g, k3p, k3m = drift(v, G3, P3, M3, lap, npc, cg, ah, v - VT, prm)
+    _put(LOC, b, xu, LOC[b + _AV + xu] + 2.0 * dV, (k1g + 2.0 * k2g) + 2.0 * k3g,
+         (k1p + 2.0 * k2p) + 2.0 * k3p, (k1m + 2.0 * k2m) + 2.0 * k3m,
+         fma(h, k3g, G), fma(h, k3p, P), fma(h, k3m, M))
+    R3[o, x + 1] = fma(h, dV, v1)
+
+
 @njit(inline="always")
 def _s4(x, Ri, om, o, oq, V, g, Vp, mu, Vn, gn_, Vpn, mun, npb, cb, y, rd, use_rd, LOC, b, alpha, h6,
         prm, VT, xi, sq):
@@ -281,9 +346,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
-            for x in range(L):
-                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                    prm, VT)
+                for x in range(L):
+                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -299,9 +367,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -316,9 +387,13 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
+                        prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -495,8 +570,12 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
         bo = uint64(o) * _LOCROW
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
-        for x in range(L):
-            _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, prm, VT)
+            for x in range(L):
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, prm,
+                    VT)
+        else:
+            for x in range(L):
+                _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
         _halo(R1, o, L)
         # ---- stage 2 on row i - 1
         r = i - 1
@@ -508,9 +587,12 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
             bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
         # ---- stage 3 on row i - 2
         r = i - 2
@@ -522,9 +604,13 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
             bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
+                        prm, VT)
             _halo(R3, o, L)
         # ---- stage 4 and finish on row i - 3 (the band's rows)
         r = i - 3
