@@ -21,7 +21,9 @@ so a row's local stage state lives for four positions and each stage's V output 
 stage within two positions: rings of 4 rows (+ 1 wrap row) hold them, in L1. Without delay, stages 2
 and 3 recompute the site-local stage values from the old state and the V stage inputs (which the
 rings hold anyway) instead of reading them back (``_r1`` .. ``_r3``): the same bits with about half
-the ring traffic, 1.06x (BENCHMARKS.md). Per step the full
+the ring traffic, 1.06x; for whole members (:func:`_sweep_step_flat`) every per-site array is
+addressed in one flat view of the packed buffer at constant slot offsets, a further 1.10x
+(BENCHMARKS.md). Per step the full
 arrays are read and written once (V, g, Vp, mu, n_p C_r, c gamma and, in the analysis window, the
 window sums). Measured 1.26e8 vs 9.7e7 site-steps/s for the four-pass kernel (batch 16, L = 64;
 BENCHMARKS.md).
@@ -65,6 +67,7 @@ from .._numerics import fma, zeros_aligned
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
 from .lattice import (
     _FAST,
+    PAD,
     S_C,
     S_G,
     S_MU,
@@ -346,12 +349,9 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
-                for x in range(L):
-                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                        prm, VT)
-            else:
-                for x in range(L):
-                    _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
+            for x in range(L):
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
+                    prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -367,12 +367,9 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-                for x in range(L):
-                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
-                        prm, VT)
-            else:
-                for x in range(L):
-                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
+            for x in range(L):
+                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                    prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -387,13 +384,9 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-                for x in range(L):
-                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                        prm, VT)
-            else:
-                for x in range(L):
-                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
-                        prm, VT)
+            for x in range(L):
+                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                    prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -436,6 +429,185 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             for x in range(n_row):  # a loop, not 64 scalar copies (see n_row)
                 hist[hslot, y * L + x] = V[y, x]
     return bad
+
+
+# ----------------------------------------------------------------------------- whole members, tau = 0
+# The in-place sweep without delay: the recomputing stage functions (_r1 .. _r3 above) with every
+# per-site array of the member (state, coefficients, window sums, noise field) addressed in one flat
+# view of its packed buffer at slot offsets that are compile-time constants in the kernels_for copies
+# (slot length L*L + PAD): one base register and one index for all eleven arrays instead of a
+# pointer each (which LLVM recomputed and spilled for every row loop). 1.10x [1.05, 1.16] against
+# the same stage functions on 2D views (batch 16, L = 64, interleaved A/B; BENCHMARKS.md).
+@njit(inline="always")
+def _f1(x, R0, om, o, oq, Pf, q, oG, oP, oM, oN, oC, R1, LOC, b, alpha, coef, prm, VT):
+    v = R0[o, x + 1]
+    lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
+    dV, _, _, _ = drift(v, Pf[oG + q], Pf[oP + q], Pf[oM + q], lap, Pf[oN + q], Pf[oC + q], alpha,
+                        v - VT, prm)
+    LOC[b + _AV + uint64(x)] = dV
+    R1[o, x + 1] = fma(coef, dV, v)
+
+
+@njit(inline="always")
+def _f2(x, R1, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, R2, LOC, b, a0, ah, half, prm, VT):
+    xu = uint64(x)
+    v1, G, P, M, npc, cg = Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q]
+    _, _, _, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
+    v = R1[o, x + 1]
+    lap = laplacian(R1[om, x + 1], R1[oq, x + 1], R1[o, x], R1[o, x + 2], v)
+    dV, _, _, _ = drift(v, G2, P2, M2, lap, npc, cg, ah, v - VT, prm)
+    LOC[b + _AV + xu] = LOC[b + _AV + xu] + 2.0 * dV
+    R2[o, x + 1] = fma(half, dV, v1)
+
+
+@njit(inline="always")
+def _f3(x, R1, R2, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, R3, LOC, b, a0, ah, half, h, prm, VT):
+    xu = uint64(x)
+    v1, G, P, M, npc, cg = Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q]
+    k1g, k1p, k1m, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
+    k2g, k2p, k2m, G3, P3, M3 = _locn(R1[o, x + 1], G2, P2, M2, G, P, M, npc, cg, ah, half, VT, prm)
+    v = R2[o, x + 1]
+    lap = laplacian(R2[om, x + 1], R2[oq, x + 1], R2[o, x], R2[o, x + 2], v)
+    dV, k3g, k3p, k3m = drift(v, G3, P3, M3, lap, npc, cg, ah, v - VT, prm)
+    _put(LOC, b, xu, LOC[b + _AV + xu] + 2.0 * dV, (k1g + 2.0 * k2g) + 2.0 * k3g,
+         (k1p + 2.0 * k2p) + 2.0 * k3p, (k1m + 2.0 * k2m) + 2.0 * k3m,
+         fma(h, k3g, G), fma(h, k3p, P), fma(h, k3m, M))
+    R3[o, x + 1] = fma(h, dV, v1)
+
+
+@njit(inline="always")
+def _f4(x, Ri, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, b, alpha, h6, prm, VT, sq):
+    v = Ri[o, x + 1]
+    lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
+    sg, sp, sm, aV, ag, ap, am = _get(LOC, b, uint64(x))
+    vn, gn, pn, mn = stage_last(
+        v, sg, sp, sm, lap, Pf[oN + q], Pf[oC + q], alpha, v - VT, h6, aV, ag, ap, am,
+        Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oX + q], sq, prm)
+    Pf[oV + q] = vn
+    Pf[oG + q] = gn
+    Pf[oP + q] = pn
+    Pf[oM + q] = mn
+    return vn, mn
+
+
+@njit(**_FAST)
+def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on, SS):
+    """:func:`_sweep_step` for tau = 0: the same sweep, the same values, bit for bit. ``Pf`` is the
+    member's packed buffer as one flat array (slots ``SS`` doubles apart), ``V`` its V slot as an
+    (L, L) view (for the row copies into ring R0 and the guard search)."""
+    L = _FIXED_L if _FIXED_L else V.shape[1]
+    if _FIXED_L:
+        SS = _FIXED_L * _FIXED_L + PAD
+    S = uint64(SS)
+    oV, oG, oP, oM = uint64(S_V) * S, uint64(S_G) * S, uint64(S_VP) * S, uint64(S_MU) * S
+    oN, oC, oX = uint64(S_NP) * S, uint64(S_C) * S, uint64(S_NOISE) * S
+    oR, o1, o2, o3 = uint64(S_VREF) * S, uint64(S_S1) * S, uint64(S_S2) * S, uint64(S_SMU2) * S
+    n_row = V.shape[1]
+    h = prm[P_DT]
+    VT = prm[P_VT]
+    vmax = prm[P_VMAX]
+    sigma = prm[P_SIGMA]
+    sq = sigma * math.sqrt(h)
+    h6 = h / 6.0
+    half = 0.5 * h
+    if sigma != 0.0:
+        fill_field(Pf[oX:oX + uint64(L * L)], key, STREAM_PROCESS, k, 0, 1)
+    for r in range(-4, -2):
+        o = r & 3
+        yy = r % L
+        for x in range(n_row):
+            R0[o, x + 1] = V[yy, x]
+        _halo(R0, o, L)
+    bad = -1
+    for i in range(-3, L + 3):
+        r = i
+        if r <= L - 1:
+            oq = (r + 1) & 3
+            if r + 1 == L:
+                for x in range(L + 2):
+                    R0[oq, x] = R0[_WRAP, x]
+            else:
+                yq = (r + 1) % L
+                for x in range(n_row):
+                    R0[oq, x + 1] = V[yq, x]
+                _halo(R0, oq, L)
+                if r + 1 == 0:
+                    for x in range(L + 2):
+                        R0[_WRAP, x] = R0[oq, x]
+            y = r % L
+            o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
+            qy = uint64(y * L)
+            for x in range(L):
+                _f1(x, R0, om, o, oq, Pf, qy + uint64(x), oG, oP, oM, oN, oC, R1, LOC, bo, a0, half,
+                    prm, VT)
+            _halo(R1, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R1[_WRAP, x] = R1[0, x]
+        r = i - 1
+        if -2 <= r <= L - 1:
+            y = r % L
+            o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
+            oq = _WRAP if r == L - 1 else (r + 1) & 3
+            qy = uint64(y * L)
+            for x in range(L):
+                _f2(x, R1, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, R2, LOC, bo, a0, ah,
+                    half, prm, VT)
+            _halo(R2, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R2[_WRAP, x] = R2[0, x]
+        r = i - 2
+        if -1 <= r <= L - 1:
+            y = r % L
+            o = r & 3
+            om = (r - 1) & 3
+            bo = uint64(o) * _LOCROW
+            oq = _WRAP if r == L - 1 else (r + 1) & 3
+            qy = uint64(y * L)
+            for x in range(L):
+                _f3(x, R1, R2, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, R3, LOC, bo, a0,
+                    ah, half, h, prm, VT)
+            _halo(R3, o, L)
+            if r == 0:
+                for x in range(L + 2):
+                    R3[_WRAP, x] = R3[0, x]
+        r = i - 3
+        if r < 0:
+            continue
+        y = r
+        o = r & 3
+        om = (r - 1) & 3
+        bo = uint64(o) * _LOCROW
+        oq = _WRAP if r == L - 1 else (r + 1) & 3
+        qy = uint64(y * L)
+        nb = 0
+        if acc_on:
+            for x in range(L):
+                q = qy + uint64(x)
+                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm,
+                             VT, sq)
+                nb += 0 if abs(vn) < vmax else 1
+                dv = vn - Pf[oR + q]
+                Pf[o1 + q] += dv
+                Pf[o2 + q] += dv * dv
+                Pf[o3 + q] += mn * mn
+        else:
+            for x in range(L):
+                vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6,
+                             prm, VT, sq)
+                nb += 0 if abs(vn) < vmax else 1
+        if nb > 0 and bad < 0:
+            for x in range(L):
+                if not (abs(V[y, x]) < vmax):
+                    bad = y * L + x
+                    break
+    return bad
+
 
 
 def workspace_size(L: int) -> int:
@@ -486,12 +658,17 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     smu2 = Pb[S_SMU2, :m].reshape((L, L))
     LOC, R0, R1, R2, R3, RD = _rings(wsb, L)
     XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
+    Pf = Pb.reshape(Pb.shape[0] * Pb.shape[1])  # made here: a reshape inside a noalias kernel loses noalias
     for j in range(n):
         k = k0 + j
-        bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
-                          R0, R1, R2, R3, LOC, RD, XI,
-                          k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
-                          tau_steps, acc_on)
+        if tau_steps > 0.0:
+            bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
+                              R0, R1, R2, R3, LOC, RD, XI,
+                              k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
+                              tau_steps, acc_on)
+        else:
+            bad = _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, alpha_row[2 * j], alpha_row[2 * j + 1],
+                                   alpha_row[2 * j + 2], prm, key, acc_on, Pb.shape[1])
         if bad >= 0:
             out[0] = k + 1
             out[1] = bad
@@ -754,7 +931,8 @@ def kernels_for(L: int):
         return advance_members, advance_rows
     if L not in _BY_L:
         step = _copy(_sweep_step, f"_sweep_step_L{L}", _FIXED_L=L)
-        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _sweep_step=step)
+        flat = _copy(_sweep_step_flat, f"_sweep_step_flat_L{L}", _FIXED_L=L)
+        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _sweep_step=step, _sweep_step_flat=flat)
         members = _copy(advance_members, f"advance_members_L{L}", _member_chunk=chunk)
         band = _copy(_band_step, f"_band_step_L{L}", _FIXED_L=L)
         rows = _copy(advance_rows, f"advance_rows_L{L}", _band_step=band)
