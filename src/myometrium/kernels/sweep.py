@@ -349,9 +349,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             bo = uint64(o) * _LOCROW
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
-            for x in range(L):
-                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                    prm, VT)
+                for x in range(L):
+                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -367,9 +370,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah, half,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -384,9 +390,13 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
-            for x in range(L):
-                _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                    prm, VT)
+                for x in range(L):
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
+                        prm, VT)
+            else:
+                for x in range(L):
+                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
+                        prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -437,7 +447,10 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
 # view of its packed buffer at slot offsets that are compile-time constants in the kernels_for copies
 # (slot length L*L + PAD): one base register and one index for all eleven arrays instead of a
 # pointer each (which LLVM recomputed and spilled for every row loop). 1.10x [1.05, 1.16] against
-# the same stage functions on 2D views (batch 16, L = 64, interleaved A/B; BENCHMARKS.md).
+# the same stage functions on 2D views (batch 16, L = 64, interleaved A/B; BENCHMARKS.md). Only in
+# those copies (_member_chunk routes to it when _FIXED_L is set): with run-time offsets LLVM cannot
+# tell the eleven arrays apart and the loops lose their vectorisation (L = 32 and 128 ran at half
+# their rate); the generic kernels run _sweep_step with the same stage functions on 2D views.
 @njit(inline="always")
 def _f1(x, R0, om, o, oq, Pf, q, oG, oP, oM, oN, oC, R1, LOC, b, alpha, coef, prm, VT):
     v = R0[o, x + 1]
@@ -661,7 +674,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     Pf = Pb.reshape(Pb.shape[0] * Pb.shape[1])  # made here: a reshape inside a noalias kernel loses noalias
     for j in range(n):
         k = k0 + j
-        if tau_steps > 0.0:
+        if _FIXED_L == 0 or tau_steps > 0.0:
             bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
                               R0, R1, R2, R3, LOC, RD, XI,
                               k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
@@ -932,7 +945,8 @@ def kernels_for(L: int):
     if L not in _BY_L:
         step = _copy(_sweep_step, f"_sweep_step_L{L}", _FIXED_L=L)
         flat = _copy(_sweep_step_flat, f"_sweep_step_flat_L{L}", _FIXED_L=L)
-        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _sweep_step=step, _sweep_step_flat=flat)
+        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _FIXED_L=L, _sweep_step=step,
+                      _sweep_step_flat=flat)
         members = _copy(advance_members, f"advance_members_L{L}", _member_chunk=chunk)
         band = _copy(_band_step, f"_band_step_L{L}", _FIXED_L=L)
         rows = _copy(advance_rows, f"advance_rows_L{L}", _band_step=band)
