@@ -21,7 +21,7 @@ def test_sweep_bit_identical(L, sigma, tau, noisy):
     """Final fields, window statistics and recorded V, V_obs, mu of backend "sweep" equal backend
     "members" exactly (two members with different gain ramps, chunks crossing T_eq, the periodic
     wrap of the ring buffers at every L, odd L for the vector-loop remainders). Without delay the
-    sweep recomputes the site-local stage values (sweep._r1 .. _r3), with delay it carries them."""
+    sweep recomputes the site-local stage values (sweep._c1 .. _c3), with delay it carries them."""
     cfg = _cfg(L, sigma=sigma, tau=tau)
     ref = _run(cfg, "members", noisy)
     assert np.abs(ref["V"].values).max() > 0.05

@@ -20,7 +20,7 @@ runs
 so a row's local stage state lives for four positions and each stage's V output is read by the next
 stage within two positions: rings of 4 rows (+ 1 wrap row) hold them, in L1. Without delay, stages 2
 and 3 recompute the site-local stage values from the old state and the V stage inputs (which the
-rings hold anyway) instead of reading them back (``_r1`` .. ``_r3``): the same bits with about half
+rings hold anyway) instead of reading them back (``_c1`` .. ``_c3``): the same bits with about half
 the ring traffic, 1.06x; for whole members (:func:`_sweep_step_flat`) every per-site array is
 addressed in one flat view of the packed buffer at constant slot offsets, a further 1.10x
 (BENCHMARKS.md). Per step the full
@@ -226,18 +226,22 @@ def _locn(vk, Gk, Pk, Mk, G, P, M, npc, cg, a, coef, VT, prm):
 
 
 @njit(inline="always")
-def _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, b, alpha, coef, prm, VT):
+def _c1(x, R0, om, o, oq, G, P, M, npc, cg, R1, LOC, b, alpha, coef, prm, VT):
+    """Stage 1 at column x of a row whose old local state is (G, P, M) and coefficients (npc, cg):
+    only k1 of V is kept (ring field _AV), the stage-2 V goes to ring R1. The callers load the
+    site's values from 2D views (:func:`_sweep_step`, :func:`_band_step`) or from the flat packed
+    buffer (:func:`_sweep_step_flat`)."""
     v = R0[o, x + 1]
     lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
-    dV, _, _, _ = drift(v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, v - VT, prm)
+    dV, _, _, _ = drift(v, G, P, M, lap, npc, cg, alpha, v - VT, prm)
     LOC[b + _AV + uint64(x)] = dV
     R1[o, x + 1] = fma(coef, dV, v)
 
 
 @njit(inline="always")
-def _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, b, a0, ah, half, prm, VT):
+def _c2(x, R1, om, o, oq, v1, G, P, M, npc, cg, R2, LOC, b, a0, ah, half, prm, VT):
+    """Stage 2 at column x, old state (v1, G, P, M): recomputes stage 1's local chain."""
     xu = uint64(x)
-    v1, G, P, M, npc, cg = V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x]
     _, _, _, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
     v = R1[o, x + 1]
     lap = laplacian(R1[om, x + 1], R1[oq, x + 1], R1[o, x], R1[o, x + 2], v)
@@ -247,11 +251,11 @@ def _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, b, a0, ah, half, pr
 
 
 @njit(inline="always")
-def _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, b, a0, ah, half, h, prm, VT):
-    """Stage 3: recomputes the local chain of stages 1 and 2, and hands stage 4 its local stage
-    values and accumulators through the rings (stage 4 would otherwise recompute three stages)."""
+def _c3(x, R1, R2, om, o, oq, v1, G, P, M, npc, cg, R3, LOC, b, a0, ah, half, h, prm, VT):
+    """Stage 3 at column x: recomputes the local chain of stages 1 and 2, and hands stage 4 its
+    local stage values and accumulators through the rings (stage 4 would otherwise recompute three
+    stages)."""
     xu = uint64(x)
-    v1, G, P, M, npc, cg = V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x]
     k1g, k1p, k1m, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
     k2g, k2p, k2m, G3, P3, M3 = _locn(R1[o, x + 1], G2, P2, M2, G, P, M, npc, cg, ah, half, VT, prm)
     v = R2[o, x + 1]
@@ -264,17 +268,24 @@ def _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, b, a0, ah, half
 
 
 @njit(inline="always")
-def _s4(x, Ri, om, o, oq, V, g, Vp, mu, Vn, gn_, Vpn, mun, npb, cb, y, rd, use_rd, LOC, b, alpha, h6,
-        prm, VT, xi, sq):
-    """Stage 4 at site (y, x) (lattice._last_site): the new state into (Vn, gn_, Vpn, mun), which are
-    the old-state arrays themselves for the in-place sweep."""
+def _c4(x, Ri, om, o, oq, v1, G, P, M, npc, cg, xi, rd, use_rd, LOC, b, alpha, h6, prm, VT, sq):
+    """Stage 4 at column x (lattice._last_site) of a site with old state (v1, G, P, M) and noise
+    sample xi: returns the new state (V, g, Vp, mu)."""
     v = Ri[o, x + 1]
     lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
     r = (rd[x] if use_rd else v) - VT
     sg, sp, sm, aV, ag, ap, am = _get(LOC, b, uint64(x))
-    vn, gn, pn, mn = stage_last(
-        v, sg, sp, sm, lap, npb[y, x], cb[y, x], alpha, r, h6, aV, ag, ap, am,
-        V[y, x], g[y, x], Vp[y, x], mu[y, x], xi[y, x], sq, prm)
+    return stage_last(v, sg, sp, sm, lap, npc, cg, alpha, r, h6, aV, ag, ap, am, v1, G, P, M, xi, sq,
+                      prm)
+
+
+@njit(inline="always")
+def _s4(x, Ri, om, o, oq, V, g, Vp, mu, Vn, gn_, Vpn, mun, npb, cb, y, rd, use_rd, LOC, b, alpha, h6,
+        prm, VT, xi, sq):
+    """Stage 4 at site (y, x) on 2D views: the new state into (Vn, gn_, Vpn, mun), which are the
+    old-state arrays themselves for the in-place sweep."""
+    vn, gn, pn, mn = _c4(x, Ri, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
+                         xi[y, x], rd, use_rd, LOC, b, alpha, h6, prm, VT, sq)
     Vn[y, x] = vn
     gn_[y, x] = gn
     Vpn[y, x] = pn
@@ -354,7 +365,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                         prm, VT)
             else:
                 for x in range(L):
-                    _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
+                    _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1,
+                        LOC, bo, a0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -375,7 +387,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                         prm, VT)
             else:
                 for x in range(L):
-                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
+                    _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
+                        cb[y, x], R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -395,8 +408,8 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
                         prm, VT)
             else:
                 for x in range(L):
-                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
-                        prm, VT)
+                    _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
+                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -442,7 +455,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
 
 
 # ----------------------------------------------------------------------------- whole members, tau = 0
-# The in-place sweep without delay: the recomputing stage functions (_r1 .. _r3 above) with every
+# The in-place sweep without delay: the recomputing stage functions (_c1 .. _c4 above) with every
 # per-site array of the member (state, coefficients, window sums, noise field) addressed in one flat
 # view of its packed buffer at slot offsets that are compile-time constants in the kernels_for copies
 # (slot length L*L + PAD): one base register and one index for all eleven arrays instead of a
@@ -452,50 +465,10 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
 # tell the eleven arrays apart and the loops lose their vectorisation (L = 32 and 128 ran at half
 # their rate); the generic kernels run _sweep_step with the same stage functions on 2D views.
 @njit(inline="always")
-def _f1(x, R0, om, o, oq, Pf, q, oG, oP, oM, oN, oC, R1, LOC, b, alpha, coef, prm, VT):
-    v = R0[o, x + 1]
-    lap = laplacian(R0[om, x + 1], R0[oq, x + 1], R0[o, x], R0[o, x + 2], v)
-    dV, _, _, _ = drift(v, Pf[oG + q], Pf[oP + q], Pf[oM + q], lap, Pf[oN + q], Pf[oC + q], alpha,
-                        v - VT, prm)
-    LOC[b + _AV + uint64(x)] = dV
-    R1[o, x + 1] = fma(coef, dV, v)
-
-
-@njit(inline="always")
-def _f2(x, R1, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, R2, LOC, b, a0, ah, half, prm, VT):
-    xu = uint64(x)
-    v1, G, P, M, npc, cg = Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q]
-    _, _, _, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
-    v = R1[o, x + 1]
-    lap = laplacian(R1[om, x + 1], R1[oq, x + 1], R1[o, x], R1[o, x + 2], v)
-    dV, _, _, _ = drift(v, G2, P2, M2, lap, npc, cg, ah, v - VT, prm)
-    LOC[b + _AV + xu] = LOC[b + _AV + xu] + 2.0 * dV
-    R2[o, x + 1] = fma(half, dV, v1)
-
-
-@njit(inline="always")
-def _f3(x, R1, R2, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, R3, LOC, b, a0, ah, half, h, prm, VT):
-    xu = uint64(x)
-    v1, G, P, M, npc, cg = Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q]
-    k1g, k1p, k1m, G2, P2, M2 = _loc1(v1, G, P, M, npc, cg, a0, half, VT, prm)
-    k2g, k2p, k2m, G3, P3, M3 = _locn(R1[o, x + 1], G2, P2, M2, G, P, M, npc, cg, ah, half, VT, prm)
-    v = R2[o, x + 1]
-    lap = laplacian(R2[om, x + 1], R2[oq, x + 1], R2[o, x], R2[o, x + 2], v)
-    dV, k3g, k3p, k3m = drift(v, G3, P3, M3, lap, npc, cg, ah, v - VT, prm)
-    _put(LOC, b, xu, LOC[b + _AV + xu] + 2.0 * dV, (k1g + 2.0 * k2g) + 2.0 * k3g,
-         (k1p + 2.0 * k2p) + 2.0 * k3p, (k1m + 2.0 * k2m) + 2.0 * k3m,
-         fma(h, k3g, G), fma(h, k3p, P), fma(h, k3m, M))
-    R3[o, x + 1] = fma(h, dV, v1)
-
-
-@njit(inline="always")
 def _f4(x, Ri, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, b, alpha, h6, prm, VT, sq):
-    v = Ri[o, x + 1]
-    lap = laplacian(Ri[om, x + 1], Ri[oq, x + 1], Ri[o, x], Ri[o, x + 2], v)
-    sg, sp, sm, aV, ag, ap, am = _get(LOC, b, uint64(x))
-    vn, gn, pn, mn = stage_last(
-        v, sg, sp, sm, lap, Pf[oN + q], Pf[oC + q], alpha, v - VT, h6, aV, ag, ap, am,
-        Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oX + q], sq, prm)
+    """:func:`_s4` on the flat packed buffer (site q, slot offsets oV ..), without delay."""
+    vn, gn, pn, mn = _c4(x, Ri, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q],
+                         Pf[oN + q], Pf[oC + q], Pf[oX + q], LOC, False, LOC, b, alpha, h6, prm, VT, sq)
     Pf[oV + q] = vn
     Pf[oG + q] = gn
     Pf[oP + q] = pn
@@ -509,9 +482,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
     member's packed buffer as one flat array (slots ``SS`` doubles apart), ``V`` its V slot as an
     (L, L) view (for the row copies into ring R0 and the guard search)."""
     L = _FIXED_L if _FIXED_L else V.shape[1]
-    if _FIXED_L:
-        SS = _FIXED_L * _FIXED_L + PAD
-    S = uint64(SS)
+    S = uint64(_FIXED_L * _FIXED_L + PAD if _FIXED_L else SS)  # a compile-time constant in the copies
     oV, oG, oP, oM = uint64(S_V) * S, uint64(S_G) * S, uint64(S_VP) * S, uint64(S_MU) * S
     oN, oC, oX = uint64(S_NP) * S, uint64(S_C) * S, uint64(S_NOISE) * S
     oR, o1, o2, o3 = uint64(S_VREF) * S, uint64(S_S1) * S, uint64(S_S2) * S, uint64(S_SMU2) * S
@@ -553,8 +524,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             bo = uint64(o) * _LOCROW
             qy = uint64(y * L)
             for x in range(L):
-                _f1(x, R0, om, o, oq, Pf, qy + uint64(x), oG, oP, oM, oN, oC, R1, LOC, bo, a0, half,
-                    prm, VT)
+                q = qy + uint64(x)
+                _c1(x, R0, om, o, oq, Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q], R1,
+                    LOC, bo, a0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -568,8 +540,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             qy = uint64(y * L)
             for x in range(L):
-                _f2(x, R1, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, R2, LOC, bo, a0, ah,
-                    half, prm, VT)
+                q = qy + uint64(x)
+                _c2(x, R1, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q],
+                    Pf[oC + q], R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -583,8 +556,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             oq = _WRAP if r == L - 1 else (r + 1) & 3
             qy = uint64(y * L)
             for x in range(L):
-                _f3(x, R1, R2, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, R3, LOC, bo, a0,
-                    ah, half, h, prm, VT)
+                q = qy + uint64(x)
+                _c3(x, R1, R2, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q],
+                    Pf[oC + q], R3, LOC, bo, a0, ah, half, h, prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -602,8 +576,8 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
         if acc_on:
             for x in range(L):
                 q = qy + uint64(x)
-                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm,
-                             VT, sq)
+                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6,
+                             prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - Pf[oR + q]
                 Pf[o1 + q] += dv
@@ -611,8 +585,8 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
                 Pf[o3 + q] += mn * mn
         else:
             for x in range(L):
-                vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6,
-                             prm, VT, sq)
+                vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC,
+                             bo, a1, h6, prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -620,7 +594,6 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
                     bad = y * L + x
                     break
     return bad
-
 
 
 def workspace_size(L: int) -> int:
@@ -765,7 +738,8 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                     VT)
         else:
             for x in range(L):
-                _r1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, R1, LOC, bo, a0, half, prm, VT)
+                _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC,
+                    bo, a0, half, prm, VT)
         _halo(R1, o, L)
         # ---- stage 2 on row i - 1
         r = i - 1
@@ -782,7 +756,8 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                         prm, VT)
             else:
                 for x in range(L):
-                    _r2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, R2, LOC, bo, a0, ah, half, prm, VT)
+                    _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
+                        cb[y, x], R2, LOC, bo, a0, ah, half, prm, VT)
             _halo(R2, o, L)
         # ---- stage 3 on row i - 2
         r = i - 2
@@ -799,8 +774,8 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                         prm, VT)
             else:
                 for x in range(L):
-                    _r3(x, R1, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, R3, LOC, bo, a0, ah, half, h,
-                        prm, VT)
+                    _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
+                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
             _halo(R3, o, L)
         # ---- stage 4 and finish on row i - 3 (the band's rows)
         r = i - 3
