@@ -201,6 +201,12 @@ def run_benchmarks(quick: bool = False) -> dict:
         "four_pass_kernel_with_noise": _engine_rate(64, 16, True, eng_ss, backend="members"),
     }
     rate16 = cases[2]["engine_site_steps_per_s"]
+    # the same configuration (L = 64, batch 16, deterministic) is timed three times in one run: as a
+    # case, in the scaling series and as the breakdown's base. On a shared VM their spread is the
+    # machine's drift within the run (it reached 1.3x on the development VM), to read beside any
+    # single rate
+    same = {"case": rate16, "scaling_series": scaling[SCALING.index(64)]["engine_site_steps_per_s"],
+            "breakdown": base}
     nthreads = numba.get_num_threads()
     bound1 = arithmetic_bound(1)
     bound_all = arithmetic_bound(nthreads) if nthreads > 1 else bound1
@@ -215,6 +221,8 @@ def run_benchmarks(quick: bool = False) -> dict:
         # the machine's arithmetic rate now; the engine's batch-16 rate as a fraction of it
         "arithmetic_bound_site_steps_per_s": {"1_thread": bound1, f"{nthreads}_threads": bound_all},
         "batch16_fraction_of_arithmetic_bound": rate16 / bound_all,
+        "batch16_same_configuration_rates": same,
+        "batch16_spread_within_run": max(same.values()) / min(same.values()),
         "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
         "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
         "machine": machine(),

@@ -139,6 +139,10 @@ def register(app: typer.Typer) -> None:
                 + ", ".join(f"{k.replace('_', ' ')} {v:.3g}" for k, v in b.items())
                 + f"; batch 16 at {res['batch16_fraction_of_arithmetic_bound']:.2f} of it"
             )
+            same = res["batch16_same_configuration_rates"]
+            typer.echo("batch 16 timed three times in this run: "
+                       + ", ".join(f"{k.replace('_', ' ')} {v:.3g}" for k, v in same.items())
+                       + f" (max/min {res['batch16_spread_within_run']:.2f})")
             typer.echo(f"NumPy's Gaussian sampler (machine calibration) "
                        f"{res['numpy_normal_ns_per_sample']:.3g} ns a sample")
             typer.echo(json.dumps(res["machine"]))
