@@ -11,8 +11,9 @@ from myometrium import _jitcache, engine
 from myometrium.kernels import sweep as SW
 
 
-_CASES = pytest.mark.parametrize(("sigma", "tau", "noisy"), [(0.0, 0.0, False), (0.05, 0.0, True), (0.05, 0.35, True)],
-                                 ids=["deterministic", "noise+record", "noise+delay+record"])
+_CASES = pytest.mark.parametrize(
+    ("sigma", "tau", "noisy"), [(0.0, 0.0, False), (0.05, 0.0, True), (0.05, 0.35, True)],
+    ids=["deterministic", "noise+record", "noise+delay+record"])
 
 
 @pytest.mark.parametrize("L", [4, 5, 8, 33])
