@@ -67,3 +67,56 @@ def test_numpy_calibration_times_numpy_sampler():
     sampler can reach (0.1 ns is a fraction of one clock cycle)."""
     ns = bench.numpy_normal_ns(n=4096, repeats=2)
     assert np.isfinite(ns) and 0.1 < ns < 1e4
+
+
+def test_bench_rounds_interleave_and_take_the_best(monkeypatch):
+    """run_benchmarks times every entry once a round, rounds one after the other, and reports for
+    each case the best over the rounds, the per-round rates and the median of the per-round ratios;
+    the batch-16 configuration's timings come in time order. Checked with fake timings that return a
+    running counter, so each value says when it was taken."""
+    clock = iter(range(1, 10_000))
+    calls = []
+
+    def fake_jobs(quick):
+        jobs = []
+        for name, *_ in bench.CASES:
+            jobs.append(("engine", name, lambda: float(next(clock))))
+            jobs.append(("reference", name, lambda: 0.5))
+        for L in bench.SCALING:
+            jobs.append(("scaling", str(L), lambda: float(next(clock))))
+        jobs.append(("breakdown", "batch16_L64_deterministic", lambda: float(next(clock))))
+        return jobs
+
+    monkeypatch.setattr(bench, "_jobs", fake_jobs)
+    monkeypatch.setattr(bench, "simulate", lambda *a, **k: calls.append("compile"))
+    monkeypatch.setattr(bench, "arithmetic_bound", lambda threads: 100.0 * threads)
+    monkeypatch.setattr(bench, "_generator_ns", lambda: 2.0)
+    monkeypatch.setattr(bench, "numpy_normal_ns", lambda: 20.0)
+    res = bench.run_benchmarks(rounds=3)
+    n_timed = len(bench.CASES) + len(bench.SCALING) + 1  # counter values per round
+    assert res["rounds"] == 3
+    batch = res["cases"][2]
+    assert batch["name"] == "L64_batch16"
+    # case 2 is the third counter value of each round
+    assert batch["engine_rates_by_round"] == [3.0, 3.0 + n_timed, 3.0 + 2 * n_timed]
+    assert batch["engine_site_steps_per_s"] == 3.0 + 2 * n_timed
+    assert batch["ratio"] == (3.0 + 2 * n_timed) / 0.5
+    assert batch["ratio_median_of_rounds"] == (3.0 + n_timed) / 0.5
+    i64 = len(bench.CASES) + bench.SCALING.index(64) + 1
+    seq = []
+    for r in range(3):
+        seq += [3.0 + r * n_timed, i64 + r * n_timed, n_timed + r * n_timed]
+    assert res["batch16_rates_in_time_order"] == seq
+    assert res["batch16_spread_within_run"] == max(seq) / min(seq)
+    assert res["batch16_median_in_run"] == sorted(seq)[4]
+    assert res["batch16_fraction_of_arithmetic_bound"] == batch["engine_site_steps_per_s"] / (
+        100.0 * numba.get_num_threads())
+
+
+def test_bench_refuses_rounds_below_one():
+    import pytest
+
+    from myometrium.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="rounds"):
+        bench.run_benchmarks(rounds=0)

@@ -96,3 +96,11 @@ def test_zarr_recorder_streams_what_memory_recorder_holds(tmp_path):
     z = xr.open_zarr(tmp_path / "rec.zarr", consolidated=False)
     np.testing.assert_array_equal(z.rec_V.values, memds.rec_V.values)
     np.testing.assert_array_equal(z.step.values, np.arange(7, 501, 7))
+
+
+def test_bench_bad_rounds_exit_2(capsys):
+    """`myometrium bench --rounds 0` is refused before anything is timed: one line, exit 2."""
+    rc, stdout, stderr = _run(["bench", "--rounds", "0", "--json"], capsys)
+    assert rc == 2
+    assert "rounds must be an integer >= 1; got 0" in stderr
+    assert stderr.count("\n") == 1 and stdout == ""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import platform
+import statistics
 import time
 
 import numba
@@ -15,8 +16,10 @@ import numpy as np
 
 from . import _codegen, reference
 from .engine import simulate
+from .errors import ParameterError
 from .observers import RollingPower
 from .model.equations import pack_params
+from .runtime.executors import _Bar
 from .params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
 from .tissue import member_rng, realise_tissue
 
@@ -47,8 +50,9 @@ def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0, windo
     )
 
 
-#: Each rate is the best of REPEATS runs: the machine may be shared, and the fastest run is the one
-#: least disturbed by other processes (engine and reference are treated alike).
+#: The timing helpers below give the best of REPEATS runs taken back to back: the machine may be
+#: shared, and the fastest run is the one least disturbed by other processes (engine and reference
+#: are treated alike). :func:`run_benchmarks` calls them with one run each, in rounds (ROUNDS).
 REPEATS = 3
 
 
@@ -170,43 +174,98 @@ def machine() -> dict:
     return info
 
 
-def run_benchmarks(quick: bool = False) -> dict:
-    """All cases, the L-scaling series and a breakdown of where the time goes."""
+#: The timings of a bench run are taken in ROUNDS rounds: each round times every case, every point
+#: of the scaling series and every breakdown entry once, in that order, and each rate is the best
+#: over the rounds. On a shared VM the rates drift in phases of a minute or more (the same
+#: configuration measured 1.29e8, 1.69e8 and 1.29e8 in one run, BENCHMARKS.md), so repeats taken
+#: back to back fall in one phase; repeats a round apart (~30-40 s on the development VM) sample
+#: several. The per-round rates and their medians are reported beside the bests.
+ROUNDS = 3
+
+
+def _jobs(quick: bool) -> list[tuple[str, str, object]]:
+    """(group, key, zero-argument timing) for one round: each timing returns one rate."""
     eng_ss = 2e7 if quick else 1e8
     ref_ss = 2e5 if quick else 1e6
+    jobs = []
+    for name, L, members, noise in CASES:
+        jobs.append(("engine", name, lambda L=L, m=members, n=noise: _engine_rate(L, m, n, eng_ss,
+                                                                                   repeats=1)))
+        jobs.append(("reference", name, lambda L=L, n=noise: _reference_rate(L, n, ref_ss, repeats=1)))
+    for L in SCALING:
+        members = max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1
+        jobs.append(("scaling", str(L), lambda L=L, m=members: _engine_rate(L, m, False, eng_ss,
+                                                                            repeats=1)))
+    breakdown = {
+        "batch16_L64_deterministic": {},
+        "no_stencil_D0": {"D": 0.0},
+        "with_noise": {"noise": True},
+        "no_window_sums": {"window": False},
+        "with_rolling_power_observer": {
+            "observers": [lambda: RollingPower(window=4096, step=512)]},
+        "four_pass_kernel": {"backend": "members"},
+        "four_pass_kernel_with_noise": {"noise": True, "backend": "members"},
+    }
+    for key, kw in breakdown.items():
+        kw = dict(kw)
+        noise = kw.pop("noise", False)
+        jobs.append(("breakdown", key, lambda n=noise, kw=kw: _engine_rate(64, 16, n, eng_ss,
+                                                                           repeats=1, **kw)))
+    return jobs
+
+
+def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = False) -> dict:
+    """All cases, the L-scaling series and a breakdown of where the time goes, timed in ``rounds``
+    interleaved rounds (see :data:`ROUNDS`); ``progress`` shows a progress bar on stderr."""
+    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
+        raise ParameterError("rounds", "an integer >= 1", rounds)
+    t_start = time.perf_counter()
     simulate(_config(8, 2, True, 20))  # compile outside the timings
     simulate(_config(128, 1, True, 20))
     simulate(_config(64, 2, True, 20))  # the L = 64 copies of the sweep kernels (kernels.sweep.FIXED_L)
     simulate(_config(64, 1, True, 20))
+    jobs = _jobs(quick)
+    rates = {(g, k): [] for g, k, _ in jobs}
+    order = []  # (group, key) of every timing, in time order
+    bar = _Bar("bench timings", rounds * len(jobs), 0, progress)
+    try:
+        for _ in range(rounds):
+            for g, k, job in jobs:
+                rates[(g, k)].append(job())
+                order.append((g, k))
+                bar.advance()
+    finally:
+        bar.close()
+    best = {gk: max(v) for gk, v in rates.items()}
     cases = []
     for name, L, members, noise in CASES:
-        e = _engine_rate(L, members, noise, eng_ss)
-        r = _reference_rate(L, noise, ref_ss)
-        cases.append({"name": name, "L": L, "members": members, "noise": noise,
-                      "engine_site_steps_per_s": e, "reference_site_steps_per_s": r, "ratio": e / r})
-    scaling = []
-    for L in SCALING:
-        members = max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1
-        scaling.append({"L": L, "members": members,
-                        "engine_site_steps_per_s": _engine_rate(L, members, False, eng_ss)})
-    base = _engine_rate(64, 16, False, eng_ss)
-    breakdown = {
-        "batch16_L64_deterministic": base,
-        "no_stencil_D0": _engine_rate(64, 16, False, eng_ss, D=0.0),
-        "with_noise": _engine_rate(64, 16, True, eng_ss),
-        "no_window_sums": _engine_rate(64, 16, False, eng_ss, window=False),
-        "with_rolling_power_observer": _engine_rate(
-            64, 16, False, eng_ss, observers=[lambda: RollingPower(window=4096, step=512)]),
-        "four_pass_kernel": _engine_rate(64, 16, False, eng_ss, backend="members"),
-        "four_pass_kernel_with_noise": _engine_rate(64, 16, True, eng_ss, backend="members"),
-    }
+        e, r = rates[("engine", name)], rates[("reference", name)]
+        cases.append({
+            "name": name, "L": L, "members": members, "noise": noise,
+            "engine_site_steps_per_s": max(e), "reference_site_steps_per_s": max(r),
+            "ratio": max(e) / max(r),
+            "engine_rates_by_round": e, "reference_rates_by_round": r,
+            # the ratio of each round's two timings, taken seconds apart, and its median
+            "ratio_median_of_rounds": statistics.median(a / b for a, b in zip(e, r)),
+        })
+    scaling = [{"L": L, "members": max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1,
+                "engine_site_steps_per_s": best[("scaling", str(L))],
+                "rates_by_round": rates[("scaling", str(L))]} for L in SCALING]
+    breakdown = {k: best[(g, k)] for g, k in best if g == "breakdown"}
     rate16 = cases[2]["engine_site_steps_per_s"]
-    # the same configuration (L = 64, batch 16, deterministic) is timed three times in one run: as a
-    # case, in the scaling series and as the breakdown's base. On a shared VM their spread is the
-    # machine's drift within the run (it reached 1.3x on the development VM), to read beside any
+    # the same configuration (L = 64, batch 16, deterministic) is timed three times a round: as a
+    # case, in the scaling series and as the breakdown's base. Their spread over the run is the
+    # machine's drift (it reached 1.3x within one run on the development VM), to read beside any
     # single rate
-    same = {"case": rate16, "scaling_series": scaling[SCALING.index(64)]["engine_site_steps_per_s"],
-            "breakdown": base}
+    same_keys = {("engine", "L64_batch16"): "case", ("scaling", "64"): "scaling_series",
+                 ("breakdown", "batch16_L64_deterministic"): "breakdown"}
+    same = {name: best[gk] for gk, name in same_keys.items()}
+    seen = {gk: 0 for gk in same_keys}
+    in_order = []
+    for gk in order:
+        if gk in same_keys:
+            in_order.append(rates[gk][seen[gk]])
+            seen[gk] += 1
     nthreads = numba.get_num_threads()
     bound1 = arithmetic_bound(1)
     bound_all = arithmetic_bound(nthreads) if nthreads > 1 else bound1
@@ -214,6 +273,7 @@ def run_benchmarks(quick: bool = False) -> dict:
         "cases": cases,
         "scaling": scaling,
         "breakdown_site_steps_per_s": breakdown,
+        "rounds": rounds,
         "noise_generator_ns_per_sample": _generator_ns(),
         # NumPy's generator: a calibration of the machine by code that is not this package's
         "numpy_normal_ns_per_sample": numpy_normal_ns(),
@@ -222,9 +282,12 @@ def run_benchmarks(quick: bool = False) -> dict:
         "arithmetic_bound_site_steps_per_s": {"1_thread": bound1, f"{nthreads}_threads": bound_all},
         "batch16_fraction_of_arithmetic_bound": rate16 / bound_all,
         "batch16_same_configuration_rates": same,
-        "batch16_spread_within_run": max(same.values()) / min(same.values()),
+        "batch16_rates_in_time_order": in_order,
+        "batch16_median_in_run": statistics.median(in_order),
+        "batch16_spread_within_run": max(in_order) / min(in_order),
         "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
         "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
+        "bench_wall_s": time.perf_counter() - t_start,
         "machine": machine(),
         "load_average": list(os.getloadavg()),
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -120,18 +121,25 @@ def register(app: typer.Typer) -> None:
     def bench_cmd(
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
         quick: Annotated[bool, Opt("--quick", help="fewer steps per case (smoke test)")] = False,
+        rounds: Annotated[int, Opt("--rounds", help="rounds of timings; each rate is the best over "
+                                   "them (>= 1)")] = 3,
     ) -> None:
-        """Measure site-steps per second of the engine and of the NumPy reference, side by side."""
+        """Measure site-steps per second of the engine and of the NumPy reference, side by side.
+
+        Every case, scaling point and breakdown entry is timed once a round, the rounds one after
+        the other, so that the repeats of one case are spread over the run."""
         from ..bench import run_benchmarks
 
-        res = run_benchmarks(quick=quick)
+        res = run_benchmarks(quick=quick, rounds=rounds, progress=not as_json)
         if as_json:
             emit_json(res)
         else:
             for c in res["cases"]:
                 typer.echo(
                     f"{c['name']:<28} engine {c['engine_site_steps_per_s']:.3g}  "
-                    f"reference {c['reference_site_steps_per_s']:.3g}  ratio {c['ratio']:.1f}"
+                    f"reference {c['reference_site_steps_per_s']:.3g}  ratio {c['ratio']:.1f}  "
+                    f"(median of rounds: engine {statistics.median(c['engine_rates_by_round']):.3g}, "
+                    f"ratio {c['ratio_median_of_rounds']:.1f})"
                 )
             b = res["arithmetic_bound_site_steps_per_s"]
             typer.echo(
@@ -139,10 +147,11 @@ def register(app: typer.Typer) -> None:
                 + ", ".join(f"{k.replace('_', ' ')} {v:.3g}" for k, v in b.items())
                 + f"; batch 16 at {res['batch16_fraction_of_arithmetic_bound']:.2f} of it"
             )
-            same = res["batch16_same_configuration_rates"]
-            typer.echo("batch 16 timed three times in this run: "
-                       + ", ".join(f"{k.replace('_', ' ')} {v:.3g}" for k, v in same.items())
-                       + f" (max/min {res['batch16_spread_within_run']:.2f})")
+            seq = res["batch16_rates_in_time_order"]
+            typer.echo(f"batch 16 timed {len(seq)} times in this run: "
+                       + ", ".join(f"{v:.3g}" for v in seq)
+                       + f" (median {res['batch16_median_in_run']:.3g}, "
+                       f"max/min {res['batch16_spread_within_run']:.2f})")
             typer.echo(f"NumPy's Gaussian sampler (machine calibration) "
                        f"{res['numpy_normal_ns_per_sample']:.3g} ns a sample")
             typer.echo(json.dumps(res["machine"]))
