@@ -86,34 +86,43 @@ def max_stable_dt(
 
 @functools.lru_cache(maxsize=1024)
 def _max_stable_dt_cached(cell, D, n_p_values, alpha_max, gamma, controlled) -> float:
+    # the Jacobian depends on (a, c) only through c * a: evaluate each distinct product once
+    ca_values = sorted({c * a for a in {0.0, float(alpha_max)} for c in ((0.0, 1.0) if controlled else (0.0,))})
+    best = np.inf
+    for n_p in n_p_values:
+        for ca in ca_values:
+            best = min(best, _bound_one(cell, D, n_p, ca, gamma))
+    return float(best)
+
+
+@functools.lru_cache(maxsize=4096)
+def _bound_one(cell, D, n_p, ca, gamma) -> float:
+    """The step bound of one site kind (n_p passive cells, control weight times gain ``ca``): the
+    smallest ray limit of its stable eigenvalues over the V and Laplacian grids (inf if none).
+    Cached on its own: a batch's bound is the minimum over the kinds its members hold, and members
+    of another batch (another realisation, another gain) mostly hold the same kinds (measured: the
+    first 16-member L = 64 call spent 0.36 s of its 1.36 s here with only the whole set cached)."""
     Vs = np.linspace(*V_RANGE, 31)
     fV = cell.A * (-3 * Vs**2 + 2 * (1 + cell.omega) * Vs - cell.omega)
     lap = np.linspace(-8.0, 0.0, 9)
-    best = np.inf
-    # the Jacobian depends on (a, c) only through c * a: evaluate each distinct product once
-    ca_values = sorted({c * a for a in {0.0, float(alpha_max)} for c in ((0.0, 1.0) if controlled else (0.0,))})
-    for n_p in n_p_values:
-        for ca in ca_values:
-            for a, c in ((ca, 1.0),):
-                J = np.zeros((len(Vs), len(lap), 4, 4))
-                J[..., 0, 0] = fV[:, None] - n_p * cell.Cr + D * lap[None, :]
-                J[..., 0, 1] = -1.0
-                J[..., 0, 2] = n_p * cell.Cr
-                J[..., 0, 3] = -1.0
-                J[..., 1, 0] = cell.eps
-                J[..., 1, 1] = -cell.eps
-                J[..., 2, 0] = cell.Cr
-                J[..., 2, 2] = -(cell.K + cell.Cr)
-                J[..., 3, 0] = c * gamma * a
-                J[..., 3, 3] = -gamma
-                ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
-                ev = ev[ev.real < -1e-12]
-                # only the stiffest few matter; dedupe to keep this fast
-                ev = np.unique(np.round(ev, 6))
-                ev = ev[np.argsort(-np.abs(ev))][:40]
-                if ev.size:
-                    best = min(best, float(_ray_limits(ev).min()))
-    return float(best)
+    a, c = ca, 1.0
+    J = np.zeros((len(Vs), len(lap), 4, 4))
+    J[..., 0, 0] = fV[:, None] - n_p * cell.Cr + D * lap[None, :]
+    J[..., 0, 1] = -1.0
+    J[..., 0, 2] = n_p * cell.Cr
+    J[..., 0, 3] = -1.0
+    J[..., 1, 0] = cell.eps
+    J[..., 1, 1] = -cell.eps
+    J[..., 2, 0] = cell.Cr
+    J[..., 2, 2] = -(cell.K + cell.Cr)
+    J[..., 3, 0] = c * gamma * a
+    J[..., 3, 3] = -gamma
+    ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
+    ev = ev[ev.real < -1e-12]
+    # only the stiffest few matter; dedupe to keep this fast
+    ev = np.unique(np.round(ev, 6))
+    ev = ev[np.argsort(-np.abs(ev))][:40]
+    return float(_ray_limits(ev).min()) if ev.size else np.inf
 
 
 def check_dt(dt: float, cell: CellParams, D: float, n_p_values, alpha_max: float, gamma: float) -> float:
