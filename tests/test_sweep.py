@@ -68,24 +68,48 @@ def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):
 
 
 def test_jitcache_deletes_stale_machine_code(tmp_path):
+    """The cached machine code goes when a source that compiled code depends on changes: a module
+    that defines compiled code, or one it imports; an edit elsewhere keeps it."""
     pkg = tmp_path / "pkg"
     (pkg / "sub" / "__pycache__").mkdir(parents=True)
-    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from .sub import b\n\n@njit\ndef f():\n    return b.y\n")
     (pkg / "sub" / "b.py").write_text("y = 2\n")
+    (pkg / "c.py").write_text("from .sub import b\nz = 1\n")  # imports, but defines no compiled code
     stale = [pkg / "sub" / "__pycache__" / "b.f-1.py311.nbi", pkg / "sub" / "__pycache__" / "b.f-1.py311.1.nbc"]
     keep = pkg / "sub" / "__pycache__" / "b.cpython-311.pyc"
     for f in (*stale, keep):
         f.write_bytes(b"0")
+    assert [p.relative_to(pkg.resolve()).as_posix() for p in _jitcache.compiled_sources(pkg)] == [
+        "a.py", "sub/__init__.py", "sub/b.py"]
     stamp = pkg / "__pycache__" / "numba-sources.sha1"
     assert _jitcache.ensure_fresh(pkg, stamp)  # first import: no stamp, caches dropped
     assert not any(f.exists() for f in stale) and keep.exists()
     for f in stale:
         f.write_bytes(b"0")
     assert not _jitcache.ensure_fresh(pkg, stamp)  # unchanged sources: caches kept
+    (pkg / "c.py").write_text("from .sub import b\nz = 3\n")  # compiled code does not depend on it
+    assert not _jitcache.ensure_fresh(pkg, stamp)
     assert all(f.exists() for f in stale)
-    (pkg / "a.py").write_text("x = 3\n")  # an edit anywhere in the package
-    assert _jitcache.ensure_fresh(pkg, stamp)
-    assert not any(f.exists() for f in stale)
+    for edit, text in (("sub/b.py", "y = 3\n"), ("a.py", "from .sub import b\n\n@njit\ndef f():\n"
+                                                          "    return 2 * b.y\n")):
+        (pkg / edit).write_text(text)  # a module imported by compiled code, then the compiled one
+        assert _jitcache.ensure_fresh(pkg, stamp), edit
+        assert not any(f.exists() for f in stale)
+        for f in stale:
+            f.write_bytes(b"0")
+
+
+def test_jitcache_hashes_the_modules_compiled_code_is_built_from():
+    """On the package itself: the kernels, the equations they inline and what those import are
+    hashed; the plotting, CLI and analysis layers are not."""
+    root = _jitcache._ROOT.resolve()
+    names = {p.relative_to(root).as_posix() for p in _jitcache.compiled_sources()}
+    assert {"kernels/sweep.py", "kernels/lattice.py", "kernels/rk4.py", "kernels/rng.py",
+            "model/equations.py", "_numerics.py", "params.py"} <= names
+    assert not any(n.startswith(("plotting/", "cli/", "experiments/")) for n in names)
+    assert "bench.py" not in names and "engine.py" not in names
 
 
 @_CASES
