@@ -39,12 +39,11 @@ _FROM = re.compile(rb"^[ \t]*from[ \t]+(\.+[\w.]*|\w[\w.]*)[ \t]+import[ \t]+(\(
 _IMPORT = re.compile(rb"^[ \t]*import[ \t]+([^\n]*)", re.M)
 
 
-def _imports(path: Path, root: Path) -> set[Path]:
+def _imports(path: Path, text: bytes, root: Path) -> set[Path]:
     """The package's own modules that ``path`` imports (relative imports, and absolute ones of the
     package), as files under ``root``. Read from the text by regular expressions (an AST walk cost
     ~0.3 s at every import of the package): a statement-like line in a docstring may add a file,
     which only makes the hash more conservative."""
-    text = path.read_bytes()
     package = root.name.encode()
     targets = []
     for m in _FROM.finditer(text):
@@ -61,7 +60,7 @@ def _imports(path: Path, root: Path) -> set[Path]:
             continue
         mod = base.joinpath(*rest.decode().split(".")) if rest else base
         targets += [mod.with_suffix(".py"), mod / "__init__.py"]
-        for name in re.sub(rb"#[^\n]*", b"", names).strip(b"()").split(b","):  # submodules
+        for name in re.sub(rb"#.*", b"", names).strip(b"()").split(b","):  # submodules
             name = name.split()[0] if name.split() else b""
             if name and name != b"*":
                 targets.append(mod / f"{name.decode()}.py")
@@ -85,7 +84,8 @@ def compiled_sources(root: Path = _ROOT) -> list[Path]:
         files = {p for p, t in texts.items() if any(m in t for m in _COMPILED)}
         todo = list(files)
         while todo:
-            for q in _imports(todo.pop(), root):
+            p = todo.pop()
+            for q in _imports(p, texts.get(p) or p.read_bytes(), root):
                 if q not in files:
                     files.add(q)
                     todo.append(q)

@@ -36,6 +36,11 @@ CASES = [
 SCALING = [32, 64, 128, 256, 512]
 
 
+def _scaling_members(L: int) -> int:
+    """Members of the scaling series at L: 16 lattices' worth of L = 64 sites, one from L = 512."""
+    return max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1
+
+
 def _config(L: int, members: int, noise: bool, steps: int, D: float = 1.0, window: bool = True) -> SimulationConfig:
     integ = IntegrationParams(dt=0.1, steps=steps)
     if not window:  # a one-step analysis window: (almost) no window sums accumulated
@@ -193,9 +198,8 @@ def _jobs(quick: bool) -> list[tuple[str, str, object]]:
                                                                                    repeats=1)))
         jobs.append(("reference", name, lambda L=L, n=noise: _reference_rate(L, n, ref_ss, repeats=1)))
     for L in SCALING:
-        members = max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1
-        jobs.append(("scaling", str(L), lambda L=L, m=members: _engine_rate(L, m, False, eng_ss,
-                                                                            repeats=1)))
+        jobs.append(("scaling", str(L), lambda L=L: _engine_rate(L, _scaling_members(L), False, eng_ss,
+                                                                 repeats=1)))
     breakdown = {
         "batch16_L64_deterministic": {},
         "no_stencil_D0": {"D": 0.0},
@@ -226,13 +230,14 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     simulate(_config(64, 1, True, 20))
     jobs = _jobs(quick)
     rates = {(g, k): [] for g, k, _ in jobs}
-    order = []  # (group, key) of every timing, in time order
+    order = []  # (group, key, rate) of every timing, in time order
     bar = _Bar("bench timings", rounds * len(jobs), 0, progress)
     try:
         for _ in range(rounds):
             for g, k, job in jobs:
-                rates[(g, k)].append(job())
-                order.append((g, k))
+                rate = job()
+                rates[(g, k)].append(rate)
+                order.append((g, k, rate))
                 bar.advance()
     finally:
         bar.close()
@@ -248,7 +253,7 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
             # the ratio of each round's two timings, taken seconds apart, and its median
             "ratio_median_of_rounds": statistics.median(a / b for a, b in zip(e, r)),
         })
-    scaling = [{"L": L, "members": max(1, (64 * 64 * 16) // (L * L)) if L <= 256 else 1,
+    scaling = [{"L": L, "members": _scaling_members(L),
                 "engine_site_steps_per_s": best[("scaling", str(L))],
                 "rates_by_round": rates[("scaling", str(L))]} for L in SCALING]
     breakdown = {k: best[(g, k)] for g, k in best if g == "breakdown"}
@@ -260,12 +265,7 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     same_keys = {("engine", "L64_batch16"): "case", ("scaling", "64"): "scaling_series",
                  ("breakdown", "batch16_L64_deterministic"): "breakdown"}
     same = {name: best[gk] for gk, name in same_keys.items()}
-    seen = {gk: 0 for gk in same_keys}
-    in_order = []
-    for gk in order:
-        if gk in same_keys:
-            in_order.append(rates[gk][seen[gk]])
-            seen[gk] += 1
+    in_order = [rate for g, k, rate in order if (g, k) in same_keys]
     nthreads = numba.get_num_threads()
     bound1 = arithmetic_bound(1)
     bound_all = arithmetic_bound(nthreads) if nthreads > 1 else bound1

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import UnstableTimeStepError
 from ..params import CellParams
+from .cell import jacobian as single_cell_jacobian
 
 V_RANGE = (-0.25, 1.25)
 
@@ -102,21 +103,12 @@ def _bound_one(cell, D, n_p, ca, gamma) -> float:
     Cached on its own: a batch's bound is the minimum over the kinds its members hold, and members
     of another batch (another realisation, another gain) mostly hold the same kinds (measured: the
     first 16-member L = 64 call spent 0.36 s of its 1.36 s here with only the whole set cached)."""
-    Vs = np.linspace(*V_RANGE, 31)
-    fV = cell.A * (-3 * Vs**2 + 2 * (1 + cell.omega) * Vs - cell.omega)
+    state = np.zeros((31, 4))
+    state[:, 0] = np.linspace(*V_RANGE, 31)
     lap = np.linspace(-8.0, 0.0, 9)
-    a, c = ca, 1.0
-    J = np.zeros((len(Vs), len(lap), 4, 4))
-    J[..., 0, 0] = fV[:, None] - n_p * cell.Cr + D * lap[None, :]
-    J[..., 0, 1] = -1.0
-    J[..., 0, 2] = n_p * cell.Cr
-    J[..., 0, 3] = -1.0
-    J[..., 1, 0] = cell.eps
-    J[..., 1, 1] = -cell.eps
-    J[..., 2, 0] = cell.Cr
-    J[..., 2, 2] = -(cell.K + cell.Cr)
-    J[..., 3, 0] = c * gamma * a
-    J[..., 3, 3] = -gamma
+    # the single cell's Jacobian (model.cell, SI Eq. A3) on the V grid, the Laplacian mode added
+    J = np.repeat(single_cell_jacobian(state, ca, cell, n_p, gamma)[:, None], len(lap), axis=1)
+    J[..., 0, 0] += D * lap[None, :]
     ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
     ev = ev[ev.real < -1e-12]
     # only the stiffest few matter; dedupe to keep this fast
