@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -93,9 +94,26 @@ def test_zarr_recorder_streams_what_memory_recorder_holds(tmp_path):
     zr = ZarrRecorder(tmp_path / "rec.zarr", fields=("V", "mu"), stride=7)
     simulate(cfg, observers=[mem, zr], chunk=64)
     memds = mem.result()
-    z = xr.open_zarr(tmp_path / "rec.zarr", consolidated=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # consolidated at the end: a plain open_zarr does not warn
+        z = xr.open_zarr(tmp_path / "rec.zarr")
     np.testing.assert_array_equal(z.rec_V.values, memds.rec_V.values)
     np.testing.assert_array_equal(z.step.values, np.arange(7, 501, 7))
+
+
+def test_simulate_out_zarr_writes_and_reads_back_without_warnings(tmp_path, capsys):
+    """`simulate --out run.zarr`: no warning on writing, and xr.open_zarr reads it back silently
+    with the values of the JSON summary."""
+    out = tmp_path / "run.zarr"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rc, stdout, _ = _run(["simulate", "--L", "6", "--steps", "300", "--members", "2", "--alpha",
+                              "0.3", "--out", str(out), "--json"], capsys)
+        assert rc == 0
+        ds = xr.open_zarr(out)
+        mu_bar = ds.mu_bar.values
+    assert mu_bar.tolist() == pytest.approx(json.loads(stdout)["mu_bar"], rel=1e-12)
+    assert not any(p.name.startswith(".run.zarr.tmp") for p in tmp_path.iterdir())
 
 
 def test_bench_bad_rounds_exit_2(capsys):

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from ._io import consolidate_zarr
 from .errors import ParameterError
 from .kernels.reduce import block_sums
 
@@ -260,4 +261,9 @@ class ZarrRecorder(AbstractObserver):
             ds.to_zarr(self.path, append_dim="time", consolidated=False)
 
     def result(self):
+        # The appends wrote no consolidated metadata (each would rewrite it); written once here, at
+        # the end, so that a plain xr.open_zarr(path) opens the recording without a warning. A run
+        # that stopped early leaves a store that opens with consolidated=False.
+        if self._started:
+            consolidate_zarr(self.path)
         return xr.Dataset(attrs={"zarr_recording": str(self.path)})

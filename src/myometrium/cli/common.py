@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .._io import quiet_zarr
+
 
 def _clean(o):
     if isinstance(o, dict):
@@ -49,7 +51,8 @@ def write_dataset(ds: xr.Dataset, path: Path) -> None:
         if v.dtype == bool:
             v.attrs["dtype_bool"] = 1
     if path.suffix == ".zarr":
-        ds.to_zarr(tmp, mode="w")
+        with quiet_zarr():
+            ds.to_zarr(tmp, mode="w")
     else:
         ds.to_netcdf(tmp, engine="h5netcdf")
     if path.exists():
