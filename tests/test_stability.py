@@ -59,3 +59,37 @@ def test_bound_of_a_set_is_the_least_bound_of_its_kinds():
     alone = [stability.max_stable_dt(cell, 1.7, [k], 0.4, 1.0) for k in range(6)]
     assert stability.max_stable_dt(cell, 1.7, [5, 0, 2, 1, 4, 3], 0.4, 1.0) == min(alone)
     assert alone[5] < alone[0]  # more passive cells, a stiffer site
+
+
+def test_the_half_disk_the_scan_skips_lies_inside_the_rk4_region():
+    """The scan starts at s = _R_INSIDE because the closed left half-disk of that radius is inside
+    the region: |R| on its boundary (semicircle and imaginary segment) is <= 1, so by the
+    maximum-modulus principle everywhere on it."""
+    r0 = stability._R_INSIDE
+    th = np.linspace(np.pi / 2, 3 * np.pi / 2, 100_001)
+    assert np.abs(R(r0 * np.exp(1j * th))).max() < 0.9
+    y = np.linspace(-r0, r0, 100_001)
+    assert np.abs(R(1j * y)).max() <= 1.0 + 1e-15
+    assert r0 < 2 * np.sqrt(2)  # where |R(iy)| = 1 again
+
+
+def test_blocked_scan_gives_the_full_scans_bits():
+    """The blocked scan returns exactly what the whole-grid scan returned: on the eigenvalues of
+    site kinds over a range of D, n_p and gain, and on 2,000 random directions of the closed left
+    half-plane (the imaginary axis and directions next to it included); a set with a direction of
+    the right half-plane falls back to the whole scan."""
+    cell = CellParams()
+    rng = np.random.default_rng(7)
+    ev = [_eigenvalues(cell, D, k, ca, 1.0) for D in (0.0, 0.5, 1.0, 3.0) for k in (0, 1, 4, 9)
+          for ca in (0.0, 0.8)]
+    edge = np.array([0.0, 1e-9, 1e-4, 1e-2])
+    u = np.concatenate([np.exp(1j * rng.uniform(np.pi / 2, 3 * np.pi / 2, 1992)),
+                        -np.sin(edge) + 1j * np.cos(edge), -np.sin(edge) - 1j * np.cos(edge)])
+    ev.append(rng.uniform(0.01, 50.0, u.size) * u)
+    lams = np.concatenate(ev)
+    assert (lams.real <= 0).all()
+    old = stability._ray_limits_full_scan(lams)
+    assert np.isfinite(old).all()
+    np.testing.assert_array_equal(stability._ray_limits(lams), old)
+    right = np.append(lams[:50], np.exp(1j * (np.pi / 2 - 1e-3)))
+    np.testing.assert_array_equal(stability._ray_limits(right), stability._ray_limits_full_scan(right))

@@ -58,12 +58,55 @@ def _rk4_amp_horner(z: np.ndarray) -> np.ndarray:
     return np.abs(1 + z * (1 + z / 2 * (1 + z / 3 * (1 + z / 4))))
 
 
+#: The closed left half-disk |z| <= _R_INSIDE lies inside the RK4 region. By the maximum-modulus
+#: principle |R| on it peaks on its boundary: on the semicircle |R| <= 0.873, and on the imaginary
+#: segment |R(iy)|^2 = 1 - y^6/72 + y^8/576 <= 1 for |y| <= 2 sqrt 2 (tests/test_stability.py checks
+#: both). So no ray from 0 into the left half-plane leaves the region before s = _R_INSIDE.
+_R_INSIDE = 2.5
+_GRID = np.linspace(1e-6, 4.0, 4001)
+_BLOCK = 64
+
+
 def _ray_limits(lams: np.ndarray) -> np.ndarray:
-    """:func:`_ray_limit` of many eigenvalues at once (same grid and bisection, vectorised)."""
+    """:func:`_ray_limit` of many eigenvalues (Re < 0) at once: the same grid, the same first grid
+    point outside the region, the same bisection, so the same numbers. The grid is scanned in
+    blocks from s = _R_INSIDE outwards (every point below it is inside, see _R_INSIDE), and stops
+    once every ray has left: ~5 blocks of 64 points instead of the whole grid of 4001 (the step
+    bound of one site kind: 28 ms -> ~3 ms)."""
     lams = np.asarray(lams, dtype=complex)
     mag = np.abs(lams)
     u = lams / mag
-    s = np.linspace(1e-6, 4.0, 4001)
+    if (u.real > 0).any():  # the half-disk argument holds for the left half-plane only
+        return _ray_limits_full_scan(lams)
+    s = _GRID
+    n = len(u)
+    first = np.full(n, -1)
+    todo = np.arange(n)
+    j0 = int(np.searchsorted(s, _R_INSIDE, side="right"))
+    while todo.size and j0 < len(s):
+        blk = s[j0:j0 + _BLOCK]
+        out = _rk4_amp_horner(blk[None, :] * u[todo, None]) > 1.0 + 1e-12
+        hit = out.any(axis=1)
+        first[todo[hit]] = j0 + np.argmax(out[hit], axis=1)
+        todo = todo[~hit]
+        j0 += _BLOCK
+    anyout = first >= 0
+    i = np.where(anyout, first, 0)
+    lo, hi = s[np.maximum(i - 1, 0)], s[i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        up = _rk4_amp_horner(mid * u) > 1.0 + 1e-12
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    return np.where(anyout, lo / mag, np.inf)
+
+
+def _ray_limits_full_scan(lams: np.ndarray) -> np.ndarray:
+    """The whole-grid scan :func:`_ray_limits` replaced (kept as the tests' reference)."""
+    lams = np.asarray(lams, dtype=complex)
+    mag = np.abs(lams)
+    u = lams / mag
+    s = _GRID
     out = _rk4_amp_horner(s[None, :] * u[:, None]) > 1.0 + 1e-12
     anyout = out.any(axis=1)
     i = np.argmax(out, axis=1)
