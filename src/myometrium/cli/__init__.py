@@ -55,8 +55,15 @@ def _register() -> None:
 _register()
 
 
+def _notice(msg: str) -> None:
+    print(f"myometrium: {msg}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point."""
+    from ..runtime.jitnotice import announce_compilation
+
+    announce_compilation(_notice)  # one line on stderr if the kernels must be compiled, not loaded
     try:
         rv = app(args=argv, standalone_mode=False)
     except typer.Abort:
