@@ -17,7 +17,7 @@ from numba.core import event as _event
 __all__ = ["MESSAGE", "announce_compilation"]
 
 MESSAGE = ("compiling the simulation kernels for this machine (first use after an install or an edit "
-           "of the physics; 1-3 min, cached on disk afterwards)")
+           "of the physics; up to a few minutes, cached on disk afterwards)")
 
 
 class _Notice(_event.Listener):
