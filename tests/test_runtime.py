@@ -196,7 +196,7 @@ def test_store_concurrent_writers_and_a_killed_writer_never_corrupt(tmp_path):
     if not killed:
         procs[2].send_signal(signal.SIGKILL)
     for p in procs:
-        p.wait(timeout=30)
+        p.communicate(timeout=30)  # waits, and closes the pipes
     assert procs[0].returncode == 0 and procs[1].returncode == 0
     assert procs[2].returncode == -signal.SIGKILL
     assert reads >= 5
@@ -372,7 +372,7 @@ def test_sigkill_mid_sweep_resumes_without_recomputing(tmp_path, monkeypatch):
         assert time.monotonic() < deadline
         time.sleep(0.01)
     os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    p.communicate(timeout=30)  # waits, and closes the pipes
     assert p.returncode == -signal.SIGKILL
     time.sleep(0.3)  # the killed workers are gone (nothing else writes the store now)
     done_at_kill = {t.key for t in tasks if store.has(t.key)}
