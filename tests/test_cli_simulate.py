@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import warnings
@@ -122,3 +123,14 @@ def test_bench_bad_rounds_exit_2(capsys):
     assert rc == 2
     assert "rounds must be an integer >= 1; got 0" in stderr
     assert stderr.count("\n") == 1 and stdout == ""
+
+
+def test_help_names_the_toml_tables():
+    """The --config help lists the TOML tables (rich markup would take "[cell]" for a style tag and
+    drop it unless escaped)."""
+    p = subprocess.run([sys.executable, "-m", "myometrium", "simulate", "--help"], capture_output=True,
+                       text=True, env={**os.environ, "COLUMNS": "200"})
+    assert p.returncode == 0
+    for table in ("cell", "tissue", "control", "noise", "integration", "schedule"):
+        assert f"[{table}]" in p.stdout
+    assert "\\[" not in p.stdout

@@ -53,7 +53,7 @@ def build_config(
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate_cmd(
-        config: Annotated[Path | None, Opt("--config", help="TOML file with [cell], [tissue], [control], [noise], [integration], [schedule] tables")] = None,
+        config: Annotated[Path | None, Opt("--config", help=r"TOML file with \[cell], \[tissue], \[control], \[noise], \[integration], \[schedule] tables")] = None,
         L: Annotated[int | None, Opt("--L", help="lattice side")] = None,
         D: Annotated[float | None, Opt("--D", help="diffusive coupling")] = None,
         f: Annotated[float | None, Opt("--f", help="mean number of passive cells (Poisson)")] = None,
