@@ -91,7 +91,13 @@ def _ray_limits(lams: np.ndarray) -> np.ndarray:
         todo = todo[~hit]
         j0 += _BLOCK
     anyout = first >= 0
-    i = np.where(anyout, first, 0)
+    return _bisect(u, mag, np.where(anyout, first, 0), anyout)
+
+
+def _bisect(u, mag, i, anyout):
+    """The ray limits from the first grid point ``i`` outside the region on each ray (bisection
+    between grid points i - 1 and i; inf where no grid point is outside)."""
+    s = _GRID
     lo, hi = s[np.maximum(i - 1, 0)], s[i]
     for _ in range(60):
         mid = 0.5 * (lo + hi)
@@ -106,17 +112,8 @@ def _ray_limits_full_scan(lams: np.ndarray) -> np.ndarray:
     lams = np.asarray(lams, dtype=complex)
     mag = np.abs(lams)
     u = lams / mag
-    s = _GRID
-    out = _rk4_amp_horner(s[None, :] * u[:, None]) > 1.0 + 1e-12
-    anyout = out.any(axis=1)
-    i = np.argmax(out, axis=1)
-    lo, hi = s[np.maximum(i - 1, 0)], s[i]
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        up = _rk4_amp_horner(mid * u) > 1.0 + 1e-12
-        hi = np.where(up, mid, hi)
-        lo = np.where(up, lo, mid)
-    return np.where(anyout, lo / mag, np.inf)
+    out = _rk4_amp_horner(_GRID[None, :] * u[:, None]) > 1.0 + 1e-12
+    return _bisect(u, mag, np.argmax(out, axis=1), out.any(axis=1))
 
 
 def max_stable_dt(
