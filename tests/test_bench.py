@@ -111,6 +111,28 @@ def test_bench_rounds_interleave_and_take_the_best(monkeypatch):
     assert res["batch16_median_in_run"] == sorted(seq)[4]
     assert res["batch16_fraction_of_arithmetic_bound"] == batch["engine_site_steps_per_s"] / (
         100.0 * numba.get_num_threads())
+    # the targets: each measured value beside its bound, met or not by its own comparison
+    scal = [p["engine_site_steps_per_s"] for p in res["scaling"]]
+    tg = res["targets"]
+    assert tg["batch16_deterministic_site_steps_per_s"]["measured"] == batch["engine_site_steps_per_s"]
+    assert tg["batch16_deterministic_site_steps_per_s"]["met"] is False  # tiny fake rates
+    assert tg["batch16_noise_ratio"]["measured"] == res["cases"][3]["ratio"]
+    assert tg["batch16_noise_ratio"]["met"] is (res["cases"][3]["ratio"] >= 15)
+    assert tg["cost_per_site_step_max_over_min_L32_512"]["measured"] == max(scal) / min(scal)
+    assert tg["cost_per_site_step_max_over_min_L32_512"]["met"] is (max(scal) / min(scal) <= 2)
+    assert res["paper_trajectory_s"] is not None and tg["paper_trajectory_s"]["met"] is True
+    assert calls.count("compile") == 5  # four compile calls and the paper trajectory
+
+
+def test_bench_targets_are_judged_by_their_comparison():
+    t = bench._targets({"batch16_deterministic_site_steps_per_s": 1.6e8, "batch16_noise_ratio": 14.9,
+                        "cost_per_site_step_max_over_min_L32_512": 2.0, "paper_trajectory_s": 31.0})
+    assert t["batch16_deterministic_site_steps_per_s"]["met"] is True
+    assert t["batch16_noise_ratio"]["met"] is False
+    assert t["cost_per_site_step_max_over_min_L32_512"]["met"] is True  # within 2x: <= 2
+    assert t["paper_trajectory_s"]["met"] is False
+    assert t["batch16_noise_site_steps_per_s"] == {"target": 1.2e8, "op": ">=", "measured": None,
+                                                   "met": None}
 
 
 def test_bench_refuses_rounds_below_one():

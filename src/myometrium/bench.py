@@ -35,6 +35,23 @@ CASES = [
 
 SCALING = [32, 64, 128, 256, 512]
 
+#: Steps of the paper's trajectory (T = 2**15 at dt = 0.1), timed once a run (not with --quick).
+PAPER_STEPS = 327_680
+
+#: Issue 2's performance targets for the two-core development machine, reported beside what a run
+#: measures (``targets`` of :func:`run_benchmarks`): (bound, ">=" or "<="). Float64, L = 64, a batch
+#: of 16 on both cores, ratios to the NumPy reference timed in the same run; the cost per site-step
+#: from L = 32 to 512 within 2x (max/min of the scaling series' rates); one 327,680-step L = 64
+#: trajectory (deterministic, one member) in under 30 s.
+TARGETS = {
+    "batch16_deterministic_site_steps_per_s": (1.5e8, ">="),
+    "batch16_deterministic_ratio": (15.0, ">="),
+    "batch16_noise_site_steps_per_s": (1.2e8, ">="),
+    "batch16_noise_ratio": (15.0, ">="),
+    "cost_per_site_step_max_over_min_L32_512": (2.0, "<="),
+    "paper_trajectory_s": (30.0, "<="),
+}
+
 
 def _scaling_members(L: int) -> int:
     """Members of the scaling series at L: 16 lattices' worth of L = 64 sites, one from L = 512."""
@@ -218,6 +235,24 @@ def _jobs(quick: bool) -> list[tuple[str, str, object]]:
     return jobs
 
 
+def _paper_trajectory_s() -> float:
+    """Wall time of one PAPER_STEPS-step L = 64 run of one member (deterministic), as a user runs it."""
+    cfg = _config(64, 1, False, PAPER_STEPS)
+    t0 = time.perf_counter()
+    simulate(cfg)
+    return time.perf_counter() - t0
+
+
+def _targets(measured: dict) -> dict:
+    """Each target of TARGETS with the value measured and whether it is met (None: not measured)."""
+    out = {}
+    for key, (bound, op) in TARGETS.items():
+        v = measured.get(key)
+        met = None if v is None else (v >= bound if op == ">=" else v <= bound)
+        out[key] = {"target": bound, "op": op, "measured": v, "met": met}
+    return out
+
+
 def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = False) -> dict:
     """All cases, the L-scaling series and a breakdown of where the time goes, timed in ``rounds``
     interleaved rounds (see :data:`ROUNDS`); ``progress`` shows a progress bar on stderr."""
@@ -231,7 +266,7 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     jobs = _jobs(quick)
     rates = {(g, k): [] for g, k, _ in jobs}
     order = []  # (group, key, rate) of every timing, in time order
-    bar = _Bar("bench timings", rounds * len(jobs), 0, progress)
+    bar = _Bar("bench timings", rounds * len(jobs) + (0 if quick else 1), 0, progress)
     try:
         for _ in range(rounds):
             for g, k, job in jobs:
@@ -239,6 +274,8 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
                 rates[(g, k)].append(rate)
                 order.append((g, k, rate))
                 bar.advance()
+        traj = None if quick else _paper_trajectory_s()
+        bar.advance()
     finally:
         bar.close()
     best = {gk: max(v) for gk, v in rates.items()}
@@ -266,6 +303,16 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
                  ("breakdown", "batch16_L64_deterministic"): "breakdown"}
     same = {name: best[gk] for gk, name in same_keys.items()}
     in_order = [rate for g, k, rate in order if (g, k) in same_keys]
+    scaling_rates = [pt["engine_site_steps_per_s"] for pt in scaling]
+    spread_L = max(scaling_rates) / min(scaling_rates)
+    targets = _targets({
+        "batch16_deterministic_site_steps_per_s": rate16,
+        "batch16_deterministic_ratio": cases[2]["ratio"],
+        "batch16_noise_site_steps_per_s": cases[3]["engine_site_steps_per_s"],
+        "batch16_noise_ratio": cases[3]["ratio"],
+        "cost_per_site_step_max_over_min_L32_512": spread_L,
+        "paper_trajectory_s": traj,
+    })
     nthreads = numba.get_num_threads()
     bound1 = arithmetic_bound(1)
     bound_all = arithmetic_bound(nthreads) if nthreads > 1 else bound1
@@ -285,8 +332,12 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
         "batch16_rates_in_time_order": in_order,
         "batch16_median_in_run": statistics.median(in_order),
         "batch16_spread_within_run": max(in_order) / min(in_order),
-        "paper_trajectory_s_estimate": 327_680 * 64 * 64 / cases[0]["engine_site_steps_per_s"],
-        "batch16_paper_trajectory_s_per_member": 327_680 * 64 * 64 / rate16,
+        # the paper's trajectory timed as one run (None with --quick), and estimated from the rates
+        "paper_trajectory_s": traj,
+        "paper_trajectory_s_estimate": PAPER_STEPS * 64 * 64 / cases[0]["engine_site_steps_per_s"],
+        "batch16_paper_trajectory_s_per_member": PAPER_STEPS * 64 * 64 / rate16,
+        "scaling_max_over_min": spread_L,
+        "targets": targets,
         "bench_wall_s": time.perf_counter() - t_start,
         "machine": machine(),
         "load_average": list(os.getloadavg()),

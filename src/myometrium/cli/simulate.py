@@ -154,6 +154,11 @@ def register(app: typer.Typer) -> None:
                        f"max/min {res['batch16_spread_within_run']:.2f})")
             typer.echo(f"NumPy's Gaussian sampler (machine calibration) "
                        f"{res['numpy_normal_ns_per_sample']:.3g} ns a sample")
+            typer.echo("targets (issue 2, two-core machine):")
+            for key, t in res["targets"].items():
+                verdict = "not measured" if t["met"] is None else ("met" if t["met"] else "NOT met")
+                value = "-" if t["measured"] is None else f"{t['measured']:.3g}"
+                typer.echo(f"  {key:<42} {value:>9} {t['op']} {t['target']:.3g}: {verdict}")
             typer.echo(json.dumps(res["machine"]))
 
 
