@@ -1,8 +1,9 @@
 """A one-line notice when the package's compiled kernels are being compiled, not loaded.
 
 The kernels are compiled by Numba on their first use after an install, an upgrade or an edit of the
-physics, and cached on disk afterwards (``_jitcache``). That first compilation takes 1-3 minutes on
-a laptop-class CPU, during which a run shows no progress; without a word it looks like a hang. So the
+physics, and cached on disk afterwards (``_jitcache``). That first compilation takes from ~50 s (one
+``simulate`` on the development VM) to a few minutes, during which a run shows no progress; without
+a word it looks like a hang. So the
 command line installs :func:`announce_compilation`, which listens for Numba's ``numba:compile``
 event. Numba fires that event only on a cache miss, just before it compiles (a kernel loaded from
 the cache fires nothing), so the notice appears exactly when compiling starts, once per process.
