@@ -30,29 +30,6 @@ from .cell import jacobian as single_cell_jacobian
 V_RANGE = (-0.25, 1.25)
 
 
-def _rk4_amp(z: np.ndarray) -> np.ndarray:
-    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
-
-
-def _ray_limit(lam: complex) -> float:
-    """Largest h > 0 with |R(h lam)| <= 1 along the ray from 0 (first exit)."""
-    mag = abs(lam)
-    u = lam / mag
-    s = np.linspace(1e-6, 4.0, 4001)
-    out = _rk4_amp(s * u) > 1.0 + 1e-12
-    if not out.any():
-        return np.inf
-    i = int(np.argmax(out))
-    lo, hi = s[max(i - 1, 0)], s[i]
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if _rk4_amp(np.array(mid * u)) > 1.0 + 1e-12:
-            hi = mid
-        else:
-            lo = mid
-    return lo / mag
-
-
 def _rk4_amp_horner(z: np.ndarray) -> np.ndarray:
     # |R(z)| by Horner's rule: complex powers z**3, z**4 are ~10x slower on large arrays
     return np.abs(1 + z * (1 + z / 2 * (1 + z / 3 * (1 + z / 4))))
@@ -68,8 +45,10 @@ _BLOCK = 64
 
 
 def _ray_limits(lams: np.ndarray) -> np.ndarray:
-    """:func:`_ray_limit` of many eigenvalues (Re < 0) at once: the same grid, the same first grid
-    point outside the region, the same bisection, so the same numbers. The grid is scanned in
+    """For each eigenvalue lam (Re < 0), the largest h > 0 with |R(h lam)| <= 1 along the ray from 0
+    (its first exit): the first point of the grid _GRID (in units of 1/|lam|) outside the region,
+    then 60 bisections between it and the point before. The whole-grid scan
+    (:func:`_ray_limits_full_scan`) gives the same numbers; here the grid is scanned in
     blocks from s = _R_INSIDE outwards (every point below it is inside, see _R_INSIDE), and stops
     once every ray has left: ~5 blocks of 64 points instead of the whole grid of 4001 (the step
     bound of one site kind: 28 ms -> ~3 ms)."""

@@ -3,9 +3,8 @@
 The kernels are compiled by Numba on their first use after an install, an upgrade or an edit of the
 physics, and cached on disk afterwards (``_jitcache``). That first compilation takes from ~50 s (one
 ``simulate`` on the development VM) to a few minutes, during which a run shows no progress; without
-a word it looks like a hang. So the
-command line installs :func:`announce_compilation`, which listens for Numba's ``numba:compile``
-event. Numba fires that event only on a cache miss, just before it compiles (a kernel loaded from
+a word it looks like a hang. So the command line installs :func:`announce_compilation`, which
+listens for Numba's ``numba:compile`` event. Numba fires that event only on a cache miss, just before it compiles (a kernel loaded from
 the cache fires nothing), so the notice appears exactly when compiling starts, once per process.
 """
 
