@@ -37,9 +37,10 @@ def test_sweep_is_the_auto_choice_for_whole_members():
 @pytest.mark.parametrize("L", [4, 7, 33])
 @_CASES
 def test_sweep_rows_bit_identical(L, sigma, tau, noisy, three_threads):
-    """Backend "sweep-rows" (bands of rows of one member in parallel, old and new state in two
-    buffers) equals backend "sweep" exactly with 3 bands (of 1-2 rows at L = 4: every band reads
-    rows of the others and of the periodic wrap) and chunks of 9 steps (odd: the copy back)."""
+    """Backend "sweep-rows" (bands of rows of one member in parallel, in place, the rows the other
+    bands read deferred to a side buffer) equals backend "sweep" exactly with 3 bands: of 1-2 rows
+    at L = 4 (every band reads rows of the others and of the periodic wrap, and defers all its
+    rows), of 2-3 at L = 7, and of 11 at L = 33 (some rows in place)."""
     cfg = _cfg(L, sigma=sigma, tau=tau)
     ref = _run(cfg, "sweep", noisy)
     assert np.abs(ref["V"].values).max() > 0.05
@@ -48,7 +49,8 @@ def test_sweep_rows_bit_identical(L, sigma, tau, noisy, three_threads):
 
 @pytest.mark.parametrize("G", [1, 2, 5])
 def test_sweep_rows_any_band_count(G, monkeypatch):
-    """One member, 1, 2 or 5 bands: the same bits as the whole-member sweep."""
+    """One member, 1, 2 or 5 bands (20, 10 or 4 rows: every row deferred at G = 5): the same bits as
+    the whole-member sweep."""
     cfg = _cfg(20, sigma=0.05, tau=0.0, members=1)
     ref = _run(cfg, "sweep", True)
     monkeypatch.setattr(SW, "bands", lambda L, nthreads: G)
@@ -61,7 +63,7 @@ def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):
     monkeypatch.setattr(engine, "numba", types.SimpleNamespace(get_num_threads=lambda: 2))
     calls = []
     real = SW.advance_rows
-    monkeypatch.setattr(SW, "advance_rows", lambda *a: calls.append(a[-1]) or real(*a))
+    monkeypatch.setattr(SW, "advance_rows", lambda *a: calls.append(a[-2]) or real(*a))
     cfg = _cfg(12, sigma=0.05, tau=0.0, members=1)
     _assert_same(_run(cfg, "sweep", False), _run(cfg, "auto", False), False)
     assert calls and set(calls) == {2}

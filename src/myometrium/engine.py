@@ -309,7 +309,8 @@ def simulate(
             elif sweep_rows:
                 if sweep_ws is None:
                     sweep_ws = SW.workspace(SW.bands(L, nthreads), L)
-                sweep_bands(*args, sweep_ws, sweep_ws.shape[0])
+                    sweep_deferred = SW.deferred_space(sweep_ws.shape[0], L)
+                sweep_bands(*args, sweep_ws, sweep_ws.shape[0], sweep_deferred)
             elif use_rows:
                 kern.advance_rows(*args, nthreads)
             elif kern is SW:

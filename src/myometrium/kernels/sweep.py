@@ -47,12 +47,13 @@ slot (``_WRAP``) when row 0 is computed. Needs L >= 4; smaller lattices use the 
 
 Bands of rows (``backend="sweep-rows"``)
 ----------------------------------------
-:func:`advance_rows` splits the rows of one member into bands swept in parallel by
-:func:`_band_step`: the old state is read from one buffer and the new written to another, so a band
-may read any row of the old state during the step; it recomputes the stage values of the three rows
-beyond each of its ends (stage 1 on 3 rows, stage 2 on 2, stage 3 on 1 per end: 12 extra row-stages
-per band and step) instead of taking them from a wrap slot. Same expressions on the same inputs, so
-the same bits for any number of bands.
+:func:`advance_rows` splits the rows of one member into bands swept in parallel, in place, by
+:func:`_band_step`. A band recomputes the stage values of the three rows beyond each of its ends
+(stage 1 on 3 rows, stage 2 on 2, stage 3 on 1 per end: 12 extra row-stages per band and step)
+from the old state instead of taking them from a wrap slot. The rows of a band that the others
+read (its first and last four) keep their old state during the step: their new state goes to a
+side buffer, copied in once every band is done; the other rows are overwritten as the band passes.
+Same expressions on the same inputs, so the same bits for any number of bands.
 """
 
 from __future__ import annotations
@@ -281,15 +282,16 @@ def _c4(x, Ri, om, o, oq, v1, G, P, M, npc, cg, xi, rd, use_rd, LOC, b, alpha, h
 
 @njit(inline="always")
 def _s4(x, Ri, om, o, oq, V, g, Vp, mu, Vn, gn_, Vpn, mun, npb, cb, y, rd, use_rd, LOC, b, alpha, h6,
-        prm, VT, xi, sq):
-    """Stage 4 at site (y, x) on 2D views: the new state into (Vn, gn_, Vpn, mun), which are the
-    old-state arrays themselves for the in-place sweep."""
+        prm, VT, xi, sq, yo):
+    """Stage 4 at site (y, x) on 2D views: the new state into row yo of (Vn, gn_, Vpn, mun): the
+    old-state arrays themselves at yo = y for the in-place sweeps, a band's side buffer for the rows
+    it defers (:func:`_band_step`)."""
     vn, gn, pn, mn = _c4(x, Ri, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
                          xi[y, x], rd, use_rd, LOC, b, alpha, h6, prm, VT, sq)
-    Vn[y, x] = vn
-    gn_[y, x] = gn
-    Vpn[y, x] = pn
-    mun[y, x] = mn
+    Vn[yo, x] = vn
+    gn_[yo, x] = gn
+    Vpn[yo, x] = pn
+    mun[yo, x] = mn
     return vn, mn
 
 
@@ -432,7 +434,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
-                             h6, prm, VT, XI, sq)
+                             h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -441,7 +443,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist,
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed, LOC, bo, a1,
-                             h6, prm, VT, XI, sq)
+                             h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -684,22 +686,24 @@ def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, 
 
 # ----------------------------------------------------------------------------- one member, rows in bands
 @njit(**_FAST)
-def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist,
+def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist,
                R0, R1, R2, R3, LOC, RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on):
-    """Rows [y0, y1) of one RK4 step, read from the old state (V, g, Vp, mu) and written to the new
-    (Vn, gn, Vpn, mun): the sweep of :func:`_sweep_step` on a band of rows. With distinct old and new
-    arrays nothing a band reads is written during the step, so bands can run in parallel: a band
-    computes the stage values of the three rows on either side that its own rows need (stage 1 on
-    rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows) from the
-    old state, periodic in y, and needs no wrap slot. The noise field XI is filled beforehand.
-    Returns the first bad flat site of the band in row order or -1.
+    """Rows [y0, y1) of one RK4 step, in place: the sweep of :func:`_sweep_step` on a band of rows.
+    A band computes the stage values of the three rows on either side that its own rows need (stage
+    1 on rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows)
+    from the old state, periodic in y, and needs no wrap slot. What the other bands read of a band
+    (the old V of its first and last four rows, the old g, Vp, mu of its first and last three) must
+    stay old until every band is done, so the new state of its first and last EDGE rows
+    (:func:`_deferred`) goes to the side buffer (Dv, Dg, Dp, Dm) and is copied in after the bands
+    (:func:`_write_deferred`); every other row is written in place. The noise field XI is filled
+    beforehand. Returns the first bad flat site of the band in row order or -1.
 
-    A function of its own rather than the in-place sweep's: whole members run through it (the
-    lattice as one band, double-buffered) measured 7-11% slower than :func:`_sweep_step` (batch 16,
-    L = 64, interleaved A/B), which reads and writes the state in place and takes the wrap rows from
-    the ring's wrap slot. Its stage blocks repeat those of :func:`_sweep_step` on purpose: the row
-    loops of both moved into shared inline helpers (a mid-stage row and a last-stage row) measured
-    0.74-0.75x (batch 16, L = 64, deterministic and with noise, interleaved A/B in one process)."""
+    In place because a second state buffer costs memory traffic: with old and new state in two
+    buffers (the previous design) the bands ran 0.84-0.89x this one at L = 512 and ~0.95x at
+    L = 256, but 1.05x at L = 64, where the deferred rows' copy costs ~3 us a step (BENCHMARKS.md).
+    Its stage blocks repeat those of :func:`_sweep_step` on purpose: the row loops of both moved
+    into shared inline helpers (a mid-stage row and a last-stage row) measured 0.74-0.75x (batch 16,
+    L = 64, deterministic and with noise, interleaved A/B in one process)."""
     L = _FIXED_L if _FIXED_L else V.shape[1]  # a compile-time constant in the copies of kernels_for
     # row copies to the run-time row length, as in _sweep_step
     n_row = V.shape[1]
@@ -777,7 +781,7 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
                         cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
             _halo(R3, o, L)
-        # ---- stage 4 and finish on row i - 3 (the band's rows)
+        # ---- stage 4 and finish on row i - 3 (the band's rows: in place, or deferred)
         r = i - 3
         if r < y0:
             continue
@@ -789,10 +793,35 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
         nb = 0
+        if _deferred(y, y0, y1):  # read by the other bands: its new state waits in the side buffer
+            yo = _deferred_slot(y, y0, y1)
+            if acc_on:
+                for x in range(L):
+                    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD, delayed,
+                                 LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                    nb += 0 if abs(vn) < vmax else 1
+                    dv = vn - vref[y, x]
+                    s1[y, x] += dv
+                    s2[y, x] += dv * dv
+                    smu2[y, x] += mn * mn
+            else:
+                for x in range(L):
+                    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD, delayed,
+                                 LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                    nb += 0 if abs(vn) < vmax else 1
+            if nb > 0 and bad < 0:
+                for x in range(L):
+                    if not (abs(Dv[yo, x]) < vmax):
+                        bad = y * L + x
+                        break
+            if delayed:
+                for x in range(n_row):  # a loop, not 64 scalar copies (see n_row)
+                    hist[hslot, y * L + x] = Dv[yo, x]
+            continue
         if acc_on:
             for x in range(L):
-                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq)
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
+                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -800,18 +829,56 @@ def _band_step(V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, vref, s1, s2, smu2, hist
                 smu2[y, x] += mn * mn
         else:
             for x in range(L):
-                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Vn, gn, Vpn, mun, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq)
+                vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
+                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
-                if not (abs(Vn[y, x]) < vmax):
+                if not (abs(V[y, x]) < vmax):
                     bad = y * L + x
                     break
         if delayed:
             for x in range(n_row):  # a loop, not 64 scalar copies (see n_row)
-                hist[hslot, y * L + x] = Vn[y, x]
+                hist[hslot, y * L + x] = V[y, x]
     return bad
+
+
+#: Rows at each end of a band whose new state waits in a side buffer until every band is done: the
+#: other bands read the old V of up to four rows beyond their ends (and g, Vp, mu of three).
+EDGE = 4
+
+
+@njit(inline="always")
+def _deferred(y, y0, y1):
+    """Whether row y of band [y0, y1) is one of its first or last EDGE rows, which others read."""
+    return y - y0 < EDGE or y1 - y <= EDGE
+
+
+@njit(inline="always")
+def _deferred_slot(y, y0, y1):
+    """The side-buffer row of deferred row y: its first EDGE rows, then its last EDGE."""
+    return y - y0 if y - y0 < EDGE else EDGE + y - (y1 - EDGE)
+
+
+@njit(cache=True)
+def _write_deferred(V, g, Vp, mu, D, G, L):
+    """Copy the rows every band deferred (side buffer ``D[t]`` = rows of V, g, Vp, mu) into the state."""
+    for t in range(G):
+        y0 = (t * L) // G
+        y1 = ((t + 1) * L) // G
+        for y in range(y0, y1):
+            if _deferred(y, y0, y1):
+                j = _deferred_slot(y, y0, y1)
+                for x in range(L):
+                    V[y, x] = D[t, 0, j, x]
+                    g[y, x] = D[t, 1, j, x]
+                    Vp[y, x] = D[t, 2, j, x]
+                    mu[y, x] = D[t, 3, j, x]
+
+
+def deferred_space(G: int, L: int) -> np.ndarray:
+    """Side buffers of the G bands (:func:`_band_step`): (G, 4, 2 EDGE, L)."""
+    return np.zeros((G, 4, 2 * EDGE, L))
 
 
 @njit(inline="always")
@@ -828,13 +895,12 @@ def bands(L: int, nthreads: int) -> int:
 
 @njit(parallel=True, cache=True)
 def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws, nbands):
+                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws, nbands, D):
     """Same contract and results as :func:`advance_members`, for members one after another, the rows
-    of each split into ``nbands`` bands (``ws`` has one work space row per band) swept in parallel:
-    per step, the noise field in parallel parts, then the bands. The bands read the old state and
-    write the new one into a second buffer (slots S_SA, S_SB, S_SG, S_SVP, the four-pass kernel's
-    stage arrays, unused here), so the two swap every step; an odd number of steps ends with a copy
-    back. Band t holds rows [t L // G, (t + 1) L // G); any G gives the same bits."""
+    of each split into ``nbands`` bands (``ws`` has one work space row per band) swept in parallel
+    and in place (:func:`_band_step`; ``D`` from :func:`deferred_space`): per step, the noise field
+    in parallel parts, then the bands, then the rows they deferred. Band t holds rows
+    [t L // G, (t + 1) L // G); any G gives the same bits."""
     B = P.shape[0]
     m = L * L
     G = nbands
@@ -846,8 +912,7 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
         Pb = P[b]
         histb = hist[b]
         key = keys[b]
-        A = _state(Pb, m, L, S_V, S_G, S_VP, S_MU)
-        Bs = _state(Pb, m, L, S_SA, S_SB, S_SG, S_SVP)
+        V, g, Vp, mu = _state(Pb, m, L, S_V, S_G, S_VP, S_MU)
         npb = Pb[S_NP, :m].reshape((L, L))
         cb = Pb[S_C, :m].reshape((L, L))
         vref = Pb[S_VREF, :m].reshape((L, L))
@@ -856,7 +921,6 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
         smu2 = Pb[S_SMU2, :m].reshape((L, L))
         xi_flat = Pb[S_NOISE, :m]
         XI = xi_flat.reshape((L, L))
-        in_b = False  # the current state is in Bs
         for j in range(n):
             k = k0 + j
             a0 = alpha_tab[b, 2 * j]
@@ -865,15 +929,13 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
             if sigma != 0.0:
                 for t in prange(G):
                     fill_field(xi_flat, key, STREAM_PROCESS, k, t, G)
-            src = Bs if in_b else A
-            dst = A if in_b else Bs
             for t in prange(G):
                 LOC, R0, R1, R2, R3, RD = _rings(ws[t], L)
-                bads[t] = _band_step(src[0], src[1], src[2], src[3], dst[0], dst[1], dst[2], dst[3],
-                                     npb, cb, vref, s1, s2, smu2, histb, R0, R1, R2, R3, LOC, RD, XI,
+                bads[t] = _band_step(V, g, Vp, mu, D[t, 0], D[t, 1], D[t, 2], D[t, 3], npb, cb, vref,
+                                     s1, s2, smu2, histb, R0, R1, R2, R3, LOC, RD, XI,
                                      (t * L) // G, ((t + 1) * L) // G, k, a0, ah, a1, prm, tau_steps,
                                      acc_on)
-            in_b = not in_b
+            _write_deferred(V, g, Vp, mu, D, G, L)
             bad = -1
             for t in range(G):
                 if bads[t] >= 0:
@@ -884,10 +946,7 @@ def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc
                 bad_step[b] = k + 1
                 bad_site[b] = bad
                 break
-            _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, dst[0], dst[3])
-        if in_b:
-            for q in range(4):
-                A[q][:, :] = Bs[q]
+            _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, V, mu)
 
 
 # ----------------------------------------------------------------------------- copies for fixed L
