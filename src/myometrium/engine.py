@@ -77,7 +77,8 @@ def _as_list(x, n, name):
 #: parallel-region launches, which small lattices do not repay: one member on two threads against
 #: the whole-member sweep on one, Intel Skylake-SP, 2026-12-16, 512-bit code: L = 32 0.61x, 48 0.80x,
 #: 64 1.17-1.27x, 128 1.31x, 256 1.56x, 512 1.66x; 256-bit code: 48 1.44x, 64 1.50x, 96 1.48x
-#: (BENCHMARKS.md).
+#: (BENCHMARKS.md). Those were the double-buffered bands; the in-place bands since measured 0.94-0.96x
+#: of them at L = 64 (the deferred rows' copy) and 1.12-1.19x at 512, so L = 64 stays above 1.
 ROWS_MIN_L = 64
 
 #: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
