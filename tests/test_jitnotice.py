@@ -60,3 +60,50 @@ def test_notice_once_on_compilation_and_never_on_a_cache_hit(tmp_path):
     # an edit recompiles that function: the notice again
     (pkg / "kern.py").write_text(textwrap.dedent(_KERN).replace("2.0 * x", "x + x"))
     assert _run(tmp_path) == ["1", "4.0", "6.0"]
+
+
+_POOL_PROBE = '''
+import sys
+from pathlib import Path
+from myometrium.experiments.base import RunContext
+from myometrium.runtime.executors import Task, run_tasks, shutdown
+from myometrium.runtime.jitnotice import MESSAGE, announce_compilation
+from probe_task import normals_task
+
+said = []
+announce_compilation(said.append)
+ctx = RunContext(out=Path(sys.argv[1]), workers=2, executor="local", progress=False)
+try:
+    out = run_tasks([Task(normals_task, {"step": s}) for s in (1, 2)], ctx, "probe")
+finally:
+    shutdown(ctx)
+assert all(MESSAGE == m for m in said)
+print(len(said), round(float(abs(out[0]["xi"]).sum()), 6) > 0, flush=True)
+'''
+
+_POOL_TASK = '''
+import xarray as xr
+
+
+def normals_task(args):
+    from myometrium.kernels.rng import normals  # compiled in the worker, not in the parent
+
+    return xr.Dataset({"xi": (("y", "x"), normals(3, 0, args["step"], 4))})
+'''
+
+
+def _run_pool_probe(tmp_path, out):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-c", _POOL_PROBE, str(tmp_path / out)], env=env,
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    return p.stdout.split()
+
+
+def test_pool_workers_compiling_give_the_parent_one_notice(tmp_path):
+    """Two pool workers compile the package's kernels (a fresh cache): the parent, which compiles
+    nothing itself, gets the notice once; with the cache filled, a second run gets none."""
+    (tmp_path / "probe_task.py").write_text(textwrap.dedent(_POOL_TASK))
+    assert _run_pool_probe(tmp_path, "run1") == ["1", "True"]
+    assert _run_pool_probe(tmp_path, "run2") == ["0", "True"]

@@ -159,7 +159,13 @@ def _execute(task: Task, nthreads: int | None = None, store_root: str | None = N
     return _Outcome(True, store.load(task.key), wall, saved=True)
 
 
-def _init_worker() -> None:
+def _init_worker(notices=None) -> None:
+    """Set up a pool worker: one numba thread, and the compile notice sent to the parent through the
+    queue ``notices`` (see :func:`_forward_notices`)."""
+    if notices is not None:
+        from .jitnotice import announce_compilation
+
+        announce_compilation(notices.put)
     os.environ.update(_ONE_THREAD_ENV)
     # Numba re-reads NUMBA_* variables at its next compilation and refuses a NUMBA_NUM_THREADS that
     # differs from the running thread pool's: read them now, before the pool is launched
@@ -179,12 +185,16 @@ def _local_pool(ctx) -> ProcessPoolExecutor:
     if pool is None:
         for k in [k for k in ctx.extra if isinstance(k, tuple) and k[0] == "_pool"]:
             ctx.extra.pop(k).shutdown(wait=True)
+        mp = multiprocessing.get_context("spawn")
+        notices = mp.SimpleQueue()
         pool = ProcessPoolExecutor(
             max_workers=int(ctx.workers),
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=mp,
             initializer=_init_worker,
+            initargs=(notices,),
         )
         ctx.extra[key] = pool
+        ctx.extra["_pool_notices"] = notices
         # a pool left in ctx by library users is closed before interpreter teardown (otherwise its
         # management thread can hit "Bad file descriptor" while the interpreter finalises)
         atexit.register(pool.shutdown, wait=True, cancel_futures=True)
@@ -218,6 +228,7 @@ def shutdown(ctx) -> None:
     """Close the process pool and the Dask client/cluster that :func:`run_tasks` kept in ``ctx``."""
     for k in [k for k in ctx.extra if isinstance(k, tuple) and k[0] == "_pool"]:
         ctx.extra.pop(k).shutdown(wait=True, cancel_futures=True)
+    ctx.extra.pop("_pool_notices", None)
     client = ctx.extra.pop("_dask_client", None)
     if client is not None:
         client.close()
@@ -361,7 +372,8 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
                 finish(t, _Outcome(True, ds.load(), time.perf_counter() - t0))
         elif executor == "local":
             subs = {k: (_execute, t, 1, root, _meta(t, label, executor)) for k, t in missing.items()}
-            _run_pool(_local_pool(ctx), missing, subs, finish, fail)
+            pool = _local_pool(ctx)
+            _run_pool(pool, missing, subs, finish, fail, ctx.extra.get("_pool_notices"))
         else:
             # workers of a LocalCluster share this file system and save in parallel; those of a
             # remote scheduler may not, so their results come back here to be saved
@@ -424,13 +436,29 @@ class _ResultCache:
             self.nbytes -= int(old.nbytes)
 
 
-def _run_pool(pool: ProcessPoolExecutor, missing: dict[str, Task], subs, finish, fail) -> None:
+#: Seconds between looks at the workers' compile notices while tasks run.
+NOTICE_POLL_S = 0.5
+
+
+def _forward_notices(notices) -> None:
+    """Pass the workers' compile notices on to this process's (``jitnotice.forward``: one line)."""
+    if notices is None:
+        return
+    from .jitnotice import forward
+
+    while not notices.empty():
+        forward(notices.get())
+
+
+def _run_pool(pool: ProcessPoolExecutor, missing: dict[str, Task], subs, finish, fail,
+              notices=None) -> None:
     futs = {pool.submit(*subs[k]): t for k, t in missing.items()}
     first_error: Exception | None = None
     pending = set(futs)
     try:
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait(pending, timeout=NOTICE_POLL_S, return_when=FIRST_COMPLETED)
+            _forward_notices(notices)
             for f in done:
                 if f.cancelled():
                     continue

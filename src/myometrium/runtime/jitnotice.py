@@ -6,6 +6,10 @@ physics, and cached on disk afterwards (``_jitcache``). That first compilation t
 a word it looks like a hang. So the command line installs :func:`announce_compilation`, which
 listens for Numba's ``numba:compile`` event. Numba fires that event only on a cache miss, just before it compiles (a kernel loaded from
 the cache fires nothing), so the notice appears exactly when compiling starts, once per process.
+
+Worker processes of the local pool (``runtime.executors``) install a listener of their own that
+sends the notice to the parent, which passes it on with :func:`forward`: one line for the run,
+whether the parent or a worker compiles first.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from collections.abc import Callable
 
 from numba.core import event as _event
 
-__all__ = ["MESSAGE", "announce_compilation"]
+__all__ = ["MESSAGE", "announce_compilation", "forward"]
 
 MESSAGE = ("compiling the simulation kernels for this machine (first use after an install or an edit "
            "of the physics; up to a few minutes, cached on disk afterwards)")
@@ -52,3 +56,14 @@ def announce_compilation(emit: Callable[[str], None], package: str = "myometrium
         return
     _installed = _Notice(emit, package)
     _event.register("numba:compile", _installed)
+
+
+def forward(message: str) -> bool:
+    """Emit ``message`` (a notice from a worker process) through this process's notice, if one is
+    installed and has not spoken yet; return whether it was emitted."""
+    n = _installed
+    if n is None or n.said:
+        return False
+    n.said = True
+    n.emit(message)
+    return True
