@@ -98,11 +98,14 @@ __all__ = ["FIXED_L", "MIN_L", "advance_members", "advance_rows", "bands", "kern
 MIN_L = 4
 #: Lattice sizes that get copies of the kernels compiled for that L alone (:func:`kernels_for`): with
 #: the row length a constant, LLVM drops the remainder loops and run-time trip-count checks of the
-#: ~10 row loops per sweep position. L = 64 (the paper's lattice): 1.08x (interleaved A/B, batch 16,
-#: deterministic and with noise; one member in bands 1.085x; BENCHMARKS.md). Any other L runs the
-#: generic kernels; each size listed here costs its own compilation (~40 s, cached on disk) the first
-#: time it is used.
-FIXED_L = (64,)
+#: ~10 row loops per sweep position, and the whole-member step addresses the state in one flat view
+#: (:func:`_sweep_step_flat`). L = 64 (the paper's lattice): 1.08x for the fixed row length alone
+#: (interleaved A/B, batch 16, deterministic and with noise; one member in bands 1.085x), 1.10x more
+#: for the flat view. L = 32 (the smallest of the bench's scaling series, where the per-row
+#: overheads weigh most): 1.28x [0.98, 1.42] (64 members, deterministic, 8 alternating rounds;
+#: BENCHMARKS.md). Any other L runs the generic kernels; each size listed here costs its own
+#: compilation (~40-70 s, cached on disk) the first time it is used.
+FIXED_L = (64, 32)
 _FIXED_L = 0  # 0: the row length is read from the arrays; the copies of kernels_for replace it by L
 _WRAP = 4  # ring slots 0..3 hold rows by (row & 3); slot 4 keeps row 0's value for the wrap
 _NROW = 5
