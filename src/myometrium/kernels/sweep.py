@@ -796,6 +796,9 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist,
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 1.0, y, L)
         nb = 0
+        # the stage-4 block is written twice, for deferred rows (new state into the side buffer,
+        # row yo) and for the rest (in place, row y), with fixed arrays in each: choosing the output
+        # arrays per row costs reference counting on counters both threads share (BENCHMARKS.md)
         if _deferred(y, y0, y1):  # read by the other bands: its new state waits in the side buffer
             yo = _deferred_slot(y, y0, y1)
             if acc_on:

@@ -372,8 +372,7 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
                 finish(t, _Outcome(True, ds.load(), time.perf_counter() - t0))
         elif executor == "local":
             subs = {k: (_execute, t, 1, root, _meta(t, label, executor)) for k, t in missing.items()}
-            pool = _local_pool(ctx)
-            _run_pool(pool, missing, subs, finish, fail, ctx.extra.get("_pool_notices"))
+            _run_pool(_local_pool(ctx), missing, subs, finish, fail, ctx.extra["_pool_notices"])
         else:
             # workers of a LocalCluster share this file system and save in parallel; those of a
             # remote scheduler may not, so their results come back here to be saved

@@ -30,14 +30,21 @@ class _Notice(_event.Listener):
         self.package = package
         self.said = False
 
+    def say(self, message: str) -> bool:
+        """Emit ``message`` unless this process has already given its notice."""
+        if self.said:
+            return False
+        self.said = True
+        self.emit(message)
+        return True
+
     def on_start(self, event):
         if self.said:
             return
         d = event.data.get("dispatcher") if isinstance(event.data, dict) else None
         module = getattr(getattr(d, "py_func", None), "__module__", "") or ""
         if module.split(".")[0] == self.package:
-            self.said = True
-            self.emit(MESSAGE)
+            self.say(MESSAGE)
 
     def on_end(self, event):
         pass
@@ -61,9 +68,4 @@ def announce_compilation(emit: Callable[[str], None], package: str = "myometrium
 def forward(message: str) -> bool:
     """Emit ``message`` (a notice from a worker process) through this process's notice, if one is
     installed and has not spoken yet; return whether it was emitted."""
-    n = _installed
-    if n is None or n.said:
-        return False
-    n.said = True
-    n.emit(message)
-    return True
+    return _installed is not None and _installed.say(message)
