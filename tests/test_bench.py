@@ -9,6 +9,7 @@ import numpy as np
 from myometrium import bench
 from myometrium.engine import simulate
 from myometrium.kernels import bound
+from myometrium.kernels.sweep import FIXED_L
 from myometrium.model.equations import pack_params
 from myometrium.params import (
     ControlParams,
@@ -88,7 +89,7 @@ def test_bench_rounds_interleave_and_take_the_best(monkeypatch):
         return jobs
 
     monkeypatch.setattr(bench, "_jobs", fake_jobs)
-    monkeypatch.setattr(bench, "simulate", lambda *a, **k: calls.append("compile"))
+    monkeypatch.setattr(bench, "simulate", lambda cfg, **k: calls.append((cfg.tissue.L, cfg.members)))
     monkeypatch.setattr(bench, "arithmetic_bound", lambda threads: 100.0 * threads)
     monkeypatch.setattr(bench, "_generator_ns", lambda: 2.0)
     monkeypatch.setattr(bench, "numpy_normal_ns", lambda: 20.0)
@@ -121,7 +122,12 @@ def test_bench_rounds_interleave_and_take_the_best(monkeypatch):
     assert tg["cost_per_site_step_max_over_min_L32_512"]["measured"] == max(scal) / min(scal)
     assert tg["cost_per_site_step_max_over_min_L32_512"]["met"] is (max(scal) / min(scal) <= 2)
     assert res["paper_trajectory_s"] is not None and tg["paper_trajectory_s"]["met"] is True
-    assert calls.count("compile") == 5  # four compile calls and the paper trajectory
+    # the warm-up compiles, before any timing, every fixed-L copy of the sweep kernels, for whole
+    # members and for one member; the last call is the paper trajectory
+    warm = calls[:-1]
+    for L in FIXED_L:
+        assert (L, 2) in warm and (L, 1) in warm
+    assert calls[-1] == (64, 1) and len(calls) == 3 + 2 * len(FIXED_L)
 
 
 def test_bench_targets_are_judged_by_their_comparison():

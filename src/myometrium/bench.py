@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _codegen, reference
 from .engine import simulate
+from .kernels.sweep import FIXED_L
 from .errors import ParameterError
 from .observers import RollingPower
 from .model.equations import pack_params
@@ -261,8 +262,9 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     t_start = time.perf_counter()
     simulate(_config(8, 2, True, 20))  # compile outside the timings
     simulate(_config(128, 1, True, 20))
-    simulate(_config(64, 2, True, 20))  # the L = 64 copies of the sweep kernels (kernels.sweep.FIXED_L)
-    simulate(_config(64, 1, True, 20))
+    for L in FIXED_L:  # the copies of the sweep kernels compiled for these L (kernels.sweep.FIXED_L):
+        simulate(_config(L, 2, True, 20))  # whole members,
+        simulate(_config(L, 1, True, 20))  # one member (in bands where L >= ROWS_MIN_L)
     jobs = _jobs(quick)
     rates = {(g, k): [] for g, k, _ in jobs}
     order = []  # (group, key, rate) of every timing, in time order
