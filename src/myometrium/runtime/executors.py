@@ -220,6 +220,9 @@ def _dask_client(ctx):
         )
         ctx.extra["_dask_cluster"] = cluster
         client = Client(cluster)
+    from .daskworker import install
+
+    install(client)  # Numba re-reads its settings in each worker; their compile notices reach us
     ctx.extra["_dask_client"] = client
     return client
 

@@ -9,7 +9,8 @@ the cache fires nothing), so the notice appears exactly when compiling starts, o
 
 Worker processes of the local pool (``runtime.executors``) install a listener of their own that
 sends the notice to the parent, which passes it on with :func:`forward`: one line for the run,
-whether the parent or a worker compiles first.
+whether the parent or a worker compiles first. Dask workers do the same through a worker plugin and
+Dask's event topics (``runtime.daskworker``).
 """
 
 from __future__ import annotations
