@@ -61,10 +61,20 @@ def test_config_file_and_cli_override(tmp_path, capsys):
         (["--bogus", "1"], "No such option: --bogus"),
         (["--steps", "x"], "Invalid value for '--steps'"),
         (["--tau", "0.01"], "tau must be 0 or >= dt"),
+        (["--record", "W", "--record-out", "REC"],
+         "--record must be comma-separated names from V, V_obs, mu; got 'W'"),
+        (["--record", "V,V", "--record-out", "REC"], "--record must be each field once; got 'V,V'"),
+        (["--record", "V"], "--record-out must be a path ending in .zarr (required with --record); got None"),
+        (["--record", "V", "--record-out", "REC.nc"], "--record-out must be a path ending in .zarr"),
+        (["--record-out", "REC"], "--record-out must be given only with --record"),
+        (["--record", "mu", "--record-stride", "0", "--record-out", "REC"],
+         "--record-stride must be an integer >= 1; got 0"),
     ],
 )
 def test_bad_input_exit_2_and_nothing_written(tmp_path, capsys, args, needle):
     out = tmp_path / "never.nc"
+    args = [str(tmp_path / "rec.zarr") if a == "REC" else str(tmp_path / "rec.nc") if a == "REC.nc" else a
+            for a in args]
     rc, stdout, stderr = _run(["simulate", "--L", "8", "--steps", "50", *args, "--out", str(out)], capsys)
     assert rc == 2
     assert needle in stderr
@@ -100,6 +110,43 @@ def test_zarr_recorder_streams_what_memory_recorder_holds(tmp_path):
         z = xr.open_zarr(tmp_path / "rec.zarr")
     np.testing.assert_array_equal(z.rec_V.values, memds.rec_V.values)
     np.testing.assert_array_equal(z.step.values, np.arange(7, 501, 7))
+
+
+def test_simulate_record_streams_the_fields_of_the_run(tmp_path, capsys):
+    """`simulate --record V,mu --record-stride 7 --record-out rec.zarr`: the store holds what a
+    MemoryRecorder of the same run holds, bit for bit, with the run's attributes; --out names it."""
+    rec, out = tmp_path / "rec.zarr", tmp_path / "run.nc"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rc, stdout, _ = _run(["simulate", "--L", "6", "--steps", "2500", "--members", "2", "--sigma",
+                              "0.05", "--seed", "5", "--record", "V,mu", "--record-stride", "7",
+                              "--record-out", str(rec), "--out", str(out), "--json"], capsys)
+        assert rc == 0
+        z = xr.open_zarr(rec)  # consolidated: no warning
+    res = json.loads(stdout)
+    assert res["record_out"] == str(rec)
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    assert ds.attrs["zarr_recording"] == str(rec)
+    assert z.attrs["config"] == ds.attrs["config"] and z.attrs["seed"] == 5 and z.attrs["version"]
+    mem = MemoryRecorder(fields=("V", "mu"), stride=7)
+    simulate(SimulationConfig.from_dict(json.loads(ds.attrs["config"])), observers=[mem])
+    m = mem.result()
+    np.testing.assert_array_equal(z.rec_V.values, m.rec_V.values)
+    np.testing.assert_array_equal(z.rec_mu.values, m.rec_mu.values)
+    np.testing.assert_array_equal(z.step.values, np.arange(7, 2501, 7))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.zarr", "run.nc"]  # no scratch left
+
+
+def test_simulate_record_of_a_failed_run_leaves_nothing(tmp_path, capsys):
+    """A run that diverges after chunks of it were recorded leaves neither --record-out nor
+    --out, nor a scratch store."""
+    rc, _, err = _run(["simulate", "--L", "4", "--steps", "20000", "--sigma", "1.5", "--seed", "3",
+                       "--record", "V", "--record-out", str(tmp_path / "rec.zarr"), "--out",
+                       str(tmp_path / "run.nc")], capsys)
+    assert rc == 2 and "simulation diverged" in err
+    step = int(err.split("step ")[1].split(",")[0])
+    assert step > 1024  # past the first chunk (1024 steps): the recording had been written to
+    assert not list(tmp_path.iterdir())
 
 
 def test_simulate_out_zarr_writes_and_reads_back_without_warnings(tmp_path, capsys):

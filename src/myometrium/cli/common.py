@@ -42,10 +42,7 @@ def write_dataset(ds: xr.Dataset, path: Path) -> None:
     """Write ``ds`` to ``path`` (.nc via h5netcdf, or .zarr) atomically: a temporary sibling is
     written first and renamed into place, so an interrupted write leaves no partial result."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+    tmp = scratch_path(path)
     ds = ds.copy()
     for v in ds.variables.values():
         if v.dtype == bool:
@@ -55,6 +52,28 @@ def write_dataset(ds: xr.Dataset, path: Path) -> None:
             ds.to_zarr(tmp, mode="w")
     else:
         ds.to_netcdf(tmp, engine="h5netcdf")
-    if path.exists():
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    put_in_place(tmp, path)
+
+
+def scratch_path(path: Path) -> Path:
+    """The temporary sibling a result is written to before :func:`put_in_place` (none left over)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    remove_path(tmp)
+    return tmp
+
+
+def remove_path(path: Path) -> None:
+    """Remove the file or directory tree at ``path``, if there is one."""
+    path = Path(path)
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+
+
+def put_in_place(tmp: Path, path: Path) -> None:
+    """Replace ``path`` (a file or a Zarr directory) by the finished ``tmp``."""
+    remove_path(path)
     os.replace(tmp, path)

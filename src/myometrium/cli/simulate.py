@@ -23,7 +23,7 @@ from ..params import (
     SimulationConfig,
     TissueParams,
 )
-from .common import emit_json, write_dataset
+from .common import emit_json, put_in_place, remove_path, scratch_path, write_dataset
 
 Opt = typer.Option
 
@@ -74,10 +74,17 @@ def register(app: typer.Typer) -> None:
         downup: Annotated[str | None, Opt("--downup", help="'ALPHA0:RATE:ALPHA_MIN' ramp down then back up")] = None,
         p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
         out: Annotated[Path | None, Opt("--out", help="write the Dataset (.nc or .zarr)")] = None,
+        record: Annotated[str | None, Opt("--record", help="fields to stream to --record-out while the run goes, comma-separated, from V, V_obs (V with --sigma-obs), mu")] = None,
+        record_stride: Annotated[int, Opt("--record-stride", help="record every N-th step (>= 1)")] = 1,
+        record_out: Annotated[Path | None, Opt("--record-out", help="Zarr store (.zarr) of the recorded fields (member, time, y, x)")] = None,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
-        """Simulate the lattice of Eq. (1) and report f_o and the control effort."""
+        """Simulate the lattice of Eq. (1) and report f_o and the control effort.
+
+        With --record the chosen fields stream to a Zarr store at a stride (it grows with the run;
+        nothing else does). Like --out it appears only when the run has succeeded."""
         from ..engine import simulate
+        from ..observers import ZarrRecorder
 
         overrides = {
             "tissue": {"L": L, "D": D, "f": f, "nc": nc},
@@ -97,7 +104,20 @@ def register(app: typer.Typer) -> None:
             cfg = cfg.replace(schedule=RampDownUp(alpha0=a0, rate=r, alpha_min=amin))
         if out is not None and out.suffix not in (".nc", ".zarr"):
             raise ParameterError("--out", "a path ending in .nc or .zarr", str(out))
-        ds = simulate(cfg, progress=not as_json and sys.stderr.isatty(), p_th=p_th)
+        fields = _record_fields(record, record_stride, record_out)
+        observers, scratch = [], None
+        if fields:
+            # written beside its destination and put in place once the run has succeeded, as --out
+            scratch = scratch_path(record_out)
+            observers.append(ZarrRecorder(scratch, fields, record_stride))
+        try:
+            ds = simulate(cfg, observers=observers, progress=not as_json and sys.stderr.isatty(),
+                          p_th=p_th)
+            if scratch is not None:
+                _finish_recording(scratch, record_out, ds)
+        finally:
+            if scratch is not None:
+                remove_path(scratch)  # a failed run leaves no partial recording
         wall = float(ds.attrs["wall_s"])
         res = {
             "f_o": _one_or_list(ds.f_o.values),
@@ -108,6 +128,8 @@ def register(app: typer.Typer) -> None:
             "wall_s": wall,
             "site_steps_per_s": float(ds.attrs["site_steps"]) / max(wall, 1e-12),
         }
+        if fields:
+            res["record_out"] = str(record_out)
         if out is not None:
             write_dataset(ds, out)
             res["out"] = str(out)
@@ -160,6 +182,42 @@ def register(app: typer.Typer) -> None:
                 value = "-" if t["measured"] is None else f"{t['measured']:.3g}"
                 typer.echo(f"  {key:<42} {value:>9} {t['op']} {t['target']:.3g}: {verdict}")
             typer.echo(json.dumps(res["machine"]))
+
+
+def _record_fields(record: str | None, stride: int, path: Path | None) -> tuple[str, ...]:
+    """The fields of --record, checked with --record-stride and --record-out (none: no recording)."""
+    from ..observers import FIELDS
+
+    if record is None:
+        if path is not None:
+            raise ParameterError("--record-out", "given only with --record", str(path))
+        return ()
+    fields = tuple(f.strip() for f in record.split(","))
+    for f in fields:
+        if f not in FIELDS:
+            raise ParameterError("--record", f"comma-separated names from {', '.join(FIELDS)}", record)
+    if len(set(fields)) != len(fields):
+        raise ParameterError("--record", "each field once", record)
+    if isinstance(stride, bool) or stride < 1:
+        raise ParameterError("--record-stride", "an integer >= 1", stride)
+    if path is None or path.suffix != ".zarr":
+        raise ParameterError("--record-out", "a path ending in .zarr (required with --record)",
+                             None if path is None else str(path))
+    return fields
+
+
+def _finish_recording(scratch: Path, path: Path, ds) -> None:
+    """Give the finished recording the run's attributes (parameters, seed, version) and its
+    consolidated metadata, and put it at ``path``; ``ds`` then names ``path`` as its recording."""
+    import zarr
+
+    from .._io import consolidate_zarr
+
+    ds.attrs["zarr_recording"] = str(path)
+    group = zarr.open_group(str(scratch), mode="r+")
+    group.attrs.update({k: v for k, v in ds.attrs.items() if k != "zarr_recording"})
+    consolidate_zarr(scratch)
+    put_in_place(scratch, path)
 
 
 def _floats(name: str, text: str, n: int) -> list[float]:
