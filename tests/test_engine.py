@@ -336,3 +336,49 @@ def test_rolling_power_block_sums_match_numpy_bit_for_bit():
         block_sums(x, ref, j, take, b1, b2)
     np.testing.assert_array_equal(b1, c1)
     np.testing.assert_array_equal(b2, c2)
+
+
+class _ChunkSizes(MemoryRecorder):
+    """A recorder that also notes how many frames each update brings."""
+
+    def setup(self, info):
+        super().setup(info)
+        self.sizes = []
+
+    def update(self, first_step, data, active):
+        self.sizes.append(data["V"].shape[1])
+        super().update(first_step, data, active)
+
+
+def test_record_budget_bounds_the_chunk_and_keeps_a_members_bits_in_any_batch():
+    """With observers, one chunk holds at most record_budget // (8 L^2) frames per member and
+    field; the bound depends on L and the stride, not on the batch, so member 1 run alone or in a
+    batch of three gives the same bits, and the recording is the same whatever the chunking."""
+    L, stride = 12, 2
+    budget = 8 * L * L * 5  # five frames: chunks of at most 10 steps
+    cfg = _cfg(L=L, steps=300, sigma=0.05, members=3)
+    runs = {}
+    for ids in ([1], [0, 1, 2]):
+        rec = _ChunkSizes(("V",), stride=stride)
+        simulate(cfg, member_ids=ids, observers=[rec], record_budget=budget)
+        assert rec.sizes == [5] * 30  # 300 steps in chunks of 10 steps, 5 frames each
+        # with a stride-1 observer beside it, chunks of 5 steps (5 frames of stride 1)
+        rec, rp = _ChunkSizes(("V",), stride=stride), RollingPower(window=8, step=4)
+        ds = simulate(cfg, member_ids=ids, observers=[rec, rp], record_budget=budget)
+        assert sum(rec.sizes) == 150 and max(rec.sizes) == 3
+        runs[len(ids)] = (ds.rolling_power.values[ids.index(1)], rec.result().rec_V.values[ids.index(1)])
+    np.testing.assert_array_equal(runs[1][0], runs[3][0])
+    np.testing.assert_array_equal(runs[1][1], runs[3][1])
+    # the default budget leaves this small lattice's chunk at 1024 steps: the run splits only at
+    # the analysis window's start (step 150), the same recording; the rolling power's block sums
+    # differ by round-off at most
+    rec, rp = _ChunkSizes(("V",), stride=stride), RollingPower(window=8, step=4)
+    ds = simulate(cfg, member_ids=[1], observers=[rec, rp])
+    assert rec.sizes == [75, 75]
+    np.testing.assert_array_equal(rec.result().rec_V.values[0], runs[1][1])
+    np.testing.assert_allclose(ds.rolling_power.values[0], runs[1][0], rtol=1e-12, atol=1e-15)
+
+
+def test_record_budget_is_validated():
+    with pytest.raises(ParameterError, match="record_budget must be an integer >= 1"):
+        simulate(_cfg(L=4, steps=10), observers=[MemoryRecorder()], record_budget=0)

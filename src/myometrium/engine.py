@@ -35,7 +35,7 @@ from .observers import AbstractObserver, RunInfo
 from .params import AbstractSchedule, SimulationConfig
 from .tissue import Tissue, member_rng, noise_key, realise_tissue
 
-__all__ = ["simulate", "DEFAULT_P_TH", "fraction_oscillating", "tissues_for"]
+__all__ = ["simulate", "DEFAULT_P_TH", "RECORD_BUDGET", "fraction_oscillating", "tissues_for"]
 
 #: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
 #: which a site counts as oscillating (Eq. 5). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
@@ -80,6 +80,13 @@ def _as_list(x, n, name):
 #: (BENCHMARKS.md). Those were the double-buffered bands; the in-place bands since measured 0.94-0.96x
 #: of them at L = 64 (the deferred rows' copy) and 1.12-1.19x at 512, so L = 64 stays above 1.
 ROWS_MIN_L = 64
+#: Default ``record_budget`` of :func:`simulate`: 128 MiB of one recorded field per member and
+#: chunk, i.e. 4,096 frames at L = 64 and 1,024 at L = 128. The default chunk (1,024 steps) is thus
+#: shortened only for L > 128, and no experiment of the package has a chunk that it shortens (the
+#: longest, the slow passage's 4,096 steps, runs at L <= 64): their results are unchanged. Without
+#: it the observers' buffer held ``members x (chunk + 1) x L^2`` doubles per field whatever L:
+#: 8.6 GB for 16 members at L = 256 with a rolling-power observer (BENCHMARKS.md), now 16 x 128 MiB.
+RECORD_BUDGET = 128 * 2**20
 
 #: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
 BACKENDS = ("auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells")
@@ -98,6 +105,7 @@ def simulate(
     progress: bool = False,
     p_th: float = DEFAULT_P_TH,
     backend: str = "auto",
+    record_budget: int = RECORD_BUDGET,
 ) -> xr.Dataset:
     """Integrate Eq. (1) for a batch of members.
 
@@ -122,7 +130,8 @@ def simulate(
         Stop criterion: after each chunk, members for which ``until.finished()`` is True stop.
         It is also run as an observer and its result merged.
     chunk : int
-        Steps per kernel call (observers see one chunk at a time).
+        Steps per kernel call (observers see one chunk at a time). With observers it is rounded down
+        to a multiple of their recording stride and shortened where ``record_budget`` requires.
     progress : bool
         Show a rich progress bar.
     p_th : float
@@ -137,6 +146,12 @@ def simulate(
         one pass with ring buffers of rows, :mod:`.kernels.sweep` (bit-identical; the fastest).
         ``"sweep-rows"`` (chosen by ``"auto"`` for fewer members than threads at L >= ``ROWS_MIN_L``):
         the same sweep on bands of rows of one member, one band per thread.
+    record_budget : int
+        Bytes that one member's frames of one recorded field may take in one chunk (see
+        :data:`RECORD_BUDGET`): with observers the chunk holds at most ``record_budget // (8 L^2)``
+        frames. It depends on L and the stride only, not on the batch, so a member gives the same
+        bits in any batch; a different budget changes the chunks, hence the round-off of the
+        observers' chunk-wise sums and where ``until`` can stop a member.
 
     Returns
     -------
@@ -165,6 +180,8 @@ def simulate(
         raise ParameterError("members", ">= 1", 0)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ParameterError("chunk", "an integer >= 1", chunk)
+    if isinstance(record_budget, bool) or not isinstance(record_budget, (int, np.integer)) or record_budget < 1:
+        raise ParameterError("record_budget", "an integer >= 1 (bytes)", record_budget)
     if backend not in BACKENDS:
         raise ParameterError("backend", "one of " + ", ".join(repr(b) for b in BACKENDS), backend)
 
@@ -257,7 +274,8 @@ def simulate(
     need = {f for o in obs for f in o.fields}
     rec_stride = math.gcd(*[int(o.stride) for o in obs]) if obs else 0
     if obs:
-        chunk = max(rec_stride, (chunk // rec_stride) * rec_stride)
+        frames = max(1, int(record_budget) // (8 * L * L))  # frames of one field one member may hold
+        chunk = max(rec_stride, (min(chunk, frames * rec_stride) // rec_stride) * rec_stride)
     rec_mu_on = "mu" in need
     nrec_max = chunk // rec_stride + 1 if obs else 1
     recV = np.zeros((B, nrec_max, L, L)) if obs else np.zeros((B, 1, 1, 1))
