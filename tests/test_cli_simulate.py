@@ -69,6 +69,8 @@ def test_config_file_and_cli_override(tmp_path, capsys):
         (["--record-out", "REC"], "--record-out must be given only with --record"),
         (["--record", "mu", "--record-stride", "0", "--record-out", "REC"],
          "--record-stride must be an integer >= 1; got 0"),
+        (["--record", "V", "--record-stride", "51", "--record-out", "REC"],
+         "--record-stride must be an integer in [1, steps = 50]; got 51"),
     ],
 )
 def test_bad_input_exit_2_and_nothing_written(tmp_path, capsys, args, needle):

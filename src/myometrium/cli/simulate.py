@@ -105,6 +105,9 @@ def register(app: typer.Typer) -> None:
         if out is not None and out.suffix not in (".nc", ".zarr"):
             raise ParameterError("--out", "a path ending in .nc or .zarr", str(out))
         fields = _record_fields(record, record_stride, record_out)
+        if fields and record_stride > cfg.integration.steps:  # not one frame would be recorded
+            raise ParameterError("--record-stride", f"an integer in [1, steps = {cfg.integration.steps}]",
+                                 record_stride)
         observers, scratch = [], None
         if fields:
             # written beside its destination and put in place once the run has succeeded, as --out
