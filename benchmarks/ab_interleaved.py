@@ -6,8 +6,8 @@
 PKG_A, PKG_B are ``myometrium`` package folders (say ``src/myometrium`` and the same folder of a
 ``git worktree`` of another commit). Each is copied to a temporary folder under a name of its own and
 imported, so both are compiled and run in the same process, alternately (A B, B A, ...). The
-per-round ratio B / A cancels most of a shared machine's drift (on the development VM absolute rates
-move by +-20-40% within minutes; BENCHMARKS.md). Prints the median rates and the median and
+per-round ratio B / A cancels most of a shared machine's drift (on a shared VM absolute rates move by
++-20-40% within minutes; BENCHMARKS.md). Prints the median rates and the median and
 interquartile range of the ratio. The first round compiles (minutes, cached in the copies).
 """
 

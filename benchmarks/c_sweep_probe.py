@@ -36,9 +36,9 @@ SOURCE = HERE / "c_sweep" / "sweep.c"
 DEFAULT_CFLAGS = "-O3 -march=native -mprefer-vector-width=512"
 L = 64
 #: "carry": the site-local stage values (g, Vp, mu and their accumulators) carried from stage to
-#: stage in rings (the engine's algorithm with a delay, and for every run before 2026-12-16's last
-#: session); "recompute": every stage recomputes them from the old state and the V stage inputs
-#: (stage 4 too; the engine now recomputes in stages 2 and 3 only). Both give the engine's bits.
+#: stage in rings (the engine's algorithm with a delay); "recompute": every stage recomputes them
+#: from the old state and the V stage inputs (stage 4 too, where the engine recomputes in stages 2
+#: and 3 only). Both give the engine's bits.
 VARIANTS = ("carry", "recompute")
 
 

@@ -7,8 +7,8 @@ arithmetic-bound probe (``myometrium.bench.arithmetic_bound``: the site-step's f
 with the states in registers, no memory traffic). If the two rates move together, the machine's
 drift is in its clock or in the CPU time the VM gets; if the engine moves alone, the drift is on its
 memory side (caches shared with whatever else runs on the host's cores, memory bandwidth). Prints
-each pair, the correlation of the two series and their coefficients of variation (BENCHMARKS.md,
-seventh session: correlation 0.26, the engine's fast runs with ordinary bound rates).
+each pair, the correlation of the two series and their coefficients of variation (measured on the
+Skylake-SP VM: correlation 0.26, the engine's fast runs with ordinary bound rates).
 """
 
 from __future__ import annotations

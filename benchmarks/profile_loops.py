@@ -3,7 +3,7 @@
     python benchmarks/profile_loops.py [--L 64] [--members 16] [--noise] [--threads 1]
                                        [--backend sweep] [--seconds 6] [--annotate 1] [--json]
 
-The development VM exposes no hardware counters (``perf stat``: not supported), but the kernel's
+A KVM guest often exposes no hardware counters (``perf stat``: not supported), but the kernel's
 software clock still interrupts the process at a fixed rate: ``perf record -e cpu-clock`` gives the
 instruction pointer of each interrupted instant. Numba's machine code has no symbols, so the script
 copies the hot code out of the running process with ``gdb`` (``dump binary memory``) and

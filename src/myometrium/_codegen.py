@@ -3,8 +3,8 @@
 On CPUs with AVX-512 (Intel Skylake-SP and later server parts), LLVM's tuning for the CPU sets
 ``prefer-256-bit``: its vectoriser then uses 256-bit registers although 512-bit ones exist. The RK4
 stage loops of :mod:`myometrium.kernels` are bound by floating-point throughput, and 512-bit vectors
-made the engine 1.23x faster deterministic and 1.33x faster with noise on the development machine
-(Intel Xeon, Skylake-SP, 2 vCPUs; batch 16, L = 64, three alternating runs each; BENCHMARKS.md). So
+make the engine 1.23x faster deterministic and 1.33x faster with noise on an Intel Skylake-SP and
+1.1-1.5x on an Ice Lake-SP (2 vCPUs; batch 16, L = 64, alternating runs; BENCHMARKS.md). So
 at import the package asks Numba for the host's features with ``-prefer-256-bit`` appended, before
 anything is compiled.
 

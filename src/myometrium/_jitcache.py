@@ -14,8 +14,8 @@ has ``@njit``, ``njit(``, ``@jit``, ``@intrinsic``, ``@overload``, ``@vectorize`
 ``@guvectorize`` or ``@stencil``), and every module of the package that those import, transitively
 (compiled code reads the globals of the modules it imports from, and calls only compiled functions,
 which are defined in such modules). An edit elsewhere (plotting, the CLI, the analyses, the
-benchmark driver) keeps the compiled kernels; until 0.2.0 any edit recompiled them (~2-3 min). If a
-source cannot be read, every ``.py`` file is hashed.
+benchmark driver) keeps the compiled kernels (a recompilation costs ~2-3 min). If a source cannot
+be read, every ``.py`` file is hashed.
 """
 
 from __future__ import annotations

@@ -7,9 +7,9 @@ correctly rounded libm ``fma``). Fast-math ``contract`` would let the compiler f
 likes, so results would depend on how a loop was compiled; here every fusion is written out, so
 every kernel that evaluates the same expression gets the same bits.
 
-Why the kernels use it: on the first development machine (AMD Zen 1, two add and two multiply
-pipes) the RK4 stage arithmetic was bound by the additions (28 adds, 17 multiplies per site and
-stage); writing the multiply-adds as FMAs balances the pipes (BENCHMARKS.md).
+Why the kernels use it: the RK4 stage arithmetic has 28 additions and 17 multiplications per site
+and stage, so on a core with two add and two multiply pipes (AMD Zen 1) it is bound by the
+additions; written as FMAs the multiply-adds balance the pipes (1.06x, BENCHMARKS.md).
 """
 
 from __future__ import annotations

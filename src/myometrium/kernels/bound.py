@@ -6,9 +6,8 @@ registers for the whole run and the arrays in L1. Per site-step it issues the fl
 operations of a deterministic lattice site-step (stencil, drift, the four stages, the noise
 multiply-add) and none of the loads, stores, ring buffers, row set-up, guard or window sums of the
 lattice kernels. Its rate is what this machine's vector units deliver for this arithmetic at the
-time of measuring; the bench reports the engine's rate as a fraction of it (BENCHMARKS.md: 0.2-0.4
-on the development VM, whose rates move by tens of per cent from one minute to the next, the
-engine's more than this probe's).
+time of measuring; the bench reports the engine's rate as a fraction of it (BENCHMARKS.md: 0.6 on
+the Ice Lake-SP machine; on a shared VM the engine's rate drifts more than this probe's).
 
 Same expressions as :func:`.cell._cell_chunk` for a constant gain without delay or noise, so the
 same bits (tests/test_bench.py).

@@ -3,8 +3,8 @@
 :class:`myometrium.analysis.ews.RollingEWS` keeps its ring buffer cells-major, ``(cells, N_win)``, so
 that every analysis window is read as contiguous rows for the batched FFT. The engine hands over
 chunks time-major, ``(n, cells)``; NumPy's strided assignment ``buf[:, p:p+n] = chunk.T`` touches one
-cache line per element on the source side (measured 0.4-1.2 s per 1024 x 4096 chunk on the 2-core
-development machine, more than the RK4 step itself), while the tiled loop below keeps a 32 x 32 tile
+cache line per element on the source side (measured 0.4-1.2 s per 1024 x 4096 chunk on a 2-core
+machine, more than the RK4 step itself), while the tiled loop below keeps a 32 x 32 tile
 of both arrays in L1 and is ~20x faster. Plain copies: results are bit-identical to the NumPy
 assignment.
 """

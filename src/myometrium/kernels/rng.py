@@ -253,8 +253,8 @@ def _widen(out, a):
 def fill_pairs(out, slo, shi, p0, p1):
     """Samples of pairs [p0, p1) of the flat field ``out`` (n sites, P = ceil(n / 2) pairs): pair p
     gives site p its cos branch and site P + p its sin branch (if P + p < n). Two passes, words then
-    transform, each one long vectorised loop with a short dependency chain (one fused pass was
-    latency-bound; per-row calls paid more in call and view overhead than the 32 pairs of a row
+    transform, each one long vectorised loop with a short dependency chain (one fused pass is
+    latency-bound; per-row calls pay more in call and view overhead than the 32 pairs of a row
     cost at L = 64)."""
     n = out.shape[0]
     P = (n + 1) // 2
