@@ -207,7 +207,7 @@ def test_same_seed_same_bits_whatever_the_batching_and_threads():
     finally:
         numba.set_num_threads(nt)
     np.testing.assert_array_equal(full.V.values, one.V.values)
-    rows = simulate(cfg, member_ids=[4], backend="rows")
+    rows = simulate(cfg, member_ids=[4], backend="sweep-rows")  # one member in bands of rows
     np.testing.assert_array_equal(rows.V.values[0], full.V.values[4])
     other = simulate(cfg.replace(seed=10))
     assert not np.array_equal(other.V.values, full.V.values)

@@ -1,14 +1,66 @@
-"""The single-sweep kernel (kernels/sweep.py) gives the four-pass kernel's bits, and the Numba cache
-guard (myometrium._jitcache) drops machine code compiled from other sources."""
+"""The production sweep (kernels/sweep.py), whole members and bands of rows, gives the bits of the
+plain four-pass kernel (kernels/lattice.py, backend "members"); the backend registry's choices; and
+the Numba cache guard (myometrium._jitcache) drops machine code compiled from other sources.
+
+The kernels evaluate the same per-site expressions on the same inputs, so the results must agree bit
+for bit (assert_array_equal, no tolerance).
+"""
 
 import types
 
 import numpy as np
 import pytest
-from test_fused import _assert_same, _cfg, _run, three_threads  # noqa: F401 (a fixture)
 
-from myometrium import _jitcache, engine
+from myometrium import _jitcache, backends, engine
+from myometrium.engine import simulate
+from myometrium.errors import ParameterError, SimulationDiverged
 from myometrium.kernels import sweep as SW
+from myometrium.observers import MemoryRecorder
+from myometrium.params import (
+    BurnInRamp,
+    ControlParams,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
+
+
+def _cfg(L, sigma, tau, members=2, steps=30, equilibration=12):
+    return SimulationConfig(
+        tissue=TissueParams(L=L, D=1.0, nc=0.5, init_amplitude=0.3),
+        control=ControlParams(alpha=0.6, tau=tau),
+        noise=NoiseParams(sigma=sigma, sigma_obs=0.01),
+        integration=IntegrationParams(dt=0.1, steps=steps, equilibration=equilibration),
+        seed=11,
+        members=members,
+    )
+
+
+_FIELDS = ("V", "g", "Vp", "mu", "power", "V_mean", "mu2_mean", "f_o", "mu_bar", "steps_done")
+
+
+def _run(cfg, backend, record):
+    sched = [BurnInRamp(alpha_start=0.9, alpha_stop=0.3, t_burn=1.0, t_ramp=2.0),
+             BurnInRamp(alpha_start=0.2, alpha_stop=0.8, t_burn=0.5, t_ramp=1.5)][: cfg.members]
+    obs = [MemoryRecorder(("V", "V_obs", "mu"), stride=3)] if record else []
+    # chunk 9: several kernel calls, one of them starting the window at T_eq = 12
+    return simulate(cfg, schedules=sched, observers=obs, chunk=9, backend=backend)
+
+
+def _assert_same(a, b, record):
+    for v in _FIELDS:
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+    if record:
+        for v in set(a.data_vars) - set(_FIELDS) - {"controlled", "n_p", "window_steps"}:
+            np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+
+
+@pytest.fixture
+def three_threads(monkeypatch):
+    """Make the engine see 3 threads whatever the real thread count (prange runs the bands on the
+    threads there are), so the row kernel runs 3 bands even on one thread."""
+    monkeypatch.setattr(engine, "numba", types.SimpleNamespace(get_num_threads=lambda: 3))
 
 
 _CASES = pytest.mark.parametrize(
@@ -59,7 +111,7 @@ def test_sweep_rows_any_band_count(G, monkeypatch):
 
 def test_auto_takes_sweep_rows_for_one_large_member(monkeypatch):
     """With fewer members than threads at L >= ROWS_MIN_L, "auto" runs the bands."""
-    monkeypatch.setattr(engine, "ROWS_MIN_L", 8)
+    monkeypatch.setattr(backends, "ROWS_MIN_L", 8)
     monkeypatch.setattr(engine, "numba", types.SimpleNamespace(get_num_threads=lambda: 2))
     calls = []
     real = SW.advance_rows
@@ -128,3 +180,61 @@ def test_fixed_L_copies_bit_identical(sigma, tau, noisy, three_threads, monkeypa
     for ds in fixed.values():
         _assert_same(ref, ds, noisy)
 
+
+
+def test_auto_at_default_bands_matches_members(three_threads):
+    """One member of L = 96 in 3 bands of 32 rows (the default band layout, "auto"'s choice there)
+    equals the plain kernel bit for bit."""
+    cfg = _cfg(96, sigma=0.05, tau=0.0, members=1, steps=6, equilibration=3)
+    _assert_same(simulate(cfg, backend="members", chunk=4), simulate(cfg, backend="auto", chunk=4), False)
+
+
+@pytest.mark.parametrize("L", [16, 64])  # 64: the kernels compiled for L = 64 (sweep.FIXED_L)
+@pytest.mark.parametrize("backend", ["sweep", "sweep-rows"])
+def test_divergence_reported_like_members(backend, L, three_threads):
+    """A runaway voltage (vmax below the oscillation amplitude) is reported with the same member,
+    step and site as by the plain kernel."""
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=L, D=1.0, nc=0.2, init_amplitude=0.3),
+        control=ControlParams(alpha=0.1),
+        integration=IntegrationParams(dt=0.1, steps=400, vmax=0.6),
+        seed=5,
+        members=2,
+    )
+    with pytest.raises(SimulationDiverged) as ref:
+        simulate(cfg, backend="members")
+    with pytest.raises(SimulationDiverged) as got:
+        simulate(cfg, backend=backend)
+    assert ref.value.step < 400
+    assert (got.value.member, got.value.step, got.value.site, got.value.value) == (
+        ref.value.member, ref.value.step, ref.value.site, ref.value.value)
+
+
+def test_registry_selection():
+    """"auto" asks the registry in order; a named backend that cannot run L gives way to the plain
+    kernel; a name outside the registry is refused."""
+    pick = lambda name, L, B, nt: backends.select(name, L, B, nt).name  # noqa: E731
+    assert engine.BACKENDS == ("auto", "cells", "sweep-rows", "sweep", "members")
+    assert pick("auto", 1, 4, 2) == "cells"
+    assert pick("auto", 3, 1, 2) == "members"
+    assert pick("auto", 64, 1, 2) == "sweep-rows" and pick("auto", 32, 1, 2) == "sweep"
+    assert pick("auto", 64, 2, 2) == "sweep" and pick("auto", 4, 16, 2) == "sweep"
+    assert pick("sweep", 3, 2, 2) == "members" and pick("cells", 8, 2, 2) == "members"
+    assert pick("sweep-rows", 8, 16, 2) == "sweep-rows"
+    with pytest.raises(ParameterError):
+        simulate(_cfg(4, 0.0, 0.0), backend="wavefront")
+    with pytest.raises(ParameterError):
+        simulate(_cfg(4, 0.0, 0.0), backend="fused")
+
+
+def test_gain_table_is_the_schedules_at_half_steps():
+    """ScheduleGains: row b is member b's alpha(t) at t = (k0 + j/2) dt; equal schedules share one
+    evaluation; the maximum is the schedules' largest sampled value."""
+    ramp = BurnInRamp(alpha_start=0.9, alpha_stop=0.3, t_burn=1.0, t_ramp=2.0)
+    other = BurnInRamp(alpha_start=0.2, alpha_stop=0.8, t_burn=0.5, t_ramp=1.5)
+    gains = engine.ScheduleGains([ramp, other, BurnInRamp(0.9, 0.3, 1.0, 2.0)], dt=0.1)
+    tab = gains.table(7, 5)
+    t = (7 + 0.5 * np.arange(11)) * 0.1
+    np.testing.assert_array_equal(tab, np.stack([ramp.alpha(t), other.alpha(t), ramp.alpha(t)]))
+    assert tab.flags.c_contiguous and len(gains._unique) == 2
+    assert gains.maximum(100) == pytest.approx(0.9)

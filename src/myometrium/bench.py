@@ -39,11 +39,11 @@ SCALING = [32, 64, 128, 256, 512]
 #: Steps of the paper's trajectory (T = 2**15 at dt = 0.1), timed once a run (not with --quick).
 PAPER_STEPS = 327_680
 
-#: Issue 2's performance targets for the two-core development machine, reported beside what a run
-#: measures (``targets`` of :func:`run_benchmarks`): (bound, ">=" or "<="). Float64, L = 64, a batch
-#: of 16 on both cores, ratios to the NumPy reference timed in the same run; the cost per site-step
-#: from L = 32 to 512 within 2x (max/min of the scaling series' rates); one 327,680-step L = 64
-#: trajectory (deterministic, one member) in under 30 s.
+#: The performance targets, set for a two-core machine, reported beside what a run measures
+#: (``targets`` of :func:`run_benchmarks`): (bound, ">=" or "<="). Float64, L = 64, a batch of 16 on
+#: both cores, ratios to the NumPy reference timed in the same run; the cost per site-step from
+#: L = 32 to 512 within 2x (max/min of the scaling series' rates); one 327,680-step L = 64
+#: trajectory (deterministic, one member) in under 30 s. BENCHMARKS.md says where they are met.
 TARGETS = {
     "batch16_deterministic_site_steps_per_s": (1.5e8, ">="),
     "batch16_deterministic_ratio": (15.0, ">="),
@@ -126,8 +126,8 @@ def numpy_normal_ns(n: int = 1 << 20, repeats: int = REPEATS) -> float:
     """Wall ns per sample of NumPy's own Gaussian sampler (``Generator.standard_normal`` into a
     preallocated array, one thread; best of ``repeats``). Not a figure of this package: a calibration
     of the machine by code that is the same everywhere, so that rates measured on two machines can be
-    compared (issue 2 of the project quotes about 10 ns for the machine its rate targets were set on;
-    the development VM gives 18-19 ns, BENCHMARKS.md)."""
+    compared (about 10 ns on the machine the rate targets were set for; BENCHMARKS.md lists the
+    machines measured)."""
     rng = np.random.default_rng(0)
     out = np.empty(n)
     rng.standard_normal(out=out)
@@ -201,8 +201,8 @@ def machine() -> dict:
 #: of the scaling series and every breakdown entry once, in that order, and each rate is the best
 #: over the rounds. On a shared VM the rates drift in phases of a minute or more (the same
 #: configuration measured 1.29e8, 1.69e8 and 1.29e8 in one run, BENCHMARKS.md), so repeats taken
-#: back to back fall in one phase; repeats a round apart (~30-40 s on the development VM) sample
-#: several. The per-round rates and their medians are reported beside the bests.
+#: back to back fall in one phase; repeats a round apart (~30-40 s) sample several. The per-round
+#: rates and their medians are reported beside the bests.
 ROUNDS = 3
 
 
@@ -225,7 +225,7 @@ def _jobs(quick: bool) -> list[tuple[str, str, object]]:
         "no_window_sums": {"window": False},
         "with_rolling_power_observer": {
             "observers": [lambda: RollingPower(window=4096, step=512)]},
-        "four_pass_kernel": {"backend": "members"},
+        "four_pass_kernel": {"backend": "members"},  # the plain kernel, the sweep's oracle
         "four_pass_kernel_with_noise": {"noise": True, "backend": "members"},
     }
     for key, kw in breakdown.items():
@@ -264,7 +264,7 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     simulate(_config(128, 1, True, 20))
     for L in FIXED_L:  # the copies of the sweep kernels compiled for these L (kernels.sweep.FIXED_L):
         simulate(_config(L, 2, True, 20))  # whole members,
-        simulate(_config(L, 1, True, 20))  # one member (in bands where L >= ROWS_MIN_L)
+        simulate(_config(L, 1, True, 20))  # one member (in bands where L >= backends.ROWS_MIN_L)
     jobs = _jobs(quick)
     rates = {(g, k): [] for g, k, _ in jobs}
     order = []  # (group, key, rate) of every timing, in time order
@@ -299,7 +299,7 @@ def run_benchmarks(quick: bool = False, rounds: int = ROUNDS, progress: bool = F
     rate16 = cases[2]["engine_site_steps_per_s"]
     # the same configuration (L = 64, batch 16, deterministic) is timed three times a round: as a
     # case, in the scaling series and as the breakdown's base. Their spread over the run is the
-    # machine's drift (it reached 1.3x within one run on the development VM), to read beside any
+    # machine's drift (up to 1.3x within one run on a shared VM), to read beside any
     # single rate
     same_keys = {("engine", "L64_batch16"): "case", ("scaling", "64"): "scaling_series",
                  ("breakdown", "batch16_L64_deterministic"): "breakdown"}

@@ -1,9 +1,22 @@
 """The one entry point for lattice runs: :func:`simulate`.
 
-It validates the inputs (including the RK4 step bound), lays out a batch of B members, runs the
-compiled kernels chunk by chunk, hands recorded fields to streaming observers, stops members early
-when a stop criterion says so, guards against NaN/Inf/runaway voltages and returns an
-``xarray.Dataset``.
+:func:`simulate` is a short composition of named steps, each a function or a small object here:
+
+1. resolve the batch (:func:`_resolve`): members, tissues, schedules, noise keys, validated;
+2. the gain table (:class:`ScheduleGains`): alpha at the half steps of each chunk, members sharing
+   a schedule evaluated once; the RK4 step bound is checked against its maximum;
+3. allocate (:func:`_allocate`): the packed buffer of every member, the delay ring buffer, the status
+   arrays, and the observers' chunk buffer (:class:`_ObserverFeed`), as one
+   :class:`~.kernels.layout.RunArrays`;
+4. select a backend from the registry (:func:`myometrium.backends.select`);
+5. run the chunks (:func:`_run_chunks`): the backend advances the batch, the guard raises on a
+   diverged member, the observers get the chunk's recorded fields, the stop criterion retires
+   members;
+6. build the Dataset (:func:`_dataset`).
+
+The split follows diffrax's solver / step-size controller / SaveAt: the backend is the solver, the
+gain table the controller (a closed-loop controller is one more object with the same ``table``
+method, consulted per chunk), the observer feed the SaveAt.
 
 Memory does not grow with the number of steps: the state, work buffers, delay ring buffer and one
 chunk of recorded fields (only if an observer asks) are all that is held.
@@ -22,12 +35,11 @@ import numpy as np
 import xarray as xr
 
 from . import __version__
+from . import backends as _backends
 from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
-from .kernels import cell as C
-from .kernels import fused as F
-from .kernels import lattice as K
-from .kernels import sweep as SW
+from .kernels.layout import N_SLOTS, PAD, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
+from .kernels.layout import STATUS_OK, ChunkArgs, RunArrays
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
 from .model.equations import pack_params
 from .model.stability import check_dt
@@ -35,7 +47,8 @@ from .observers import AbstractObserver, RunInfo
 from .params import AbstractSchedule, SimulationConfig
 from .tissue import Tissue, member_rng, noise_key, realise_tissue
 
-__all__ = ["simulate", "DEFAULT_P_TH", "RECORD_BUDGET", "fraction_oscillating", "tissues_for"]
+__all__ = ["simulate", "BACKENDS", "DEFAULT_P_TH", "RECORD_BUDGET", "ScheduleGains", "fraction_oscillating",
+           "tissues_for"]
 
 #: Default threshold on the per-cell power p_i (mean square of mean-removed V over [T_eq, T]) above
 #: which a site counts as oscillating (Eq. 5). Oscillating sites have p ~ 1e-2 to 1e-1, settled sites
@@ -45,6 +58,16 @@ __all__ = ["simulate", "DEFAULT_P_TH", "RECORD_BUDGET", "fraction_oscillating", 
 #: deterministic-run metric: with process noise (sigma = 0.05: noise-floor std of V ~ 0.02,
 #: p ~ 4e-4) every site exceeds p_th, so noisy experiments use mu_bar, wave clusters or EWS metrics.
 DEFAULT_P_TH = 1.0e-5
+
+#: Default ``record_budget`` of :func:`simulate`: 128 MiB of one recorded field per member and
+#: chunk, i.e. 4,096 frames at L = 64 and 1,024 at L = 128, so the default chunk (1,024 steps) is
+#: shortened only for L > 128. It bounds the observers' buffer (``members x frames x L^2`` doubles
+#: per field) by the lattice size instead of the chunk: 16 members at L = 256 with a rolling-power
+#: observer hold 16 x 128 MiB, not 8.6 GB (BENCHMARKS.md).
+RECORD_BUDGET = 128 * 2**20
+
+#: Kernel choices of :func:`simulate`: ``"auto"`` and the names of :data:`myometrium.backends.REGISTRY`.
+BACKENDS = _backends.names()
 
 
 def tissues_for(config: SimulationConfig, member_ids: Sequence[int]) -> list[Tissue]:
@@ -57,41 +80,320 @@ def fraction_oscillating(power: np.ndarray, p_th: float = DEFAULT_P_TH) -> np.nd
     return (np.asarray(power) > p_th).mean(axis=(-2, -1))
 
 
-@dataclass
+# ----------------------------------------------------------------------------- 1. the batch
+@dataclass(frozen=True)
 class _Batch:
-    V: np.ndarray
-    g: np.ndarray
-    Vp: np.ndarray
-    mu: np.ndarray
+    """The validated members of one run: global ids, tissues, schedules, noise keys, lattice size."""
+
+    member_ids: list[int]
+    tissues: list[Tissue]
+    schedules: list[AbstractSchedule]
+    keys: np.ndarray
+    L: int
 
 
 def _as_list(x, n, name):
     if isinstance(x, (list, tuple)):
         if len(x) != n:
-            raise ParameterError(name, f"a single value or a list of {n} (one per member)", f"list of {len(x)}")
+            raise ParameterError(name, f"a single value or a list of {n} (one per member)",
+                                 f"list of {len(x)}")
         return list(x)
     return [x] * n
 
 
-#: Smallest L at which "auto" splits the rows of a member across threads. Per step the bands pay two
-#: parallel-region launches, which small lattices do not repay: one member on two threads against
-#: the whole-member sweep on one, Intel Skylake-SP, 2026-12-16, 512-bit code: L = 32 0.61x, 48 0.80x,
-#: 64 1.17-1.27x, 128 1.31x, 256 1.56x, 512 1.66x; 256-bit code: 48 1.44x, 64 1.50x, 96 1.48x
-#: (BENCHMARKS.md). Those were the double-buffered bands; the in-place bands since measured 0.94-0.96x
-#: of them at L = 64 (the deferred rows' copy) and 1.12-1.19x at 512, so L = 64 stays above 1.
-ROWS_MIN_L = 64
-#: Default ``record_budget`` of :func:`simulate`: 128 MiB of one recorded field per member and
-#: chunk, i.e. 4,096 frames at L = 64 and 1,024 at L = 128. The default chunk (1,024 steps) is thus
-#: shortened only for L > 128, and no experiment of the package has a chunk that it shortens (the
-#: longest, the slow passage's 4,096 steps, runs at L <= 64): their results are unchanged. Without
-#: it the observers' buffer held ``members x (chunk + 1) x L^2`` doubles per field whatever L:
-#: 8.6 GB for 16 members at L = 256 with a rolling-power observer (BENCHMARKS.md), now 16 x 128 MiB.
-RECORD_BUDGET = 128 * 2**20
+def _resolve(cfg: SimulationConfig, tissues, schedules, member_ids, noise_keys) -> _Batch:
+    """The batch's members, tissues, schedules and keys, validated (ParameterError otherwise)."""
+    if member_ids is None:
+        # a per-member list of tissues, schedules or keys fixes the batch size
+        sizes = {len(x) for x in (tissues, schedules, noise_keys) if isinstance(x, (list, tuple))}
+        if len(sizes) > 1:
+            raise ParameterError("tissues/schedules/noise_keys", "lists of one common length", sorted(sizes))
+        member_ids = list(range(sizes.pop() if sizes else cfg.members))
+    member_ids = [int(k) for k in member_ids]
+    B = len(member_ids)
+    if B == 0:
+        raise ParameterError("members", ">= 1", 0)
+    tlist = tissues_for(cfg, member_ids) if tissues is None else _as_list(tissues, B, "tissues")
+    L = tlist[0].L
+    if any(t.L != L for t in tlist):
+        raise ParameterError("tissues", "all of the same L", sorted({t.L for t in tlist}))
+    if L * ((L + 1) // 2) > MAX_PAIRS:
+        raise ParameterError("L", f"<= {int(math.isqrt(2 * MAX_PAIRS))}", L)
+    slist = _as_list(schedules if schedules is not None else cfg.alpha_schedule, B, "schedules")
+    for s in slist:
+        if not isinstance(s, AbstractSchedule):
+            raise ParameterError("schedules", "AbstractSchedule instances", type(s).__name__)
+    if noise_keys is None:
+        keys = np.array([noise_key(cfg.seed, k) for k in member_ids], dtype=np.uint64)
+    else:
+        keys = np.asarray(_as_list(list(noise_keys), B, "noise_keys"), dtype=np.uint64)
+    return _Batch(member_ids, tlist, slist, keys, L)
 
-#: Kernel choices of :func:`simulate` (``"auto"`` picks by layout and size; the others give identical bits).
-BACKENDS = ("auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells")
+
+def _check_options(cfg: SimulationConfig, chunk, record_budget, backend) -> None:
+    ip = cfg.integration
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ParameterError("chunk", "an integer >= 1", chunk)
+    if (isinstance(record_budget, bool) or not isinstance(record_budget, (int, np.integer))
+            or record_budget < 1):
+        raise ParameterError("record_budget", "an integer >= 1 (bytes)", record_budget)
+    if backend not in BACKENDS:
+        raise ParameterError("backend", "one of " + ", ".join(repr(b) for b in BACKENDS), backend)
+    if ip.steps >= MAX_STEPS:
+        raise ParameterError("steps", f"< {MAX_STEPS}", ip.steps)
+    tau = cfg.control.tau
+    if 0.0 < tau < ip.dt:
+        raise ParameterError(
+            "tau", f"0 or >= dt={ip.dt:g} (the delay buffer interpolates between stored steps)", tau)
 
 
+# ----------------------------------------------------------------------------- 2. the gains
+class ScheduleGains:
+    """alpha(t) of each member at the half steps of a chunk, from open-loop schedules.
+
+    The engine asks :meth:`table` once per chunk for the (B, 2n + 1) gains of steps k0 .. k0 + n - 1
+    (row b: alpha at t = (k0 + j/2) dt, j = 0 .. 2n), so the RK4 stages see alpha at t, t + h/2 and
+    t + h. Members whose schedules are equal (frozen dataclasses compare by value) share one
+    evaluation. A closed-loop controller is an object with the same :meth:`table`, reading the
+    observers' state between chunks.
+    """
+
+    def __init__(self, schedules: Sequence[AbstractSchedule], dt: float):
+        self.dt = dt
+        groups: dict = {}
+        self._unique: list[AbstractSchedule] = []
+        self._index = np.empty(len(schedules), dtype=np.int64)
+        for i, s in enumerate(schedules):
+            try:
+                key = ("v", s, hash(s))
+            except TypeError:  # an unhashable user schedule: grouped by identity only
+                key = ("id", id(s), 0)
+            if key not in groups:
+                groups[key] = len(self._unique)
+                self._unique.append(s)
+            self._index[i] = groups[key]
+
+    def table(self, k0: int, n: int) -> np.ndarray:
+        """The (B, 2n + 1) C-contiguous gain table of steps k0 .. k0 + n - 1."""
+        t = (k0 + 0.5 * np.arange(2 * n + 1)) * self.dt
+        vals = np.stack([s.alpha(t) for s in self._unique])
+        return np.ascontiguousarray(vals[self._index])
+
+    def maximum(self, steps: int) -> float:
+        """The largest gain of any member over [0, steps dt], sampled at 2,049 times (the step bound's
+        input)."""
+        return max(float(np.max(s.alpha(np.linspace(0.0, steps * self.dt, 2049)))) for s in self._unique)
+
+
+# ----------------------------------------------------------------------------- 3. allocation
+class _ObserverFeed:
+    """The observers' side of the run: their common recording stride, the chunk length their buffers
+    allow, the chunk buffers of recorded V and mu, and the hand-over of each chunk's frames."""
+
+    def __init__(self, observers: Sequence[AbstractObserver], info: RunInfo, chunk: int, record_budget: int,
+                 keys: np.ndarray, sigma_obs: float):
+        self.observers = list(observers)
+        self.keys = keys
+        self.sigma_obs = sigma_obs
+        for o in self.observers:
+            o.setup(info)
+        B, L = info.n_members, info.L
+        self.need = {f for o in self.observers for f in o.fields}
+        self.stride = math.gcd(*[int(o.stride) for o in self.observers]) if self.observers else 0
+        if self.observers:
+            # a chunk holds at most record_budget bytes of one field of one member: depends on L and
+            # the stride only, so a member gives the same bits in any batch
+            frames = max(1, int(record_budget) // (8 * L * L))
+            r = self.stride
+            chunk = max(r, (min(chunk, frames * r) // r) * r)
+        self.chunk = chunk
+        self.mu_on = "mu" in self.need
+        nrec = chunk // self.stride + 1 if self.observers else 1
+        self.recV = np.zeros((B, nrec, L, L)) if self.observers else np.zeros((B, 1, 1, 1))
+        self.recMu = np.zeros((B, nrec, L, L)) if self.mu_on else np.zeros((B, 1, 1, 1))
+
+    def feed(self, k0: int, k1: int, active: np.ndarray) -> None:
+        """Hand the frames recorded after steps k0 + 1 .. k1 to each observer at its own stride."""
+        if not self.observers:
+            return
+        r0 = self.stride
+        first_rec = (k0 // r0 + 1) * r0
+        nrec = k1 // r0 - k0 // r0
+        data = {}
+        if "V" in self.need or "V_obs" in self.need:
+            data["V"] = self.recV[:, :nrec]
+        if "V_obs" in self.need:
+            vobs = np.array(self.recV[:, :nrec], copy=True)
+            if self.sigma_obs > 0:
+                add_normals(vobs, self.keys, np.uint64(STREAM_OBSERVATION), first_rec, r0, self.sigma_obs)
+            data["V_obs"] = vobs
+        if self.mu_on:
+            data["mu"] = self.recMu[:, :nrec]
+        if nrec > 0:
+            for o in self.observers:
+                r = int(o.stride) // r0
+                off = (-(first_rec // r0)) % r
+                sub = {f: data[f][:, off::r] for f in o.fields}
+                if sub[o.fields[0]].shape[1]:
+                    o.update(first_rec + off * r0, sub, active.copy())
+
+
+def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed) -> RunArrays:
+    """The run's arrays: one padded allocation holds every per-site array of every member
+    (:mod:`.kernels.layout`), filled with the initial state and the drift's per-site coefficients
+    n_p C_r and c gamma (:func:`myometrium.model.equations.drift`); the delay ring buffer holds the
+    constant initial history."""
+    B, L = len(batch.member_ids), batch.L
+    n_site = L * L
+    P = zeros_aligned((B, N_SLOTS, n_site + PAD))  # slots on cache lines where L*L % 8 == 0
+    for i, slot in enumerate((S_V, S_G, S_VP, S_MU)):
+        P[:, slot, :n_site] = np.stack([t.init[i] for t in batch.tissues]).reshape(B, n_site)
+    P[:, S_NP, :n_site] = (np.stack([t.n_p for t in batch.tissues]) * cfg.cell.Cr).reshape(B, n_site)
+    P[:, S_C, :n_site] = (np.stack([t.ctrl for t in batch.tissues]) * cfg.control.gamma).reshape(B, n_site)
+    dt, tau = cfg.integration.dt, cfg.control.tau
+    tau_steps = tau / dt
+    if tau > 0:
+        m = int(math.ceil(tau_steps)) + 5  # tau back, and a margin for the 4-point stencil
+        hist = zeros_aligned((B, m, n_site + PAD))
+        hist[:, :, :n_site] = P[:, S_V, None, :n_site]
+    else:
+        hist = np.zeros((B, 1, 1))
+    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, cfg.integration.vmax)
+    return RunArrays(
+        P=P, L=L, prm=prm, keys=batch.keys, active=np.ones(B, dtype=np.bool_), hist=hist,
+        tau_steps=tau_steps,
+        rec_stride=feed.stride, recV=feed.recV, recMu=feed.recMu, rec_mu_on=feed.mu_on,
+        status=np.zeros(B, dtype=np.int64), bad_step=np.zeros(B, dtype=np.int64),
+        bad_site=np.zeros(B, dtype=np.int64),
+    )
+
+
+def _field(run: RunArrays, slot: int) -> np.ndarray:
+    """The (B, L, L) view of one slot of the packed buffer."""
+    B, L = run.P.shape[0], run.L
+    return run.P[:, slot, : L * L].reshape(B, L, L)
+
+
+# ----------------------------------------------------------------------------- 5. the chunk loop
+@dataclass
+class _Progress:
+    """Steps done and steps in the analysis window, per member."""
+
+    steps_done: np.ndarray
+    window: np.ndarray
+
+
+def _run_chunks(backend, run: RunArrays, ws, gains, feed: _ObserverFeed, until, batch: _Batch,
+                steps: int, t_eq: int, chunk: int, vmax: float, bar=None) -> _Progress:
+    """Advance the batch chunk by chunk. Chunk boundaries are the multiples of ``chunk`` plus T_eq
+    (the analysis window starts on a boundary, where the reference V of the window sums is taken).
+    After each chunk: a diverged member raises SimulationDiverged, the observers get the chunk's
+    frames, and members ``until`` says are finished stop."""
+    B = len(batch.member_ids)
+    prog = _Progress(np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64))
+    active = run.active
+    V, vref = _field(run, S_V), _field(run, S_VREF)
+    bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
+    for k0, k1 in zip(bounds[:-1], bounds[1:]):
+        n = k1 - k0
+        if n <= 0:
+            continue
+        acc_on = k0 >= t_eq
+        if k0 == t_eq:
+            vref[:] = V
+        backend.advance(run, ChunkArgs(alpha=gains.table(k0, n), k0=k0, n=n, acc_on=acc_on), ws)
+        bad = np.flatnonzero(run.status != STATUS_OK)
+        if bad.size:
+            b = int(bad[0])
+            site = divmod(int(run.bad_site[b]), run.L)
+            raise SimulationDiverged(batch.member_ids[b], int(run.bad_step[b]), site, float(V[b][site]),
+                                     vmax)
+        prog.steps_done[active] = k1
+        if acc_on:
+            prog.window[active] += n
+        feed.feed(k0, k1, active)
+        if until is not None:
+            fin = until.finished()
+            if fin is not None:
+                active &= ~np.asarray(fin, dtype=bool)
+        if bar is not None:
+            bar.update(k1)
+        if not active.any():
+            break
+    return prog
+
+
+class _Bar:
+    """A rich progress bar over the run's steps."""
+
+    def __init__(self, steps: int):
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self._bar = Progress(TextColumn("simulate"), BarColumn(),
+                             TextColumn("{task.completed}/{task.total} steps"),
+                             TimeElapsedColumn(), TimeRemainingColumn(), transient=True)
+        self._bar.start()
+        self._task = self._bar.add_task("sim", total=steps)
+
+    def update(self, k: int) -> None:
+        self._bar.update(self._task, completed=k)
+
+    def stop(self) -> None:
+        self._bar.stop()
+
+
+# ----------------------------------------------------------------------------- 6. the Dataset
+def _dataset(cfg: SimulationConfig, batch: _Batch, run: RunArrays, info: RunInfo, prog: _Progress,
+             observers: Sequence[AbstractObserver], p_th: float, wall: float) -> xr.Dataset:
+    """The window statistics (Eqs. 5-6), the final state, the tissue and every observer's result."""
+    acc = prog.window
+    cnt = np.maximum(acc, 1)[:, None, None]
+    has = acc[:, None, None] > 0
+    s1, s2, smu2, vref = (_field(run, s) for s in (S_S1, S_S2, S_SMU2, S_VREF))
+    with np.errstate(invalid="ignore"):
+        mean_dv = s1 / cnt
+        power = np.where(has, np.maximum(s2 / cnt - mean_dv**2, 0.0), np.nan)
+        V_mean = np.where(has, vref + mean_dv, np.nan)
+        mu2_mean = np.where(has, smu2 / cnt, np.nan)
+    f_o = np.where(acc > 0, fraction_oscillating(power, p_th), np.nan)
+    mu_bar = mu2_mean.mean(axis=(1, 2))
+    dims3 = ("member", "y", "x")
+    ds = xr.Dataset(
+        {
+            "power": (dims3, power, {"long_name": "power of mean-removed V over (T_eq, T] (p_i)", "units": "V^2"}),
+            "V_mean": (dims3, V_mean, {"long_name": "mean of V over (T_eq, T]"}),
+            "mu2_mean": (dims3, mu2_mean, {"long_name": "mean of mu^2 over (T_eq, T]"}),
+            "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 5)", "p_th": p_th}),
+            "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 6)"}),
+            "V": (dims3, _field(run, S_V).copy(), {"long_name": "final membrane potential"}),
+            "g": (dims3, _field(run, S_G).copy(), {"long_name": "final conductance"}),
+            "Vp": (dims3, _field(run, S_VP).copy(), {"long_name": "final passive-cell potential"}),
+            "mu": (dims3, _field(run, S_MU).copy(), {"long_name": "final control"}),
+            "controlled": (dims3, info.controlled),
+            "n_p": (dims3, info.n_p),
+            "steps_done": (("member",), prog.steps_done),
+            "window_steps": (("member",), acc, {"long_name": "steps in the analysis window"}),
+        },
+        coords={"member": np.asarray(batch.member_ids)},
+        attrs={
+            "config": json.dumps(cfg.to_dict()),
+            "schedules": json.dumps([s.to_dict() for s in batch.schedules]),
+            "seed": cfg.seed,
+            "package": "myometrium",
+            "version": __version__,
+            "wall_s": wall,
+            "site_steps": int(prog.steps_done.sum()) * run.L * run.L,
+        },
+    )
+    for o in observers:
+        r = o.result()
+        if "member" in r.dims:
+            r = r.assign_coords(member=np.asarray(batch.member_ids))
+        ds = ds.merge(r, compat="override")
+    return ds
+
+
+# ----------------------------------------------------------------------------- the entry point
 def simulate(
     config: SimulationConfig | None = None,
     *,
@@ -136,16 +438,15 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "sweep", "sweep-rows", "members", "rows", "fused", "fused-rows", "cells"}
-        Parallel layout: one member per thread, or rows of each member split across threads.
-        ``"cells"`` (chosen by ``"auto"`` when L == 1): isolated cells kept in registers, see
-        :mod:`.kernels.cell` (bit-identical to ``"members"``).
-        ``"fused"`` / ``"fused-rows"``: the same layouts with the wavefront kernels of
-        :mod:`.kernels.fused` (one sweep over the rows per step; bit-identical results).
-        ``"sweep"`` (chosen by ``"auto"`` for one member per thread, L >= 4): all four stages in
-        one pass with ring buffers of rows, :mod:`.kernels.sweep` (bit-identical; the fastest).
-        ``"sweep-rows"`` (chosen by ``"auto"`` for fewer members than threads at L >= ``ROWS_MIN_L``):
-        the same sweep on bands of rows of one member, one band per thread.
+    backend : {"auto", "cells", "sweep-rows", "sweep", "members"}
+        Which kernel runs the batch (:mod:`myometrium.backends`; every one gives the same bits).
+        ``"auto"`` takes, in this order: ``"cells"`` for L = 1 (isolated cells in registers,
+        :mod:`.kernels.cell`); ``"sweep-rows"`` for fewer members than threads at L >=
+        ``backends.ROWS_MIN_L`` (the rows of one member in bands, one band per thread);
+        ``"sweep"`` for L >= 4 (whole members on separate threads, all four RK4 stages in one pass
+        over the rows, :mod:`.kernels.sweep`); else ``"members"`` (the plain four-pass kernel,
+        :mod:`.kernels.lattice`, the compiled oracle). A named backend that cannot run L gives way
+        to ``"members"``.
     record_budget : int
         Bytes that one member's frames of one recorded field may take in one chunk (see
         :data:`RECORD_BUDGET`): with observers the chunk holds at most ``record_budget // (8 L^2)``
@@ -167,259 +468,30 @@ def simulate(
     """
     cfg = config if config is not None else SimulationConfig()
     ip = cfg.integration
-    dt, steps, t_eq = ip.dt, ip.steps, ip.t_eq
-    if member_ids is None:
-        # a per-member list of tissues, schedules or keys fixes the batch size
-        sizes = {len(x) for x in (tissues, schedules, noise_keys) if isinstance(x, (list, tuple))}
-        if len(sizes) > 1:
-            raise ParameterError("tissues/schedules/noise_keys", "lists of one common length", sorted(sizes))
-        member_ids = list(range(sizes.pop() if sizes else cfg.members))
-    member_ids = [int(k) for k in member_ids]
-    B = len(member_ids)
-    if B == 0:
-        raise ParameterError("members", ">= 1", 0)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise ParameterError("chunk", "an integer >= 1", chunk)
-    if isinstance(record_budget, bool) or not isinstance(record_budget, (int, np.integer)) or record_budget < 1:
-        raise ParameterError("record_budget", "an integer >= 1 (bytes)", record_budget)
-    if backend not in BACKENDS:
-        raise ParameterError("backend", "one of " + ", ".join(repr(b) for b in BACKENDS), backend)
-
-    if tissues is None:
-        tlist = tissues_for(cfg, member_ids)
-    else:
-        tlist = _as_list(tissues, B, "tissues")
-    L = tlist[0].L
-    if any(t.L != L for t in tlist):
-        raise ParameterError("tissues", "all of the same L", sorted({t.L for t in tlist}))
-    if L * ((L + 1) // 2) > MAX_PAIRS:
-        raise ParameterError("L", f"<= {int(math.isqrt(2 * MAX_PAIRS))}", L)
-    if steps >= MAX_STEPS:
-        raise ParameterError("steps", f"< {MAX_STEPS}", steps)
-    slist = _as_list(schedules if schedules is not None else cfg.alpha_schedule, B, "schedules")
-    for s in slist:
-        if not isinstance(s, AbstractSchedule):
-            raise ParameterError("schedules", "AbstractSchedule instances", type(s).__name__)
-    if noise_keys is None:
-        keys = np.array([noise_key(cfg.seed, k) for k in member_ids], dtype=np.uint64)
-    else:
-        keys = np.asarray(_as_list(list(noise_keys), B, "noise_keys"), dtype=np.uint64)
-
-    tau = cfg.control.tau
-    if 0.0 < tau < dt:
-        raise ParameterError("tau", f"0 or >= dt={dt:g} (the delay buffer interpolates between stored steps)", tau)
-
-    # alpha tabulated at half steps, chunk by chunk; the stability check needs its maximum
-    # members sharing a schedule (frozen dataclasses compare by value) share one evaluation
-    uniq: dict = {}
-    sched_index = np.empty(B, dtype=np.int64)
-    uniq_list: list[AbstractSchedule] = []
-    for i, s in enumerate(slist):
-        try:
-            key = ("v", s, hash(s))
-        except TypeError:  # an unhashable user schedule: group by identity only
-            key = ("id", id(s), 0)
-        if key not in uniq:
-            uniq[key] = len(uniq_list)
-            uniq_list.append(s)
-        sched_index[i] = uniq[key]
-
-    def alpha_tab(k0: int, n: int) -> np.ndarray:
-        t = (k0 + 0.5 * np.arange(2 * n + 1)) * dt
-        vals = np.stack([s.alpha(t) for s in uniq_list])
-        return np.ascontiguousarray(vals[sched_index])
-
-    alpha_max = 0.0
-    for s in uniq_list:
-        probe = s.alpha(np.linspace(0.0, steps * dt, 2049))
-        alpha_max = max(alpha_max, float(np.max(probe)))
-    n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in tlist]))
-    check_dt(dt, cfg.cell, cfg.tissue.D, n_p_all, alpha_max, cfg.control.gamma)
-
-    prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, ip.vmax)
-    # one padded allocation per batch holds every per-site array of every member (see kernels.lattice)
-    n_site = L * L
-    P = zeros_aligned((B, K.N_SLOTS, n_site + K.PAD))  # slots on cache lines where L*L % 8 == 0
-
-    def slot(i: int) -> np.ndarray:
-        return P[:, i, :n_site].reshape(B, L, L)
-
-    st = _Batch(slot(K.S_V), slot(K.S_G), slot(K.S_VP), slot(K.S_MU))
-    for i, arr in enumerate((st.V, st.g, st.Vp, st.mu)):
-        arr[:] = np.stack([t.init[i] for t in tlist])
-    # per-site coefficients of the drift (model.equations.drift): n_p C_r and c gamma
-    slot(K.S_NP)[:] = np.stack([t.n_p for t in tlist]) * cfg.cell.Cr
-    slot(K.S_C)[:] = np.stack([t.ctrl for t in tlist]) * cfg.control.gamma
-    vref, s1, s2, smu2 = slot(K.S_VREF), slot(K.S_S1), slot(K.S_S2), slot(K.S_SMU2)
-
-    tau_steps = tau / dt
-    m = int(math.ceil(tau_steps)) + 5 if tau > 0 else 1
-    hist = zeros_aligned((B, m, n_site + K.PAD)) if tau > 0 else np.zeros((B, 1, 1))
-    if tau > 0:
-        hist[:, :, :n_site] = st.V.reshape(B, 1, n_site)
-    acc_count = np.zeros(B, dtype=np.int64)
-    status = np.zeros(B, dtype=np.int64)
-    bad_step = np.zeros(B, dtype=np.int64)
-    bad_site = np.zeros(B, dtype=np.int64)
-    active = np.ones(B, dtype=np.bool_)
-    steps_done = np.zeros(B, dtype=np.int64)
+    _check_options(cfg, chunk, record_budget, backend)
+    batch = _resolve(cfg, tissues, schedules, member_ids, noise_keys)
+    gains = ScheduleGains(batch.schedules, ip.dt)
+    n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in batch.tissues]))
+    check_dt(ip.dt, cfg.cell, cfg.tissue.D, n_p_all, gains.maximum(ip.steps), cfg.control.gamma)
 
     obs = list(observers) + ([until] if until is not None else [])
     info = RunInfo(
-        n_members=B, L=L, dt=dt, steps=steps, t_eq=t_eq,
-        controlled=np.stack([t.controlled for t in tlist]), n_p=np.stack([t.n_p for t in tlist]),
+        n_members=len(batch.member_ids), L=batch.L, dt=ip.dt, steps=ip.steps, t_eq=ip.t_eq,
+        controlled=np.stack([t.controlled for t in batch.tissues]),
+        n_p=np.stack([t.n_p for t in batch.tissues]),
     )
-    for o in obs:
-        o.setup(info)
-    need = {f for o in obs for f in o.fields}
-    rec_stride = math.gcd(*[int(o.stride) for o in obs]) if obs else 0
-    if obs:
-        frames = max(1, int(record_budget) // (8 * L * L))  # frames of one field one member may hold
-        chunk = max(rec_stride, (min(chunk, frames * rec_stride) // rec_stride) * rec_stride)
-    rec_mu_on = "mu" in need
-    nrec_max = chunk // rec_stride + 1 if obs else 1
-    recV = np.zeros((B, nrec_max, L, L)) if obs else np.zeros((B, 1, 1, 1))
-    recMu = np.zeros((B, nrec_max, L, L)) if rec_mu_on else np.zeros((B, 1, 1, 1))
-
+    feed = _ObserverFeed(obs, info, chunk, record_budget, batch.keys, cfg.noise.sigma_obs)
+    run = _allocate(cfg, batch, feed)
     nthreads = numba.get_num_threads()
-    # Fewer members than threads: "auto" splits the rows of each member into bands swept in parallel
-    # by the single-sweep kernel ("sweep-rows", from L = ROWS_MIN_L). On the Intel Skylake-SP machine
-    # it beat the row-parallel wavefront ("fused-rows", which "auto" took before) with 256-bit code by
-    # 1.4-1.8x at L = 128..512 (5.9e7 vs 3.5e7 at 128, 5.6e7 vs 3.2e7 at 512) and the one-thread sweep
-    # by 1.29-1.65x from L = 48; with 512-bit code see ROWS_MIN_L. Not measured on AVX2-only CPUs.
-    use_rows = backend in ("rows", "fused-rows")
-    sweep_rows = L >= SW.MIN_L and (backend == "sweep-rows" or (
-        backend == "auto" and B < nthreads and L >= ROWS_MIN_L))
-    fused = backend in ("fused", "fused-rows")
-    kern = F if fused else K
-    # whole members per thread: the single-sweep kernel (ring buffers of rows; kernels/sweep.py)
-    if backend == "sweep" or (backend == "auto" and L >= SW.MIN_L):
-        kern = SW if L >= SW.MIN_L else K
-    # isolated cells: the register-resident kernel (bit-identical to the lattice path at L = 1)
-    use_cells = L == 1 and backend in ("auto", "cells")
+    chosen = _backends.select(backend, batch.L, len(batch.member_ids), nthreads)
+    ws = chosen.workspace(run, nthreads)
 
-    sweep_ws = None  # the sweep kernel's work space, allocated once per run
-    sweep_members, sweep_bands = SW.kernels_for(L)  # copies compiled for this L where there are some
-    # chunk boundaries: multiples of `chunk`, plus T_eq (the analysis window starts on a boundary)
-    bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
-    bar = None
-    if progress:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        bar = Progress(TextColumn("simulate"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-                       TimeElapsedColumn(), TimeRemainingColumn(), transient=True)
-        bar.start()
-        task = bar.add_task("sim", total=steps)
+    bar = _Bar(ip.steps) if progress else None
     t0 = time.perf_counter()
     try:
-        for k0, k1 in zip(bounds[:-1], bounds[1:]):
-            n = k1 - k0
-            if n <= 0:
-                continue
-            acc_on = k0 >= t_eq
-            if k0 == t_eq:
-                vref[:] = st.V
-            args = (
-                P, L, alpha_tab(k0, n), prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site,
-            )
-            if use_cells:
-                C.advance_cells(*args)
-            elif sweep_rows:
-                if sweep_ws is None:
-                    sweep_ws = SW.workspace(SW.bands(L, nthreads), L)
-                    sweep_deferred = SW.deferred_space(sweep_ws.shape[0], L)
-                sweep_bands(*args, sweep_ws, sweep_ws.shape[0], sweep_deferred)
-            elif use_rows:
-                kern.advance_rows(*args, nthreads)
-            elif kern is SW:
-                if sweep_ws is None:
-                    sweep_ws = SW.workspace(B, L)
-                sweep_members(*args, sweep_ws)
-            else:
-                kern.advance_members(*args)
-            bad = np.flatnonzero(status != K.STATUS_OK)
-            if bad.size:
-                b = int(bad[0])
-                site = divmod(int(bad_site[b]), L)
-                raise SimulationDiverged(member_ids[b], int(bad_step[b]), site, float(st.V[b][site]), ip.vmax)
-            steps_done[active] = k1
-            if acc_on:
-                acc_count[active] += n
-            if obs:
-                first_rec = (k0 // rec_stride + 1) * rec_stride
-                nrec = k1 // rec_stride - k0 // rec_stride
-                data = {}
-                if "V" in need or "V_obs" in need:
-                    data["V"] = recV[:, :nrec]
-                if "V_obs" in need:
-                    vobs = np.array(recV[:, :nrec], copy=True)
-                    if cfg.noise.sigma_obs > 0:
-                        add_normals(vobs, keys, np.uint64(STREAM_OBSERVATION), first_rec, rec_stride,
-                                    cfg.noise.sigma_obs)
-                    data["V_obs"] = vobs
-                if rec_mu_on:
-                    data["mu"] = recMu[:, :nrec]
-                if nrec > 0:
-                    for o in obs:
-                        r = int(o.stride) // rec_stride
-                        off = (-(first_rec // rec_stride)) % r
-                        sub = {f: data[f][:, off::r] for f in o.fields}
-                        if sub[o.fields[0]].shape[1]:
-                            o.update(first_rec + off * rec_stride, sub, active.copy())
-            if until is not None:
-                fin = until.finished()
-                if fin is not None:
-                    active &= ~np.asarray(fin, dtype=bool)
-            if bar is not None:
-                bar.update(task, completed=k1)
-            if not active.any():
-                break
+        prog = _run_chunks(chosen, run, ws, gains, feed, until, batch, ip.steps, ip.t_eq, feed.chunk,
+                           ip.vmax, bar)
     finally:
         if bar is not None:
             bar.stop()
-    wall = time.perf_counter() - t0
-
-    cnt = np.maximum(acc_count, 1)[:, None, None]
-    with np.errstate(invalid="ignore"):
-        mean_dv = s1 / cnt
-        power = np.where(acc_count[:, None, None] > 0, np.maximum(s2 / cnt - mean_dv**2, 0.0), np.nan)
-        V_mean = np.where(acc_count[:, None, None] > 0, vref + mean_dv, np.nan)
-        mu2_mean = np.where(acc_count[:, None, None] > 0, smu2 / cnt, np.nan)
-    f_o = np.where(acc_count > 0, fraction_oscillating(power, p_th), np.nan)
-    mu_bar = mu2_mean.mean(axis=(1, 2))
-
-    dims3 = ("member", "y", "x")
-    ds = xr.Dataset(
-        {
-            "power": (dims3, power, {"long_name": "power of mean-removed V over (T_eq, T] (p_i)", "units": "V^2"}),
-            "V_mean": (dims3, V_mean, {"long_name": "mean of V over (T_eq, T]"}),
-            "mu2_mean": (dims3, mu2_mean, {"long_name": "mean of mu^2 over (T_eq, T]"}),
-            "f_o": (("member",), f_o, {"long_name": "fraction of oscillating sites (Eq. 5)", "p_th": p_th}),
-            "mu_bar": (("member",), mu_bar, {"long_name": "control effort (Eq. 6)"}),
-            "V": (dims3, st.V.copy(), {"long_name": "final membrane potential"}),
-            "g": (dims3, st.g.copy(), {"long_name": "final conductance"}),
-            "Vp": (dims3, st.Vp.copy(), {"long_name": "final passive-cell potential"}),
-            "mu": (dims3, st.mu.copy(), {"long_name": "final control"}),
-            "controlled": (dims3, info.controlled),
-            "n_p": (dims3, info.n_p),
-            "steps_done": (("member",), steps_done),
-            "window_steps": (("member",), acc_count, {"long_name": "steps in the analysis window"}),
-        },
-        coords={"member": np.asarray(member_ids)},
-        attrs={
-            "config": json.dumps(cfg.to_dict()),
-            "schedules": json.dumps([s.to_dict() for s in slist]),
-            "seed": cfg.seed,
-            "package": "myometrium",
-            "version": __version__,
-            "wall_s": wall,
-            "site_steps": int(steps_done.sum()) * L * L,
-        },
-    )
-    for o in obs:
-        r = o.result()
-        if "member" in r.dims:
-            r = r.assign_coords(member=np.asarray(member_ids))
-        ds = ds.merge(r, compat="override")
-    return ds
+    return _dataset(cfg, batch, run, info, prog, obs, p_th, time.perf_counter() - t0)

@@ -179,7 +179,7 @@ def register(app: typer.Typer) -> None:
                        f"max/min {res['batch16_spread_within_run']:.2f})")
             typer.echo(f"NumPy's Gaussian sampler (machine calibration) "
                        f"{res['numpy_normal_ns_per_sample']:.3g} ns a sample")
-            typer.echo("targets (issue 2, two-core machine):")
+            typer.echo("performance targets (set for a two-core machine; BENCHMARKS.md):")
             for key, t in res["targets"].items():
                 verdict = "not measured" if t["met"] is None else ("met" if t["met"] else "NOT met")
                 value = "-" if t["measured"] is None else f"{t['measured']:.3g}"

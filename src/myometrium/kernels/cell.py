@@ -16,21 +16,8 @@ import numpy as np
 from numba import njit, prange
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
-from .lattice import (
-    S_C,
-    S_G,
-    S_MU,
-    S_NP,
-    S_S1,
-    S_S2,
-    S_SMU2,
-    S_V,
-    S_VP,
-    S_VREF,
-    STATUS_DIVERGED,
-    STATUS_OK,
-    _lagrange4,
-)
+from .lattice import _lagrange4
+from .layout import S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, normal_pair_fast
 
@@ -131,9 +118,26 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
 
 
 @njit(parallel=True, cache=True)
-def advance_cells(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                  rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site):
-    """Advance every active isolated cell (L must be 1) by ``n`` steps; members across threads."""
+def advance_cells(run, chunk):
+    """Advance every active isolated cell (``run.L`` must be 1) by ``chunk.n`` steps; members across
+    threads. Arguments as :func:`.lattice.advance_members`."""
+    P = run.P
+    alpha_tab = chunk.alpha
+    prm = run.prm
+    keys = run.keys
+    active = run.active
+    k0 = chunk.k0
+    n = chunk.n
+    hist = run.hist
+    tau_steps = run.tau_steps
+    acc_on = chunk.acc_on
+    rec_stride = run.rec_stride
+    recV = run.recV
+    recMu = run.recMu
+    rec_mu_on = run.rec_mu_on
+    status = run.status
+    bad_step = run.bad_step
+    bad_site = run.bad_site
     B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:

@@ -1,8 +1,11 @@
-"""Compiled RK4 kernels for the periodic L x L lattice of Eq. (1).
+"""The plain compiled kernel for the periodic L x L lattice of Eq. (1): four full-lattice passes a
+step, one per RK4 stage (backend ``"members"``).
 
-Private: call :func:`myometrium.engine.simulate`. Kernels take arrays and one packed parameter
-record, write into the arrays they are given and report a status per member; the engine validates
-inputs and raises.
+Private: call :func:`myometrium.engine.simulate`. It is the compiled oracle of the production sweep
+(:mod:`.sweep`, bit-identical by construction and by test), written for reading rather than speed,
+and the kernel of lattices too small for the sweep (L = 2, 3). Kernels take the run's arrays and
+one packed parameter record (:mod:`.layout`), write into the arrays they are given and report a
+status per member; the engine validates inputs and raises.
 
 Numerical scheme (documented choices)
 -------------------------------------
@@ -19,10 +22,8 @@ Numerical scheme (documented choices)
   state V(0), taken exactly.
 * Stencil: 5-point Laplacian with periodic wrap; the two edge columns are peeled so the interior loop
   has no branches and no modulo.
-* Layout: the RK4 stage values and accumulators live in per-member work buffers (9 L x L slots), so one
-  member's working set (~13 arrays, 416 kB at L=64) stays in L2 cache. The member-parallel kernel runs
-  whole members on separate threads (no synchronisation per step); the row-parallel kernel splits
-  the rows of each stage of one large member across threads.
+* Layout: the RK4 stage values and accumulators live in slots of the member's packed buffer
+  (:mod:`.layout`); whole members run on separate threads (no synchronisation per step).
 * The stage functions receive distinct, non-overlapping arrays and are compiled with Numba's internal
   ``noalias`` flag (see below), which lets LLVM vectorise the site loops; ``error_model="numpy"``
   removes Python's division checks. No fast-math: results are IEEE-exact and match the NumPy reference.
@@ -37,22 +38,15 @@ from numba import njit, prange
 
 from .._numerics import FAST
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
+from .layout import (  # the packed per-member buffer P[b, slot, :L*L + PAD]
+    S_AG, S_AMU, S_AV, S_AVP, S_C, S_D0, S_D1, S_D2, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SA,
+    S_SB, S_SG, S_SMU, S_SMU2, S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
+)
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
 
 _FAST = FAST  # compile options of the stencil loops (see myometrium._numerics)
 
-# Per-member packed buffer P[b, slot, :L*L]: every per-site array of a member is one slot of one
-# allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart
-# (a multiple of 4 kB for L >= 32) map to the same L1/L2 cache sets and the ~20 streams of an RK4
-# stage evict each other: measured 29 ns vs 5 ns per site and stage at L=64 (BENCHMARKS.md).
-(S_V, S_G, S_VP, S_MU, S_NP, S_C, S_SA, S_SB, S_SG, S_SVP, S_SMU, S_AV, S_AG, S_AVP, S_AMU,
- S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2) = range(23)
-N_SLOTS = 23
-PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
-
-STATUS_OK = 0
-STATUS_DIVERGED = 1
 
 
 @njit(inline="always")
@@ -294,14 +288,31 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
 
 
 @njit(parallel=True, cache=True)
-def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                    rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site):
-    """Advance every active member by ``n`` steps from step ``k0``, one member per thread.
+def advance_members(run, chunk):
+    """Advance every active member by ``chunk.n`` steps from step ``chunk.k0``, one member per thread.
 
-    ``P`` is the packed (B, N_SLOTS, L*L + PAD) buffer, ``alpha_tab`` (B, 2n + 1) holds alpha at the
-    half steps of this chunk, ``hist`` (B, m, L*L + PAD) the delay ring buffer, the recorders are
-    (B, n // rec_stride + 1, L, L). ``status``/``bad_step``/``bad_site`` report divergence.
+    ``run`` is the run's :class:`.layout.RunArrays` (packed buffer, delay ring buffer, recorders
+    with ``chunk.n // rec_stride + 1`` frames, status arrays), ``chunk`` the
+    :class:`.layout.ChunkArgs`. ``status``/``bad_step``/``bad_site`` report divergence.
     """
+    P = run.P
+    L = run.L
+    alpha_tab = chunk.alpha
+    prm = run.prm
+    keys = run.keys
+    active = run.active
+    k0 = chunk.k0
+    n = chunk.n
+    hist = run.hist
+    tau_steps = run.tau_steps
+    acc_on = chunk.acc_on
+    rec_stride = run.rec_stride
+    recV = run.recV
+    recMu = run.recMu
+    rec_mu_on = run.rec_mu_on
+    status = run.status
+    bad_step = run.bad_step
+    bad_site = run.bad_site
     B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:
@@ -312,57 +323,3 @@ def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, 
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]
-
-
-@njit(parallel=True, cache=True)
-def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, nblocks):
-    """Same contract as :func:`advance_members`, for few large members: the rows of each stage are
-    split into ``nblocks`` blocks run on separate threads (members are processed one after another)."""
-    B = P.shape[0]
-    sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(prm[P_DT])
-    delayed = tau_steps > 0.0
-    bads = np.full(nblocks, -1, dtype=np.int64)
-    for b in range(B):
-        if not active[b] or status[b] != STATUS_OK:
-            continue
-        Pb = P[b]
-        histb = hist[b]
-        (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
-         vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
-        for j in range(n):
-            k = k0 + j
-            a0 = alpha_tab[b, 2 * j]
-            ah = alpha_tab[b, 2 * j + 1]
-            a1 = alpha_tab[b, 2 * j + 2]
-            for t in prange(nblocks):
-                y0 = (t * L) // nblocks
-                y1 = ((t + 1) * L) // nblocks
-                if delayed:
-                    _fill_delayed(D0, histb, k, tau_steps, 0.0, y0, y1)
-                    _fill_delayed(D1, histb, k, tau_steps, 0.5, y0, y1)
-                    _fill_delayed(D2, histb, k, tau_steps, 1.0, y0, y1)
-                _fill_noise(noise, keys[b], k, sigma, t, nblocks)
-                _rk4_rows(y0, y1, 0, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
-                          npb, cb, delayed, a0, ah, a1, prm, noise, sq)
-            for stage in range(1, 4):
-                for t in prange(nblocks):
-                    y0 = (t * L) // nblocks
-                    y1 = ((t + 1) * L) // nblocks
-                    _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
-                              D0, D1, D2, npb, cb, delayed, a0, ah, a1, prm, noise, sq)
-            for t in prange(nblocks):
-                y0 = (t * L) // nblocks
-                y1 = ((t + 1) * L) // nblocks
-                bads[t] = _finish_rows(V, mu, k, y0, y1, histb, delayed, acc_on, vref, s1, s2, smu2, prm)
-            bad = -1
-            for t in range(nblocks):
-                if bads[t] >= 0 and bad < 0:
-                    bad = bads[t]
-            if bad >= 0:
-                status[b] = STATUS_DIVERGED
-                bad_step[b] = k + 1
-                bad_site[b] = bad
-                break
-            _record(j, rec_stride, recV, recMu, rec_mu_on, b, k + 1, k0, V, mu)

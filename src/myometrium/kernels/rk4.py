@@ -1,6 +1,6 @@
 """The RK4 stage arithmetic at one site, written once for every kernel.
 
-Each kernel (:mod:`.lattice`, :mod:`.fused`, :mod:`.sweep`, :mod:`.cell`) stores stage values
+Each kernel (:mod:`.lattice`, :mod:`.sweep`, :mod:`.cell`, :mod:`.bound`) stores stage values
 differently but evaluates a site through these three functions, so all of them give the same bits.
 
 Classical RK4 for y' = F(y) with step h, per site and variable (k_i = F(S_i)):

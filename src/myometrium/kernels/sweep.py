@@ -1,17 +1,17 @@
 """Single-sweep RK4 kernel: all four stages of a time step in one pass over the rows, the stage
 values held in small ring buffers of rows instead of full-lattice work arrays.
 
-Private: call :func:`myometrium.engine.simulate` (``backend="sweep"``, the default layout of
-``"auto"`` for whole members per thread). Same contract as :func:`.lattice.advance_members` (same
-arguments, packed buffer ``P[b, slot, :L*L + PAD]``, delay ring buffer, recorders, accumulators,
-guard and status arrays) and the same results bit for bit: every site evaluates exactly the
+Private: call :func:`myometrium.engine.simulate` (backends ``"sweep"`` and ``"sweep-rows"`` of
+:mod:`myometrium.backends`, what ``"auto"`` runs for L >= 4). Same contract as
+:func:`.lattice.advance_members` (the run's arrays and the chunk's arguments of :mod:`.layout`) and
+the same results bit for bit: every site evaluates exactly the
 expressions of :func:`.lattice._first_site` / ``_mid_site`` / ``_last_site`` and
 :func:`.lattice._finish_rows`, in the same order, on the same inputs.
 
 Why
 ---
 The four-pass kernel of :mod:`.lattice` streams ~20 full-lattice arrays per stage (one member at
-L = 64 has 23 slots = 736 kB, more than the 512 kB L2 of this machine). Only V needs neighbours: the
+L = 64 has 23 slots = 736 kB, more than a 512 kB L2). Only V needs neighbours: the
 stage values of g, Vp, mu and the four RK4 accumulators are site-local. Here the sweep at position i
 runs
 
@@ -23,10 +23,9 @@ and 3 recompute the site-local stage values from the old state and the V stage i
 rings hold anyway) instead of reading them back (``_c1`` .. ``_c3``): the same bits with about half
 the ring traffic, 1.06x; for whole members (:func:`_sweep_step_flat`) every per-site array is
 addressed in one flat view of the packed buffer at constant slot offsets, a further 1.10x
-(BENCHMARKS.md). Per step the full
-arrays are read and written once (V, g, Vp, mu, n_p C_r, c gamma and, in the analysis window, the
-window sums). Measured 1.26e8 vs 9.7e7 site-steps/s for the four-pass kernel (batch 16, L = 64;
-BENCHMARKS.md).
+(BENCHMARKS.md). Per step the full arrays are read and written once (V, g, Vp, mu, n_p C_r, c gamma
+and, in the analysis window, the window sums): 3.5x the four-pass kernel's rate (batch 16, L = 64,
+Ice Lake-SP; BENCHMARKS.md).
 
 Layout
 ------
@@ -66,28 +65,9 @@ from numba import njit, prange, uint64
 
 from .._numerics import fma, zeros_aligned
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT, drift
-from .lattice import (
-    _FAST,
-    PAD,
-    S_C,
-    S_G,
-    S_MU,
-    S_NOISE,
-    S_NP,
-    S_S1,
-    S_S2,
-    S_SA,
-    S_SB,
-    S_SG,
-    S_SMU2,
-    S_SVP,
-    S_V,
-    S_VP,
-    S_VREF,
-    STATUS_DIVERGED,
-    STATUS_OK,
-    _lagrange4,
-    _record,
+from .lattice import _FAST, _lagrange4, _record
+from .layout import (
+    PAD, S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
 )
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
@@ -117,9 +97,10 @@ _NROW = 5
 #: stops the loops from vectorising. _W must exceed the largest L the noise generator allows (5792).
 #: _W = 6216 (49,728 bytes = 12 pages + 9 cache lines): the seven rows of a slot start 9 lines apart
 #: modulo 4 kB, so at L = 64 (8 lines a row) they and the four slots in use spread over all 64 L1
-#: sets without overfilling any (the former 8200, 1 line apart, put up to 16 rows in one 8-way set)
-#: and fewer loads share their low 12 address bits with a store still in flight ("4K aliasing";
-#: model in BENCHMARKS.md). Measured 1.10-1.35e8 vs 0.89-1.18e8 site-steps/s (batch 16, L = 64).
+#: sets without overfilling any (a spacing 1 line apart modulo 4 kB, as _W = 8200, puts up to 16
+#: rows in one 8-way set), and fewer loads share their low 12 address bits with a store still in
+#: flight ("4K aliasing"): 1.10-1.35e8 against 0.89-1.18e8 site-steps/s for _W = 8200 (batch 16,
+#: L = 64).
 _W = 6216
 _LOCROW = np.uint64(7 * _W)
 _SG, _SVP, _SMU, _AV, _AG, _AVP, _AMU = (np.uint64(f * _W) for f in range(7))
@@ -209,7 +190,7 @@ def _s2(x, Ri, om, o, oq, V, g, Vp, mu, npb, cb, y, rd, use_rd, Ro, LOC, b, alph
 # Without delay, stages 1-3 carry only aV through the rings: stage k recomputes the stage values of
 # the site-local variables (g, Vp, mu) from the old state and the V stage inputs V_1 (the old V, in
 # the state arrays), V_2 and V_3 (the centres of rings R1 and R2, kept there for the neighbours),
-# and stage 3 leaves stage 4 its local stage values and accumulators, as before. Same expressions
+# and stage 3 leaves stage 4 its local stage values and accumulators through the rings. Same expressions
 # (model.equations.drift, the fma of kernels/rk4's stage functions, the accumulators summed in the
 # same order) on the same inputs, so the same bits; per 8 site-steps ~45 fewer loads and stores for
 # ~20 more FP operations (BENCHMARKS.md). With a delay the measured error r of the mu chain is the
@@ -669,12 +650,29 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
 
 
 @njit(parallel=True, cache=True)
-def advance_members(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                    rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws):
+def advance_members(run, chunk, ws):
     """Same contract and results as :func:`.lattice.advance_members` (one member per thread), plus
     ``ws`` (B, workspace_size(L)): work space the caller allocates once per run with
-    :func:`workspace` (a 2.3 MB allocation per member and chunk cost 40% at L = 16 with 16-step
+    :func:`workspace` (allocated per member and chunk, its 2.3 MB cost 40% at L = 16 with 16-step
     chunks)."""
+    P = run.P
+    L = run.L
+    alpha_tab = chunk.alpha
+    prm = run.prm
+    keys = run.keys
+    active = run.active
+    k0 = chunk.k0
+    n = chunk.n
+    hist = run.hist
+    tau_steps = run.tau_steps
+    acc_on = chunk.acc_on
+    rec_stride = run.rec_stride
+    recV = run.recV
+    recMu = run.recMu
+    rec_mu_on = run.rec_mu_on
+    status = run.status
+    bad_step = run.bad_step
+    bad_site = run.bad_site
     B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:
@@ -702,8 +700,8 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist,
     beforehand. Returns the first bad flat site of the band in row order or -1.
 
     In place because a second state buffer costs memory traffic: with old and new state in two
-    buffers (the previous design) the bands ran 0.84-0.89x this one at L = 512 and ~0.95x at
-    L = 256, but 1.05x at L = 64, where the deferred rows' copy costs ~3 us a step (BENCHMARKS.md).
+    buffers the bands run 0.84-0.89x this one at L = 512 and ~0.95x at L = 256, but 1.05x at
+    L = 64, where the deferred rows' copy costs ~3 us a step (BENCHMARKS.md).
     Its stage blocks repeat those of :func:`_sweep_step` on purpose: the row loops of both moved
     into shared inline helpers (a mid-stage row and a last-stage row) measured 0.74-0.75x (batch 16,
     L = 64, deterministic and with noise, interleaved A/B in one process)."""
@@ -900,13 +898,30 @@ def bands(L: int, nthreads: int) -> int:
 
 
 @njit(parallel=True, cache=True)
-def advance_rows(P, L, alpha_tab, prm, keys, active, k0, n, hist, tau_steps, acc_on,
-                 rec_stride, recV, recMu, rec_mu_on, status, bad_step, bad_site, ws, nbands, D):
+def advance_rows(run, chunk, ws, nbands, D):
     """Same contract and results as :func:`advance_members`, for members one after another, the rows
     of each split into ``nbands`` bands (``ws`` has one work space row per band) swept in parallel
     and in place (:func:`_band_step`; ``D`` from :func:`deferred_space`): per step, the noise field
     in parallel parts, then the bands, then the rows they deferred. Band t holds rows
     [t L // G, (t + 1) L // G); any G gives the same bits."""
+    P = run.P
+    L = run.L
+    alpha_tab = chunk.alpha
+    prm = run.prm
+    keys = run.keys
+    active = run.active
+    k0 = chunk.k0
+    n = chunk.n
+    hist = run.hist
+    tau_steps = run.tau_steps
+    acc_on = chunk.acc_on
+    rec_stride = run.rec_stride
+    recV = run.recV
+    recMu = run.recMu
+    rec_mu_on = run.rec_mu_on
+    status = run.status
+    bad_step = run.bad_step
+    bad_site = run.bad_site
     B = P.shape[0]
     m = L * L
     G = nbands

@@ -1,0 +1,146 @@
+"""The kernels the engine can run a batch with, as objects in one registry.
+
+Each backend says what it is called, which lattices it can run, when ``backend="auto"`` takes it,
+what work space it needs and how it advances the batch by one chunk. The engine asks the registry
+(:func:`select`); analysis and experiments never name a kernel. Every backend gives the same bits:
+they evaluate the same per-site expressions (:mod:`myometrium.kernels.rk4`) in the same order.
+
+Adding a kernel is one module under ``kernels/`` and one entry in :data:`REGISTRY`. A kernel is
+called as ``advance(run, chunk, ...)`` with the run's arrays (:class:`.kernels.layout.RunArrays`,
+built once) and the chunk's arguments (:class:`.kernels.layout.ChunkArgs`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from .kernels import cell as C
+from .kernels import lattice as K
+from .kernels import sweep as SW
+from .kernels.layout import ChunkArgs, RunArrays
+
+__all__ = ["AbstractBackend", "REGISTRY", "ROWS_MIN_L", "names", "select"]
+
+#: Smallest L at which ``"auto"`` splits the rows of one member across threads ("sweep-rows").
+#: Per step the bands pay two parallel-region launches and the copy of the rows they defer, which
+#: small lattices do not repay: one member on two threads against the whole-member sweep on one
+#: (Intel Skylake-SP, 512-bit code) measured 0.61x at L = 32, 0.80x at 48, 1.1-1.2x at 64 and
+#: 1.3-1.7x from 128 to 512 (BENCHMARKS.md).
+ROWS_MIN_L = 64
+
+
+class AbstractBackend(ABC):
+    """A way of advancing a batch: ``name``, :meth:`runs`, :meth:`chosen`, :meth:`workspace`,
+    :meth:`advance`."""
+
+    name: str = ""
+
+    @abstractmethod
+    def runs(self, L: int) -> bool:
+        """Whether it can advance lattices of size L."""
+
+    @abstractmethod
+    def chosen(self, L: int, members: int, nthreads: int) -> bool:
+        """Whether ``backend="auto"`` takes it for B = ``members`` members of size L on ``nthreads``
+        threads (asked in registry order; the first that says yes runs)."""
+
+    def workspace(self, run: RunArrays, nthreads: int) -> tuple:
+        """Work space allocated once per run, passed to every :meth:`advance` (none by default)."""
+        return ()
+
+    @abstractmethod
+    def advance(self, run: RunArrays, chunk: ChunkArgs, ws: tuple) -> None:
+        """Advance every active member of ``run`` by one chunk, in place."""
+
+
+class Cells(AbstractBackend):
+    """Isolated cells (L = 1), each member's state in registers (:mod:`.kernels.cell`)."""
+
+    name = "cells"
+
+    def runs(self, L):
+        return L == 1
+
+    def chosen(self, L, members, nthreads):
+        return L == 1
+
+    def advance(self, run, chunk, ws):
+        C.advance_cells(run, chunk)
+
+
+class SweepRows(AbstractBackend):
+    """The production sweep on bands of rows of one member, one band per thread
+    (:func:`.kernels.sweep.advance_rows`): for fewer members than threads at L >= ROWS_MIN_L."""
+
+    name = "sweep-rows"
+
+    def runs(self, L):
+        return L >= SW.MIN_L
+
+    def chosen(self, L, members, nthreads):
+        return members < nthreads and L >= max(ROWS_MIN_L, SW.MIN_L)
+
+    def workspace(self, run, nthreads):
+        G = SW.bands(run.L, nthreads)
+        return SW.workspace(G, run.L), G, SW.deferred_space(G, run.L), SW.kernels_for(run.L)[1]
+
+    def advance(self, run, chunk, ws):
+        rings, G, deferred, kernel = ws
+        kernel(run, chunk, rings, G, deferred)
+
+
+class Sweep(AbstractBackend):
+    """The production sweep, whole members on separate threads: all four RK4 stages in one pass
+    over the rows with ring buffers of rows (:func:`.kernels.sweep.advance_members`)."""
+
+    name = "sweep"
+
+    def runs(self, L):
+        return L >= SW.MIN_L
+
+    def chosen(self, L, members, nthreads):
+        return L >= SW.MIN_L
+
+    def workspace(self, run, nthreads):
+        return SW.workspace(run.P.shape[0], run.L), SW.kernels_for(run.L)[0]
+
+    def advance(self, run, chunk, ws):
+        rings, kernel = ws
+        kernel(run, chunk, rings)
+
+
+class Members(AbstractBackend):
+    """The plain four-pass kernel (:func:`.kernels.lattice.advance_members`): runs every L, the
+    compiled oracle of the sweep and the kernel of L = 2, 3."""
+
+    name = "members"
+
+    def runs(self, L):
+        return True
+
+    def chosen(self, L, members, nthreads):
+        return True
+
+    def advance(self, run, chunk, ws):
+        K.advance_members(run, chunk)
+
+
+#: The backends in the order ``"auto"`` asks them (:meth:`AbstractBackend.chosen`).
+REGISTRY: dict[str, AbstractBackend] = {b.name: b for b in (Cells(), SweepRows(), Sweep(), Members())}
+_FALLBACK = "members"
+
+
+def names() -> tuple[str, ...]:
+    """The values ``simulate(backend=...)`` accepts: ``"auto"`` and every registered name."""
+    return ("auto", *REGISTRY)
+
+
+def select(name: str, L: int, members: int, nthreads: int) -> AbstractBackend:
+    """The backend that runs a batch: by ``"auto"``'s rules, or the one named. A named backend that
+    cannot run size L (the sweep below MIN_L, the cell kernel beyond L = 1) gives way to the plain
+    kernel, which runs every L: the results are the same bits either way. ``name`` must be one of
+    :func:`names` (the engine validates it)."""
+    if name == "auto":
+        return next(b for b in REGISTRY.values() if b.chosen(L, members, nthreads))
+    b = REGISTRY[name]
+    return b if b.runs(L) else REGISTRY[_FALLBACK]

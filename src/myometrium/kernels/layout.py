@@ -1,0 +1,66 @@
+"""What every kernel is given: the packed per-member buffer's slots and the two argument records.
+
+Private: the engine builds these (:mod:`myometrium.engine`, :mod:`myometrium.backends`), the kernels
+read them. A kernel is called as ``advance(run, chunk, ...)``, where ``run`` (:class:`RunArrays`)
+holds what stays the same for the whole run (the packed buffer, the delay ring buffer, the
+recorders, the status arrays) and ``chunk`` (:class:`ChunkArgs`) what changes from one chunk to the
+next (its first step, its length, the gain table, whether the analysis window is open). Both are
+named tuples, which Numba passes as one typed record.
+
+Packed buffer ``P[b, slot, :L*L + PAD]``: every per-site array of member b is one slot of one
+allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart
+(a multiple of 4 kB for L >= 32) map to the same L1/L2 cache sets and the ~20 streams of an RK4
+stage evict each other (29 ns against 5 ns per site and stage at L = 64, BENCHMARKS.md). A new
+per-site field is a new slot here; a new recorded field a new array of :class:`RunArrays`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+(S_V, S_G, S_VP, S_MU, S_NP, S_C, S_SA, S_SB, S_SG, S_SVP, S_SMU, S_AV, S_AG, S_AVP, S_AMU,
+ S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2) = range(23)
+N_SLOTS = 23
+PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
+
+STATUS_OK = 0
+STATUS_DIVERGED = 1
+
+
+class RunArrays(NamedTuple):
+    """The arrays and constants of one run, built once by the engine.
+
+    ``P`` (B, N_SLOTS, L*L + PAD) packed state, coefficients, window sums and work slots; ``L``
+    lattice size; ``prm`` packed parameters (:func:`myometrium.model.equations.pack_params`);
+    ``keys`` (B,) uint64 noise keys; ``active`` (B,) bool, members still running; ``hist`` (B, m,
+    L*L + PAD) delay ring buffer ((B, 1, 1) without delay); ``tau_steps`` tau / dt (0: no delay);
+    ``rec_stride`` recording stride (0: nothing recorded); ``recV``, ``recMu`` (B, frames, L, L)
+    recorders (``rec_mu_on``: whether mu is recorded); ``status``, ``bad_step``, ``bad_site`` (B,)
+    int64, the divergence report."""
+
+    P: np.ndarray
+    L: int
+    prm: np.ndarray
+    keys: np.ndarray
+    active: np.ndarray
+    hist: np.ndarray
+    tau_steps: float
+    rec_stride: int
+    recV: np.ndarray
+    recMu: np.ndarray
+    rec_mu_on: bool
+    status: np.ndarray
+    bad_step: np.ndarray
+    bad_site: np.ndarray
+
+
+class ChunkArgs(NamedTuple):
+    """One chunk of steps: global steps ``k0 .. k0 + n - 1``; ``alpha`` (B, 2n + 1) the gain at the
+    half steps of the chunk (row b for member b); ``acc_on`` whether the window sums accumulate."""
+
+    alpha: np.ndarray
+    k0: int
+    n: int
+    acc_on: bool
