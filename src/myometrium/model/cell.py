@@ -35,6 +35,7 @@ from numpy.polynomial import polynomial as P
 
 from ..errors import ParameterError
 from ..params import CellParams
+from . import equations as eq
 
 __all__ = [
     "G",
@@ -72,21 +73,19 @@ def _check_alpha(alpha: float) -> float:
 
 
 def f_V(V, cell: CellParams = _DEFAULT_CELL):
-    """f_V(V) = d/dV [A V (V - omega)(1 - V)] = A (-3 V^2 + 2 (1 + omega) V - omega) (SI Eq. A2)."""
-    V = np.asarray(V, dtype=float)
-    return cell.A * (-3.0 * V**2 + 2.0 * (1.0 + cell.omega) * V - cell.omega)
+    """f_V(V) = A (-3 V^2 + 2 (1 + omega) V - omega) (SI Eq. A2; :func:`.equations.f_V`)."""
+    return eq.f_V(np.asarray(V, dtype=float), cell.A, cell.omega)
 
 
 def _ct(cell: CellParams) -> float:
     """Effective passive coupling Ct = K C_r / (K + C_r) (Eq. 4); 0 when K + C_r = 0."""
-    s = cell.K + cell.Cr
-    return cell.K * cell.Cr / s if s > 0 else 0.0
+    return eq.passive_conductance(cell.K, cell.Cr)
 
 
 def G(V, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0):
     """G(V) = A V (V - omega)(1 - V) - V + n_p Ct (VpR - V) (Sec. 3.1)."""
     V = np.asarray(V, dtype=float)
-    return cell.A * V * (V - cell.omega) * (1.0 - V) - V + n_p * _ct(cell) * (cell.VpR - V)
+    return eq.cubic(V, cell.A, cell.omega) - V + n_p * _ct(cell) * (cell.VpR - V)
 
 
 def G_prime(V, cell: CellParams = _DEFAULT_CELL, n_p: float = 1.0):
@@ -104,6 +103,8 @@ def rhs(
     V_delayed=None,
 ) -> np.ndarray:
     """Right-hand side of Eq. (3) for states of shape ``(..., 4)`` = (V, g, Vp, mu).
+
+    Built from the terms of :mod:`myometrium.model.equations`.
 
     Parameters
     ----------
@@ -129,24 +130,16 @@ def rhs(
     V, g, Vp, mu = np.moveaxis(x, -1, 0)
     Vd = V if V_delayed is None else np.asarray(V_delayed, dtype=float)
     c = cell
-    dV = c.A * V * (V - c.omega) * (1.0 - V) - g + n_p * c.Cr * (Vp - V) - mu
-    dg = c.eps * (V - g)
-    dVp = c.K * (c.VpR - Vp) - c.Cr * (Vp - V)
-    dmu = gamma * (alpha * (Vd - VT) - mu)
+    dV = eq.voltage_drift(V, g, Vp, mu, n_p * c.Cr, c.A, c.omega)
+    dg = eq.recovery(V, g, c.eps)
+    dVp = eq.passive_drift(V, Vp, c.K, c.VpR, c.Cr)
+    dmu = eq.control_drift(Vd, mu, alpha, gamma, VT)
     return np.stack([dV, dg, dVp, dmu], axis=-1)
 
 
 def _vstar_poly(alpha: float, cell: CellParams, n_p: float, VT: float) -> np.ndarray:
     """Coefficients (increasing powers) of G(V) - alpha (V - V_T), the cubic of Eq. (4)."""
-    c, ct = cell, _ct(cell)
-    return np.array(
-        [
-            n_p * ct * c.VpR + alpha * VT,
-            -(c.A * c.omega + 1.0 + n_p * ct + alpha),
-            c.A * (1.0 + c.omega),
-            -c.A,
-        ]
-    )
+    return eq.rest_polynomial(alpha, cell, n_p, VT)
 
 
 def _real_roots(coef: np.ndarray, tol: float = 1e-7) -> np.ndarray:
@@ -167,9 +160,10 @@ def _real_roots(coef: np.ndarray, tol: float = 1e-7) -> np.ndarray:
 
 
 def _state_from_V(V: np.ndarray, alpha, cell: CellParams, VT: float) -> np.ndarray:
+    """The rest state (V*, g*, Vp*, mu*) above each V*: g* = V*, Vp* the passive rest, mu* the law's."""
     V = np.asarray(V, dtype=float)
-    Vp = (cell.K * cell.VpR + cell.Cr * V) / (cell.K + cell.Cr) if cell.K + cell.Cr > 0 else np.full_like(V, cell.VpR)
-    return np.stack([V, V, Vp, alpha * (V - VT)], axis=-1)
+    Vp = eq.passive_rest(V, cell.K, cell.VpR, cell.Cr)
+    return np.stack([V, V, Vp, eq.control_rest(V, alpha, VT)], axis=-1)
 
 
 def fixed_points(
@@ -219,11 +213,16 @@ def controlled_fixed_points(
     """
     a = np.atleast_1d(np.asarray(alphas, dtype=float)).ravel()
     n_p = _check_np(n_p)
-    c, ct = cell, _ct(cell)
-    # monic cubic V^3 + b2 V^2 + b1 V + b0 (divide Eq. 4 by -A)
-    b2 = np.full_like(a, -(1.0 + c.omega))
-    b1 = (c.A * c.omega + 1.0 + n_p * ct + a) / c.A
-    b0 = -(n_p * ct * c.VpR + a * VT) / c.A
+    # Eq. (4) for every gain: G minus the control law's rest polynomial, made monic
+    # (V^3 + b2 V^2 + b1 V + b0)
+    g0 = eq.rest_polynomial(0.0, cell, n_p, VT)
+    mu = eq.control_rest_polynomial(a, VT)
+    if len(mu) > 2:  # the companion matrix below is that of a cubic
+        raise NotImplementedError("controlled_fixed_points needs a control law whose rest value is linear in V")
+    lead = g0[3]
+    b2 = np.full_like(a, g0[2] / lead)
+    b1 = (g0[1] - mu[1]) / lead
+    b0 = (g0[0] - mu[0]) / lead
     comp = np.zeros((a.size, 3, 3))
     comp[:, 0, :] = -np.stack([b2, b1, b0], axis=-1)
     comp[:, 1, 0] = 1.0
@@ -268,8 +267,7 @@ def jacobian(
     J[..., 1, 1] = -c.eps
     J[..., 2, 0] = c.Cr
     J[..., 2, 2] = -(c.K + c.Cr)
-    J[..., 3, 0] = gamma * alpha
-    J[..., 3, 3] = -gamma
+    J[..., 3, 0], J[..., 3, 3] = eq.control_partials(alpha, gamma)
     return J
 
 
@@ -286,17 +284,22 @@ def char_poly_split(
 
     With the delayed control of SI Eq. (A4) the characteristic function of the linearised DDE is
     P0(l) + alpha e^{-l tau} R(l) (SI Eq. A6): only the V -> mu entry carries the delay.
+
+    The control law's partials (:func:`.equations.control_partials`) give the mu row: gamma is
+    minus d(dmu/dt)/dmu, and the split into P0 + alpha R needs d(dmu/dt)/dV to be alpha times a
+    constant (gamma), which holds for the linear law.
     """
     c = cell
     a = float(f_V(V, c)) - n_p * c.Cr
+    per_alpha, mu_mu = eq.control_partials(1.0, gamma)
     le = np.array([c.eps, 1.0])
     lc = np.array([c.K + c.Cr, 1.0])
-    lg = np.array([gamma, 1.0])
+    lg = np.array([-mu_mu, 1.0])
     la = np.array([-a, 1.0])
     p0 = P.polymul(P.polymul(la, le), P.polymul(lc, lg))
     p0 = P.polyadd(p0, c.eps * P.polymul(lc, lg))
     p0 = P.polysub(p0, n_p * c.Cr**2 * P.polymul(le, lg))
-    r = gamma * P.polymul(le, lc)
+    r = per_alpha * P.polymul(le, lc)
     return p0, r
 
 
@@ -314,21 +317,22 @@ def char_poly(
         a4 = e4 + eps c gamma - n_p C_r^2 eps gamma + gamma alpha eps c
 
     Vectorised: ``state`` of shape (..., 4) and ``alpha`` broadcastable give (..., 5). Used by the
-    Routh--Hurwitz test of SI A1.
+    Routh--Hurwitz test of SI A1. The mu row comes from :func:`.equations.control_partials`
+    (gamma alpha and -gamma for the linear law).
     """
     x = np.asarray(state, dtype=float)
     V = x[..., 0]
     alpha = np.asarray(alpha, dtype=float)
     c_ = cell
     a = f_V(V, c_) - n_p * c_.Cr
-    eps, c, g = c_.eps, c_.K + c_.Cr, gamma
+    ga, mu_mu = eq.control_partials(alpha, gamma)
+    eps, c, g = c_.eps, c_.K + c_.Cr, -mu_mu
     s1, s2, s3, s4 = -a, eps, c, g
     e1 = s1 + s2 + s3 + s4
     e2 = s1 * s2 + s1 * s3 + s1 * s4 + s2 * s3 + s2 * s4 + s3 * s4
     e3 = s1 * s2 * s3 + s1 * s2 * s4 + s1 * s3 * s4 + s2 * s3 * s4
     e4 = s1 * s2 * s3 * s4
     q = n_p * c_.Cr**2
-    ga = g * alpha
     a1 = e1
     a2 = e2 + eps - q + ga
     a3 = e3 + eps * (c + g) - q * (eps + g) + ga * (eps + c)

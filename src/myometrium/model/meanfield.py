@@ -16,6 +16,11 @@ D n_c (what unit 2 feels from the controlled bulk). State (7 variables)::
 
 (The SI writes the excitation threshold as eta; it is the omega of Eq. 1. V_T = 0 in the SI.)
 
+The right-hand side is assembled from the terms of :mod:`myometrium.model.equations`. The
+fixed-point polynomials substitute the linear control law's rest value mu1* = alpha (V1 - V_T)
+(:func:`~myometrium.model.equations.control_rest`); ``tests/test_equations.py`` checks them and the
+Jacobian against the compiled drift.
+
 Which n_p the units carry is not stated in the paper. We expose it; the analysis layer defaults to
 the mean passive load f = 0.7 (see :mod:`myometrium.analysis.meanfield`).
 
@@ -31,7 +36,8 @@ from numpy.polynomial import polynomial as P
 
 from ..errors import ParameterError
 from ..params import CellParams
-from .cell import _ct, _real_roots, f_V
+from . import equations as eq
+from .cell import _real_roots, f_V
 
 __all__ = ["N_VARS", "controlled_fixed_point", "fixed_points", "jacobian", "rhs"]
 
@@ -62,19 +68,16 @@ def rhs(
         raise ParameterError("state", "an array whose last axis has length 7", x.shape)
     V1, g1, Vp1, mu1, V2, g2, Vp2 = np.moveaxis(x, -1, 0)
     c = cell
-
-    def cubic(V):
-        return c.A * V * (V - c.omega) * (1.0 - V)
-
+    npc = n_p * c.Cr
     out = np.stack(
         [
-            cubic(V1) - g1 + n_p * c.Cr * (Vp1 - V1) - mu1 + D * (1.0 - nc) * (V2 - V1),
-            c.eps * (V1 - g1),
-            c.K * (c.VpR - Vp1) - c.Cr * (Vp1 - V1),
-            gamma * (alpha * (V1 - VT) - mu1),
-            cubic(V2) - g2 + n_p * c.Cr * (Vp2 - V2) + D * nc * (V1 - V2),
-            c.eps * (V2 - g2),
-            c.K * (c.VpR - Vp2) - c.Cr * (Vp2 - V2),
+            eq.voltage_drift(V1, g1, Vp1, mu1, npc, c.A, c.omega) + D * (1.0 - nc) * (V2 - V1),
+            eq.recovery(V1, g1, c.eps),
+            eq.passive_drift(V1, Vp1, c.K, c.VpR, c.Cr),
+            eq.control_drift(V1, mu1, alpha, gamma, VT),
+            eq.voltage_drift(V2, g2, Vp2, 0.0, npc, c.A, c.omega) + D * nc * (V1 - V2),
+            eq.recovery(V2, g2, c.eps),
+            eq.passive_drift(V2, Vp2, c.K, c.VpR, c.Cr),
         ],
         axis=-1,
     )
@@ -82,18 +85,17 @@ def rhs(
 
 
 def _G_poly(cell: CellParams, n_p: float) -> np.ndarray:
-    """G(V) as coefficients in increasing powers."""
-    c, ct = cell, _ct(cell)
-    return np.array([n_p * ct * c.VpR, -(c.A * c.omega + 1.0 + n_p * ct), c.A * (1.0 + c.omega), -c.A])
+    """G(V) as coefficients in increasing powers: Eq. (4)'s polynomial without control."""
+    return eq.rest_polynomial(0.0, cell, n_p)
 
 
 def _full_state(V1, V2, alpha, cell, VT):
     c = cell
 
     def vp(V):
-        return (c.K * c.VpR + c.Cr * V) / (c.K + c.Cr) if c.K + c.Cr > 0 else c.VpR * np.ones_like(V)
+        return eq.passive_rest(V, c.K, c.VpR, c.Cr)
 
-    return np.stack([V1, V1, vp(V1), alpha * (V1 - VT), V2, V2, vp(V2)], axis=-1)
+    return np.stack([V1, V1, vp(V1), eq.control_rest(V1, alpha, VT), V2, V2, vp(V2)], axis=-1)
 
 
 def fixed_points(
@@ -122,16 +124,16 @@ def fixed_points(
     if b > 0:
         v1 = P.polysub(np.array([0.0, 1.0]), g / b)  # V1(V2)
         gv1 = _compose(g, v1)
-        eq = P.polysub(gv1, alpha * P.polysub(v1, [VT]))
-        eq = P.polyadd(eq, a * P.polysub(np.array([0.0, 1.0]), v1))
-        V2 = _real_roots(P.polytrim(eq, 0.0))
+        poly = P.polysub(gv1, alpha * P.polysub(v1, [VT]))
+        poly = P.polyadd(poly, a * P.polysub(np.array([0.0, 1.0]), v1))
+        V2 = _real_roots(P.polytrim(poly, 0.0))
         V1 = P.polyval(V2, v1)
     else:
         V1s, V2s = [], []
         for v2 in _real_roots(g):
-            eq = P.polysub(g, alpha * np.array([-VT, 1.0]))
-            eq = P.polyadd(eq, a * np.array([v2, -1.0]))
-            for v1 in _real_roots(eq):
+            poly = P.polysub(g, alpha * np.array([-VT, 1.0]))
+            poly = P.polyadd(poly, a * np.array([v2, -1.0]))
+            for v1 in _real_roots(poly):
                 V1s.append(v1)
                 V2s.append(v2)
         V1, V2 = np.array(V1s), np.array(V2s)
@@ -233,8 +235,7 @@ def jacobian(
     J[..., 1, 1] = -c.eps
     J[..., 2, 0] = c.Cr
     J[..., 2, 2] = -(c.K + c.Cr)
-    J[..., 3, 0] = gamma * alpha
-    J[..., 3, 3] = -gamma
+    J[..., 3, 0], J[..., 3, 3] = eq.control_partials(alpha, gamma)
     J[..., 4, 4] = f_V(V2, c) - n_p * c.Cr - b
     J[..., 4, 5] = -1.0
     J[..., 4, 6] = n_p * c.Cr

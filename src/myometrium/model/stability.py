@@ -95,6 +95,24 @@ def _ray_limits_full_scan(lams: np.ndarray) -> np.ndarray:
     return _bisect(u, mag, np.argmax(out, axis=1), out.any(axis=1))
 
 
+def mode_jacobian(V, lap, cell: CellParams, n_p: float, ca: float, gamma: float, D: float) -> np.ndarray:
+    """Frozen-coefficient Jacobian of one site kind coupled to Fourier modes of the Laplacian.
+
+    The single cell's Jacobian (:func:`myometrium.model.cell.jacobian`, SI Eq. A3) at voltages ``V``
+    (shape (n,)) with control weight times gain ``ca``, plus ``D * lap`` on its (V, V) entry for each
+    Laplacian eigenvalue in ``lap`` (shape (m,)): shape (n, m, 4, 4). On a homogeneous lattice state
+    this is the Jacobian of Eq. (1) restricted to the mode (``tests/test_equations.py`` checks it
+    against finite differences of the compiled drift).
+    """
+    V = np.asarray(V, dtype=float)
+    lap = np.asarray(lap, dtype=float)
+    state = np.zeros((len(V), 4))
+    state[:, 0] = V
+    J = np.repeat(single_cell_jacobian(state, ca, cell, n_p, gamma)[:, None], len(lap), axis=1)
+    J[..., 0, 0] += D * lap[None, :]
+    return J
+
+
 def max_stable_dt(
     cell: CellParams, D: float, n_p_values, alpha_max: float = 0.0, gamma: float = 1.0, controlled: bool = True
 ) -> float:
@@ -122,12 +140,7 @@ def _bound_one(cell, D, n_p, ca, gamma) -> float:
     Cached on its own: a batch's bound is the minimum over the kinds its members hold, and members
     of another batch (another realisation, another gain) mostly hold the same kinds (measured: the
     first 16-member L = 64 call spent 0.36 s of its 1.36 s here with only the whole set cached)."""
-    state = np.zeros((31, 4))
-    state[:, 0] = np.linspace(*V_RANGE, 31)
-    lap = np.linspace(-8.0, 0.0, 9)
-    # the single cell's Jacobian (model.cell, SI Eq. A3) on the V grid, the Laplacian mode added
-    J = np.repeat(single_cell_jacobian(state, ca, cell, n_p, gamma)[:, None], len(lap), axis=1)
-    J[..., 0, 0] += D * lap[None, :]
+    J = mode_jacobian(np.linspace(*V_RANGE, 31), np.linspace(-8.0, 0.0, 9), cell, n_p, ca, gamma, D)
     ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
     ev = ev[ev.real < -1e-12]
     # only the stiffest few matter; dedupe to keep this fast
