@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import tomllib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
@@ -26,6 +25,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .errors import ConfigError, ParameterError
+from .validate import finite as _check_finite
+from .validate import in_range as _check_range
+from .validate import integer as _check_int
 
 __all__ = [
     "AbstractSchedule",
@@ -42,38 +44,6 @@ __all__ = [
     "config_hash",
     "schedule_from_dict",
 ]
-
-
-def _check_finite(name: str, value: float) -> None:
-    if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool):
-        raise ParameterError(name, "a real number", value)
-    if not math.isfinite(float(value)):
-        raise ParameterError(name, "finite", value)
-
-
-def _check_range(
-    name: str, value: float, lo: float | None = None, hi: float | None = None, *, lo_open=False, hi_open=False
-) -> None:
-    _check_finite(name, value)
-    v = float(value)
-    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or (
-        hi is not None and (v > hi or (hi_open and v == hi))
-    )
-    if bad:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ParameterError(name, f"in {left}{lo_s}, {hi_s}{right}", value)
-
-
-def _check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ParameterError(name, "an integer", value)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        lo_s = "-inf" if lo is None else str(lo)
-        hi_s = "inf" if hi is None else str(hi)
-        raise ParameterError(name, f"an integer in [{lo_s}, {hi_s}]", value)
 
 
 class _Params:

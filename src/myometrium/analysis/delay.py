@@ -49,6 +49,7 @@ from numpy.polynomial import polynomial as P
 from ..errors import ParameterError
 from ..model.cell import char_poly_split, controlled_fixed_point
 from ..params import CellParams
+from ..validate import finite_real
 from .hopf import spectral_abscissa
 
 __all__ = [
@@ -109,9 +110,7 @@ def delay_margin(
     ----------
     SI Eqs. (A6)-(A7); method in the module docstring.
     """
-    alpha = float(alpha)
-    if not np.isfinite(alpha) or alpha < 0:
-        raise ParameterError("alpha", "a finite real >= 0", alpha)
+    alpha = finite_real("alpha", float(alpha), lo=0.0)
     if spectral_abscissa(alpha, cell, n_p, gamma, VT) >= 0:
         return 0.0, float("nan")
     if alpha == 0.0:

@@ -42,6 +42,7 @@ import xarray as xr
 from ..errors import ParameterError
 from ..observers import AbstractObserver, RunInfo
 from ..params import AbstractSchedule
+from ..validate import int_at_least
 
 __all__ = [
     "DEFAULT_STRIDE",
@@ -85,9 +86,7 @@ DEFAULT_BLOCK = 64
 
 
 def _check_pos_int(name: str, v, lo: int = 1) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ParameterError(name, f"an integer >= {lo}", v)
-    return int(v)
+    return int_at_least(name, v, lo)
 
 
 @dataclass(frozen=True)

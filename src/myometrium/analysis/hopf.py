@@ -27,6 +27,7 @@ from scipy import integrate, optimize
 from ..errors import ParameterError
 from ..model.cell import char_poly, controlled_fixed_point, controlled_fixed_points, jacobian
 from ..params import CellParams
+from ..validate import finite_real
 
 __all__ = [
     "DEFAULT_ALPHA_MAX",
@@ -139,8 +140,7 @@ def _alpha_grid(alpha_max: float, n: int) -> np.ndarray:
 
 
 def _check_alpha_max(alpha_max: float) -> None:
-    if not np.isfinite(alpha_max) or alpha_max <= 0:
-        raise ParameterError("alpha_max", "a finite real > 0", alpha_max)
+    finite_real("alpha_max", alpha_max, lo=0.0, strict=True)
 
 
 def critical_gain(
@@ -334,8 +334,8 @@ def predicted_onset(
     ----------
     Paper, Sec. 3.2, Eq. (8); Baer et al. (1989).
     """
-    if rate is not None and (not np.isfinite(rate) or rate <= 0):
-        raise ParameterError("rate", "a finite real > 0", rate)
+    if rate is not None:
+        finite_real("rate", rate, lo=0.0, strict=True)
     hr = critical_gain(cell, n_p, gamma, VT)
     if hr.status != "critical":
         raise ParameterError("cell", "a cell with a critical gain (status 'critical')", hr.status)

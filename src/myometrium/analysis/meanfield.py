@@ -23,9 +23,9 @@ import numpy as np
 import xarray as xr
 from scipy import optimize
 
-from ..errors import ParameterError
 from ..model.meanfield import controlled_fixed_points, jacobian
 from ..params import CellParams
+from ..validate import finite_real
 
 __all__ = [
     "DEFAULT_ALPHA_MAX",
@@ -87,12 +87,9 @@ def alpha_c_two_cell(
     SI Sec. "Robust control onset estimator": "We locate the Hopf point by solving
     max Re lambda(alpha, D, n_c) = 0 at the fixed point."
     """
-    if not np.isfinite(D) or D < 0:
-        raise ParameterError("D", "a finite real >= 0", D)
-    if not np.isfinite(nc) or not 0 <= nc <= 1:
-        raise ParameterError("n_c", "in [0, 1]", nc)
-    if not np.isfinite(n_p) or n_p < 0:
-        raise ParameterError("n_p", "a finite real >= 0", n_p)
+    finite_real("D", D, lo=0.0)
+    finite_real("n_c", nc, lo=0.0, hi=1.0, allowed="in [0, 1]")
+    finite_real("n_p", n_p, lo=0.0)
     lo = np.linspace(0.0, min(2.0, alpha_max), n_grid // 2)
     hi = np.geomspace(2.0, alpha_max, n_grid // 2) if alpha_max > 2 else np.zeros(0)
     grid = np.unique(np.concatenate([lo, hi]))

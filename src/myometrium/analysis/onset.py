@@ -49,6 +49,7 @@ import xarray as xr
 from ..errors import ParameterError
 from ..observers import AbstractObserver, RunInfo
 from ..params import AbstractSchedule
+from ..validate import finite_real, int_at_least
 
 __all__ = [
     "BlockAmplitude",
@@ -89,22 +90,12 @@ class OnsetCriterion:
     t_start: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.window) and self.window > 0):
-            raise ParameterError("window", "> 0 (time units)", self.window)
-        if not (np.isfinite(self.threshold) and self.threshold > 0):
-            raise ParameterError("threshold", "> 0", self.threshold)
-        if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
-            raise ParameterError("k", "an integer >= 1", self.k)
-        if (
-            isinstance(self.baseline_blocks, bool)
-            or not isinstance(self.baseline_blocks, (int, np.integer))
-            or self.baseline_blocks < 0
-        ):
-            raise ParameterError("baseline_blocks", "an integer >= 0", self.baseline_blocks)
-        if not (np.isfinite(self.baseline_factor) and self.baseline_factor > 0):
-            raise ParameterError("baseline_factor", "> 0", self.baseline_factor)
-        if not np.isfinite(self.t_start) or self.t_start < 0:
-            raise ParameterError("t_start", ">= 0", self.t_start)
+        finite_real("window", self.window, lo=0.0, strict=True, allowed="> 0 (time units)")
+        finite_real("threshold", self.threshold, lo=0.0, strict=True, allowed="> 0")
+        int_at_least("k", self.k, 1)
+        int_at_least("baseline_blocks", self.baseline_blocks, 0)
+        finite_real("baseline_factor", self.baseline_factor, lo=0.0, strict=True, allowed="> 0")
+        finite_real("t_start", self.t_start, lo=0.0, allowed=">= 0")
 
     def block_steps(self, dt: float, stride: int = 1) -> int:
         """Samples per block for step ``dt`` and recording ``stride`` (at least 3)."""
@@ -337,8 +328,7 @@ class OnsetObserver(AbstractObserver):
         keep_series: bool = False,
     ):
         self.crit = criterion or OnsetCriterion()
-        if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-            raise ParameterError("stride", "an integer >= 1", stride)
+        int_at_least("stride", stride, 1)
         if field not in ("V", "V_obs"):
             raise ParameterError("field", "'V' or 'V_obs'", field)
         if stop not in (None, "onset", "offset"):

@@ -34,6 +34,7 @@ from ..errors import ParameterError
 from ..observers import AbstractObserver, RunInfo
 from ..params import Constant, SimulationConfig
 from ..tissue import Tissue
+from ..validate import finite_real, int_at_least
 
 __all__ = [
     "DEFAULT_P_TH",
@@ -131,8 +132,7 @@ def classify(ds: xr.Dataset, p_th: float = DEFAULT_P_TH) -> xr.Dataset:
 
 
 def _check_pth(p_th: float) -> None:
-    if not (isinstance(p_th, (int, float, np.floating)) and math.isfinite(p_th) and p_th > 0):
-        raise ParameterError("p_th", "a finite number > 0", p_th)
+    finite_real("p_th", p_th, lo=0.0, strict=True, allowed="a finite number > 0")
 
 
 # ----------------------------------------------------------------------------- early stopping
@@ -196,8 +196,7 @@ class SettleOrOscillate(AbstractObserver):
         if mode not in ("any", "all"):
             raise ParameterError("mode", "'any' or 'all'", mode)
         for name, v in (("stride", stride), ("block", block), ("k", k)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ParameterError(name, "an integer >= 1", v)
+            int_at_least(name, v, 1)
         if block % stride:
             raise ParameterError("block", f"a multiple of stride={stride}", block)
         if not 0.0 < q_max < 1.0:
@@ -441,10 +440,8 @@ def critical_gain_bisection(
     """
     if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
         raise ParameterError("lo, hi", "finite with 0 <= lo < hi", (lo, hi))
-    if not (math.isfinite(tol) and tol > 0):
-        raise ParameterError("tol", "a finite number > 0", tol)
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-        raise ParameterError("k", "an integer >= 1", k)
+    finite_real("tol", tol, lo=0.0, strict=True, allowed="a finite number > 0")
+    int_at_least("k", k, 1)
     mode = "any" if early_stop else None
     t0 = time.perf_counter()
     evals: list[tuple] = []

@@ -58,6 +58,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import ParameterError
 from ..observers import AbstractObserver, RunInfo
+from ..validate import finite_real, int_at_least
 
 __all__ = [
     "DEFAULT_TAU_MEAN",
@@ -256,9 +257,7 @@ class StreamingClusterLabeller:
 def _check_chunk(chunk: int | None, n: int) -> int:
     if chunk is None:
         return max(n, 1)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise ParameterError("chunk", "an integer >= 1 or None", chunk)
-    return int(chunk)
+    return int_at_least("chunk", chunk, 1, allowed="an integer >= 1 or None")
 
 
 def label_cluster_sizes(b: np.ndarray, *, chunk: int | None = None, periodic: bool = True) -> np.ndarray:
@@ -339,15 +338,11 @@ def wave_cluster_sizes(
 
 
 def _check_threshold(th) -> float:
-    if isinstance(th, bool) or not isinstance(th, (int, float, np.integer, np.floating)) or not np.isfinite(th) or th < 0:
-        raise ParameterError("threshold", "a finite number >= 0", th)
-    return float(th)
+    return finite_real("threshold", th, lo=0.0, allowed="a finite number >= 0")
 
 
 def _check_tau(tau) -> float:
-    if isinstance(tau, bool) or not isinstance(tau, (int, float, np.integer, np.floating)) or not np.isfinite(tau) or tau <= 0:
-        raise ParameterError("tau_mean", "a finite number > 0 (model time units) or None", tau)
-    return float(tau)
+    return finite_real("tau_mean", tau, lo=0.0, strict=True, allowed="a finite number > 0 (model time units) or None")
 
 
 class WaveClusterObserver(AbstractObserver):

@@ -35,6 +35,7 @@ from numpy.polynomial import polynomial as P
 
 from ..errors import ParameterError
 from ..params import CellParams
+from ..validate import finite_real
 from . import equations as eq
 
 __all__ = [
@@ -55,21 +56,15 @@ _DEFAULT_CELL = CellParams()
 
 
 def _check_np(n_p: float) -> float:
-    if isinstance(n_p, bool) or not np.isfinite(n_p) or n_p < 0:
-        raise ParameterError("n_p", "a finite real >= 0", n_p)
-    return float(n_p)
+    return finite_real("n_p", n_p, lo=0.0)
 
 
 def _check_gamma(gamma: float) -> float:
-    if isinstance(gamma, bool) or not np.isfinite(gamma) or gamma <= 0:
-        raise ParameterError("gamma", "a finite real > 0", gamma)
-    return float(gamma)
+    return finite_real("gamma", gamma, lo=0.0, strict=True)
 
 
 def _check_alpha(alpha: float) -> float:
-    if isinstance(alpha, bool) or not np.isfinite(alpha):
-        raise ParameterError("alpha", "a finite real", alpha)
-    return float(alpha)
+    return finite_real("alpha", alpha)
 
 
 def f_V(V, cell: CellParams = _DEFAULT_CELL):

@@ -36,6 +36,7 @@ from numpy.polynomial import polynomial as P
 
 from ..errors import ParameterError
 from ..params import CellParams
+from ..validate import finite_real
 from . import equations as eq
 from .cell import _real_roots, f_V
 
@@ -46,10 +47,8 @@ _DEFAULT_CELL = CellParams()
 
 
 def _check(D: float, nc: float) -> None:
-    if not np.isfinite(D) or D < 0:
-        raise ParameterError("D", "a finite real >= 0", D)
-    if not np.isfinite(nc) or not 0.0 <= nc <= 1.0:
-        raise ParameterError("n_c", "in [0, 1]", nc)
+    finite_real("D", D, lo=0.0)
+    finite_real("n_c", nc, lo=0.0, hi=1.0, allowed="in [0, 1]")
 
 
 def rhs(
