@@ -145,7 +145,8 @@ def test_fig_A2_plot_and_claims_on_theory_points(tmp_path):
 
     from myometrium.analysis.delay import delay_margin_curve
     from myometrium.plotting.common import save_figure
-    from myometrium.plotting.single_cell import claims_A2, plot_A2
+    from myometrium.claims.single_cell import claims_A2
+    from myometrium.plotting.single_cell import plot_A2
 
     a_c = critical_gain().alpha_c
     a = np.linspace(1.001 * a_c, 5.0, 80)

@@ -406,18 +406,19 @@ def _claims_ds(auc_by_subset):
 
 
 def test_claims_verdicts_on_planted_patterns(tmp_path):
-    from myometrium.plotting.ews import claims, claims_figA8, plot_sentinel, save_figure
+    from myometrium.claims.ews import claims_A8, claims_sec33
+    from myometrium.plotting.ews import plot_sentinel, save_figure
 
     up = {"controlled": [0.55, 0.6, 0.7, 0.8, 0.85], "uncontrolled": [0.6, 0.7, 0.8, 0.9, 0.95],
           "all": [0.58, 0.65, 0.75, 0.85, 0.9]}
-    rows = claims(_claims_ds(up))
+    rows = claims_sec33(_claims_ds(up))
     assert [r["verdict"] for r in rows[:2]] == ["holds", "holds"]
     assert rows[2]["verdict"] == "does not hold"  # monotone: the maximum is at the edge
     peak = {s: [0.6, 0.7, 0.8, 0.95, 0.7] for s in SUBSETS}
-    assert claims_figA8(_claims_ds(peak))[1]["verdict"] == "holds"
+    assert claims_A8(_claims_ds(peak))[1]["verdict"] == "holds"
     down = {s: list(reversed(v)) for s, v in up.items()}
-    assert claims(_claims_ds(down))[0]["verdict"] == "does not hold"
+    assert claims_sec33(_claims_ds(down))[0]["verdict"] == "does not hold"
     swapped = {"controlled": up["uncontrolled"], "uncontrolled": up["controlled"], "all": up["all"]}
-    assert claims(_claims_ds(swapped))[1]["verdict"] == "does not hold"
+    assert claims_sec33(_claims_ds(swapped))[1]["verdict"] == "does not hold"
     paths = save_figure(plot_sentinel(_claims_ds(up), "maxpeak"), tmp_path, "A8")
     assert all(p.stat().st_size > 1000 for p in paths)

@@ -22,7 +22,9 @@ from myometrium.analysis.onset import (
     detect_onset,
 )
 from myometrium.errors import ParameterError
+from myometrium.analysis import slow_passage as sp_theory
 from myometrium.experiments import slow_passage as sp
+from myometrium.model.cell import controlled_fixed_point
 from myometrium.observers import RunInfo
 from myometrium.params import CellParams
 
@@ -224,7 +226,7 @@ def test_berglund_gentz_slope_on_stochastic_normal_form():
         assert np.isfinite(first).all()
         d2.append((r * first.mean()) ** 2)
     slope = np.polyfit(np.log(sigmas), d2, 1)[0]
-    pred = sp.berglund_gentz_slope(r, -c)
+    pred = sp_theory.berglund_gentz_slope(r, -c)
     # the law is asymptotic (log corrections in the constant only): 10% over 4 decades
     assert abs(slope / pred - 1) < 0.1
 
@@ -233,36 +235,28 @@ def test_berglund_gentz_slope_on_stochastic_normal_form():
 
 
 def test_sigma_zero_equals_deterministic_and_early_stop_keeps_the_onset():
-    base = {
-        "rate": 1e-3,
-        "alpha_min": 0.0,
-        "seed": 5,
-        "record_stride": 0,
-        "rolling": None,
-        "criterion": {},
-        "dt": DT,
-    }
-    det = sp.cell_task(dict(base, alpha0=[0.27, 0.27, 0.27], sigma=0.0, member0=0, stop=None))
-    other = sp.cell_task(dict(base, alpha0=[0.27], sigma=0.0, member0=17, stop=None))
+    base = {"rate": 1e-3, "alpha_min": 0.0, "seed": 5, "dt": DT}
+    det = sp.cell_task(sp.CellTask(**base, alpha0=(0.27, 0.27, 0.27), sigma=0.0, member0=0, stop=None))
+    other = sp.cell_task(sp.CellTask(**base, alpha0=(0.27,), sigma=0.0, member0=17, stop=None))
     # zero noise: every member (different noise keys) is the deterministic run, bit for bit
     assert len(set(det["onset_time"].values.tolist() + other["onset_time"].values.tolist())) == 1
-    stopped = sp.cell_task(dict(base, alpha0=[0.27], sigma=0.0, member0=0, stop="onset"))
+    stopped = sp.cell_task(sp.CellTask(**base, alpha0=(0.27,), sigma=0.0, member0=0, stop="onset"))
     assert float(stopped["onset_time"][0]) == float(det["onset_time"][0])
     assert int(stopped["steps_done"][0]) < int(det["steps_done"][0])
-    # an independent integrator of the same ODE (scipy DOP853, tight tolerances): same onset; at
+    # an independent integrator of the same ODE (the scalar RK4 of reference_mp): same onset; at
     # r = 1e-3 the delay is not round-off limited, so two different float64 codes must agree
-    ref = sp.reference_onset(0.27, 1e-3, 0.0, shifted=False)
+    ref = sp_theory.reference_onset(0.27, 1e-3, 0.0, shifted=False)
     assert abs(ref["onset_alpha"] - float(det["onset_alpha"][0])) < 2e-4
     # noise switched on but far below one ulp of V (1e-300 * sqrt(dt) * xi): the noisy code path
     # (counter-based normals drawn and added every step) reproduces the deterministic run exactly
-    faint = sp.cell_task(dict(base, alpha0=[0.27] * 2, sigma=1e-300, member0=0, stop="onset"))
+    faint = sp.cell_task(sp.CellTask(**base, alpha0=(0.27,) * 2, sigma=1e-300, member0=0, stop="onset"))
     assert np.all(faint["onset_time"].values == float(det["onset_time"][0]))
 
 
 def test_engine_onset_against_solve_ivp():
     cell = CellParams()
     a0, r = 0.27, 1e-3
-    x0 = sp.controlled_fixed_point(a0, cell, 1, 0.0)
+    x0 = controlled_fixed_point(a0, cell, 1, 0.0)
     A, om, eps, K, VpR, Cr = cell.A, cell.omega, cell.eps, cell.K, cell.VpR, cell.Cr
 
     def f(t, y):
@@ -279,29 +273,15 @@ def test_engine_onset_against_solve_ivp():
     t = DT * np.arange(1, int(T / DT) + 1)
     sol = integrate.solve_ivp(f, (0, t[-1]), x0, t_eval=t, rtol=1e-11, atol=1e-13, method="DOP853")
     res = detect_onset(sol.y[0], DT, OnsetCriterion(), t0=DT)
-    eng = sp.cell_task(
-        {
-            "alpha0": [a0],
-            "rate": r,
-            "alpha_min": 0.0,
-            "sigma": 0.0,
-            "member0": 0,
-            "seed": 0,
-            "stop": "onset",
-            "record_stride": 0,
-            "rolling": None,
-            "criterion": {},
-            "dt": DT,
-        }
-    )
+    eng = sp.cell_task(sp.CellTask(alpha0=(a0,), rate=r, alpha_min=0.0, sigma=0.0, member0=0, seed=0, dt=DT))
     # RK4 at dt = 0.1 vs DOP853 at 1e-11: onset times agree to a small fraction of a block
     assert abs(a0 - r * res.onset_time - float(eng["onset_alpha"][0])) < 2e-4
 
 
 def test_shifted_formulation_is_the_same_physics():
     # at r = 1e-3 the delay is far from the round-off cap: plain and shifted coordinates must agree
-    a = sp.reference_onset(0.27, 1e-3, 0.0, shifted=False)
-    b = sp.reference_onset(0.27, 1e-3, 0.0, shifted=True)
+    a = sp_theory.reference_onset(0.27, 1e-3, 0.0, shifted=False)
+    b = sp_theory.reference_onset(0.27, 1e-3, 0.0, shifted=True)
     assert abs(a["onset_alpha"] - b["onset_alpha"]) < 2e-4
 
 
@@ -309,7 +289,7 @@ def test_effective_noise_inverts_the_fit():
     icpt, slope = 2e-4, -3e-5
     sig = 1e-16
     d2 = icpt + slope * math.log(sig)
-    assert sp.effective_noise(d2, icpt, slope) == pytest.approx(sig, rel=1e-9)
+    assert sp_theory.effective_noise(d2, icpt, slope) == pytest.approx(sig, rel=1e-9)
 
 
 # ------------------------------------------------------------------ CLI
@@ -337,26 +317,14 @@ def test_cli_slow_passage_json(capsys):
 
 def test_decimal_reference_removes_the_roundoff_cap():
     # uncapped (r = 1e-3): 30-digit decimal RK4 and the float64 engine give the same onset
-    base = {
-        "rate": 1e-3,
-        "alpha_min": 0.0,
-        "seed": 0,
-        "record_stride": 0,
-        "rolling": None,
-        "criterion": {},
-        "dt": DT,
-        "sigma": 0.0,
-        "member0": 0,
-        "stop": "onset",
-    }
-    eng = sp.cell_task(dict(base, alpha0=[0.27]))
-    dec = sp.reference_onset_decimal(0.27, 1e-3, 0.0, 30)
+    eng = sp.cell_task(sp.CellTask(alpha0=(0.27,), rate=1e-3, alpha_min=0.0, sigma=0.0, member0=0, seed=0, dt=DT))
+    dec = sp_theory.reference_onset_decimal(0.27, 1e-3, 0.0, 30)
     assert abs(dec["onset_alpha"] - float(eng["onset_alpha"][0])) < 1e-9  # same scheme, same blocks
     # capped (r = 2.5e-4, alpha0 = 0.40: ~42 e-folds of decay before alpha_c): float64 stops short
     # of Eq. (7), 40 digits reaches it (to the threshold term r ln(a_th / a_0) / |q|, a few 1e-3)
     a0, r = 0.40, 2.5e-4
     pred = predicted_onset(a0, r)
-    f64 = sp.reference_onset(a0, r, 0.0, shifted=False)["onset_alpha"]
-    d40 = sp.reference_onset_decimal(a0, r, 0.0, 40)["onset_alpha"]
+    f64 = sp_theory.reference_onset(a0, r, 0.0, shifted=False)["onset_alpha"]
+    d40 = sp_theory.reference_onset_decimal(a0, r, 0.0, 40)["onset_alpha"]
     assert f64 - pred > 0.02
     assert abs(d40 - pred) < 5e-3

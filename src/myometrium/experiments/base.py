@@ -62,3 +62,39 @@ class FigureSpec:
     plot: Callable[[xr.Dataset], Any]
     claims: Callable[[xr.Dataset], list[dict[str, str]]] | None = None
     depends: tuple[str, ...] = ()
+
+
+def lazy(module: str, name: str) -> Callable[[xr.Dataset], Any]:
+    """``myometrium.<module>.<name>`` as a function that imports it on first call.
+
+    The figure registry names its plotting and claims functions this way, so that listing or
+    computing figures imports neither matplotlib nor the claims modules (which read results and so
+    sit above the experiments).
+    """
+
+    def call(ds: xr.Dataset) -> Any:
+        import importlib
+
+        return getattr(importlib.import_module(f"myometrium.{module}"), name)(ds)
+
+    call.__name__ = name
+    call.__qualname__ = name
+    return call
+
+
+def run_groups(ctx: RunContext, label: str, groups: list[list], extra: list | None = None):
+    """Run several groups of tasks in ONE ``run_tasks`` call (so the executor parallelises across
+    groups); each group's results are concatenated over ``member``.
+
+    Returns (list of group Datasets, list of the ``extra`` tasks' Datasets, in order).
+    """
+    from ..runtime import run_tasks
+
+    extra = list(extra or [])
+    flat = [t for g in groups for t in g] + extra
+    res = run_tasks(flat, ctx, label=label)
+    out, i = [], 0
+    for g in groups:
+        out.append(xr.concat(res[i : i + len(g)], dim="member"))
+        i += len(g)
+    return out, res[i:]

@@ -36,8 +36,8 @@ Choices the paper leaves open (parameters of :class:`EwsSetup`)
   :func:`myometrium.experiments.phase_boundary.boundary` (``alpha_c_mean``), interpolated in n_c;
   ``ctx.extra["ews_alpha_c"]`` (a number or ``{n_c: alpha_c}``) overrides it.
 
-Cost (measured 2026-12-13 02:00 UTC on the 2-core development machine, load average ~9)
----------------------------------------------------------------------------------------
+Cost (on a 2-core machine, load average ~9)
+-------------------------------------------
 One paper-scale trajectory (L = 64, 42,000 steps, 75 windows of 4,096 cells x 4,096 samples): 49 s
 in all -- 20 s window metrics (0.27 s per window, rfft ~45 % of it), 13 s RK4 (the same run without
 observers), ~16 s the engine's observation noise and recording plus the ring-buffer transposes.
@@ -76,7 +76,7 @@ from ..params import (
     SimulationConfig,
     TissueParams,
 )
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = [
     "FIGURES",
@@ -385,25 +385,13 @@ def _plotA8(ds: xr.Dataset):
     return plot_sentinel(ds, "maxpeak")
 
 
-def _claims5(ds: xr.Dataset):
-    from ..plotting.ews import claims_fig5
-
-    return claims_fig5(ds)
-
-
-def _claimsA8(ds: xr.Dataset):
-    from ..plotting.ews import claims_figA8
-
-    return claims_figA8(ds)
-
-
 FIGURES = {
     "5": FigureSpec(
         id="5",
         title="EWS sentinel with avgpower: AUC and FNR@FPR<0.1 vs n_c, tau_K box plots (Sec. 3.3)",
         compute=_compute,
         plot=_plot5,
-        claims=_claims5,
+        claims=lazy("claims.ews", "claims_5"),
         depends=("2a",),
     ),
     "A8": FigureSpec(
@@ -411,7 +399,7 @@ FIGURES = {
         title="EWS sentinel with maxpeak: AUC and FNR@FPR<0.1 vs n_c, tau_K box plots (SI)",
         compute=_compute,
         plot=_plotA8,
-        claims=_claimsA8,
+        claims=lazy("claims.ews", "claims_A8"),
         depends=("2a",),
     ),
 }

@@ -57,7 +57,7 @@ from ..analysis.tails import fit_power_law_tail
 from ..analysis.wave_clusters import DEFAULT_TAU_MEAN, DEFAULT_THRESHOLD, WaveClusterObserver
 from ..errors import ParameterError
 from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = [
     "FIGURES",
@@ -467,21 +467,24 @@ def compute_2d(profile: Profile, ctx: RunContext) -> xr.Dataset:
 # ----------------------------------------------------------------------------- registry
 
 
-def _lazy(name):
-    def f(ds):
-        from ..plotting import noise as P
+def pooled_sizes(ds: xr.Dataset, nc: float, threshold: float | None, suffix: str = "") -> np.ndarray:
+    """All wave-cluster sizes of one Fig. 2d curve (expanded from the stored histogram).
 
-        return getattr(P, name)(ds)
+    ``suffix="_own"`` reads the own-boundary variant (one threshold; ``threshold`` ignored)."""
+    d = ds.sel(nc=nc, method="nearest")
+    if not suffix:
+        d = d.sel(activity_threshold=threshold, method="nearest")
+    v, c = d[f"size_value{suffix}"].values, d[f"size_count{suffix}"].values
+    keep = c > 0
+    return np.repeat(v[keep], c[keep])
 
-    f.__name__ = name
-    return f
 
 
 FIGURES = {
     "2c": FigureSpec("2c", "Control effort mu_bar over (n_c, alpha) at D = 1, sigma = 0.05, with alpha_c(n_c)",
-                     compute_2c, _lazy("plot_2c"), _lazy("claims_2c"), depends=("2a",)),
+                     compute_2c, lazy("plotting.noise", "plot_2c"), lazy("claims.noise", "claims_2c"), depends=("2a",)),
     "2d": FigureSpec("2d", "CCDF of wave-cluster sizes at alpha_c(n_c) + 0.01, sigma = 0.05, with tail fits",
-                     compute_2d, _lazy("plot_2d"), _lazy("claims_2d"), depends=("2a",)),
+                     compute_2d, lazy("plotting.noise", "plot_2d"), lazy("claims.noise", "claims_2d"), depends=("2a",)),
 }
 
 

@@ -16,7 +16,7 @@ Scales (``Profile``):
   all but the slowest near-critical runs.
 * ``paper``: L = 64, M = 10, n_c = 0.1 .. 0.9, T = 2^15 time units = 327,680 steps at dt = 0.1.
 
-Cost (measured 2026-12-13 on the shared 2-core machine, load average ~8-10 from other jobs):
+Cost (on a shared 2-core machine, load average ~8-10 from other jobs):
 the engine ran 1.7-1.9e7 site-steps/s on one thread at L = 64 (3.0e7 on two). A task makes
 ~17 bisection runs (tol 0.005 from [0, 2], k = 3) plus f_o runs on the grid below alpha_c. With
 early stopping a settled run ends after ~4-6 blocks (absolute time, independent of T), an
@@ -53,7 +53,7 @@ from ..errors import ParameterError
 from ..observers import MemoryRecorder
 from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
 from ..tissue import member_rng, realise_tissue
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = [
     "FIGURES",
@@ -423,33 +423,32 @@ def compute_a7(profile: Profile, ctx: RunContext) -> xr.Dataset:
     return out
 
 
-def _plots():
-    from ..plotting import phase_boundary as P
+def fully_suppressed(ds: xr.Dataset) -> xr.DataArray:
+    """(D, nc) mask of a Fig. 2a Dataset: every realisation suppressible (the curve is drawn there)."""
+    return ds["n_suppressed"] == ds.sizes["realisation"]
 
-    return P
+
+def _plot(name):
+    return lazy("plotting.phase_boundary", name)
 
 
-def _lazy(name):
-    def f(ds):
-        return getattr(_plots(), name)(ds)
-
-    f.__name__ = name
-    return f
+def _claims(name):
+    return lazy("claims.phase_boundary", name)
 
 
 FIGURES = {
     "2a": FigureSpec("2a", "Phase boundary alpha_c(n_c) for D in {0.5, 0.7, 1.0} (mean +- SD)",
-                     compute_2a, _lazy("plot_2a"), _lazy("claims_2a")),
+                     compute_2a, _plot("plot_2a"), _claims("claims_2a")),
     "2b": FigureSpec("2b", "V(t) of sample cells: uncontrolled, almost controlled, fully controlled",
-                     compute_2b, _lazy("plot_2b"), _lazy("claims_2b")),
-    "A3": FigureSpec("A3", "CV(alpha_c) against n_c", sweep, _lazy("plot_a3"), _lazy("claims_a3"),
+                     compute_2b, _plot("plot_2b"), _claims("claims_2b")),
+    "A3": FigureSpec("A3", "CV(alpha_c) against n_c", sweep, _plot("plot_a3"), _claims("claims_A3"),
                      depends=("2a",)),
     "A4": FigureSpec("A4", "alpha_c against diam(S_max) at n_c = 0.2 and 0.7 (D = 1)", compute_a4,
-                     _lazy("plot_a4"), _lazy("claims_a4"), depends=("2a",)),
-    "A5": FigureSpec("A5", "CV(alpha_50) against n_c", sweep, _lazy("plot_a5"), _lazy("claims_a5"),
+                     _plot("plot_a4"), _claims("claims_A4"), depends=("2a",)),
+    "A5": FigureSpec("A5", "CV(alpha_50) against n_c", sweep, _plot("plot_a5"), _claims("claims_A5"),
                      depends=("2a",)),
     "A6": FigureSpec("A6", "alpha_50 against the two-cell mean-field threshold", compute_a6,
-                     _lazy("plot_a6"), _lazy("claims_a6"), depends=("2a",)),
+                     _plot("plot_a6"), _claims("claims_A6"), depends=("2a",)),
     "A7": FigureSpec("A7", "Pooled f_o(alpha) at D = 1, n_c = 0.7 with alpha_50^pool and alpha_c^(2cell)",
-                     compute_a7, _lazy("plot_a7"), _lazy("claims_a7"), depends=("2a",)),
+                     compute_a7, _plot("plot_a7"), _claims("claims_A7"), depends=("2a",)),
 }

@@ -39,9 +39,8 @@ from ..analysis.hopf import (
 )
 from ..model.cell import fixed_points, steady_state_error
 from ..params import CellParams
-from ..plotting import single_cell as plots
 from ..runtime import Task, run_tasks
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = ["FIGURES", "a1_rows_task", "a2_point_task", "compute_A1", "compute_A2"]
 
@@ -172,14 +171,14 @@ FIGURES = {
         id="A1",
         title="Single-cell bifurcation diagram: alpha_c over (C_r, n_p) (SI A1)",
         compute=compute_A1,
-        plot=plots.plot_A1,
-        claims=plots.claims_A1,
+        plot=lazy("plotting.single_cell", "plot_A1"),
+        claims=lazy("claims.single_cell", "claims_A1"),
     ),
     "A2": FigureSpec(
         id="A2",
         title="Delay margin tau_max(alpha) of the single cell: Hopf conditions vs simulation (SI)",
         compute=compute_A2,
-        plot=plots.plot_A2,
-        claims=plots.claims_A2,
+        plot=lazy("plotting.single_cell", "plot_A2"),
+        claims=lazy("claims.single_cell", "claims_A2"),
     ),
 }

@@ -50,8 +50,8 @@ def _ray_limits(lams: np.ndarray) -> np.ndarray:
     then 60 bisections between it and the point before. The whole-grid scan
     (:func:`_ray_limits_full_scan`) gives the same numbers; here the grid is scanned in
     blocks from s = _R_INSIDE outwards (every point below it is inside, see _R_INSIDE), and stops
-    once every ray has left: ~5 blocks of 64 points instead of the whole grid of 4001 (the step
-    bound of one site kind: 28 ms -> ~3 ms)."""
+    once every ray has left: ~5 blocks of 64 points instead of the whole grid of 4001, because the
+    bound is evaluated for every site kind of every batch."""
     lams = np.asarray(lams, dtype=complex)
     mag = np.abs(lams)
     u = lams / mag
@@ -87,7 +87,7 @@ def _bisect(u, mag, i, anyout):
 
 
 def _ray_limits_full_scan(lams: np.ndarray) -> np.ndarray:
-    """The whole-grid scan :func:`_ray_limits` replaced (kept as the tests' reference)."""
+    """:func:`_ray_limits` by scanning the whole grid on every ray: the reference it is tested against."""
     lams = np.asarray(lams, dtype=complex)
     mag = np.abs(lams)
     u = lams / mag
@@ -138,8 +138,8 @@ def _bound_one(cell, D, n_p, ca, gamma) -> float:
     """The step bound of one site kind (n_p passive cells, control weight times gain ``ca``): the
     smallest ray limit of its stable eigenvalues over the V and Laplacian grids (inf if none).
     Cached on its own: a batch's bound is the minimum over the kinds its members hold, and members
-    of another batch (another realisation, another gain) mostly hold the same kinds (measured: the
-    first 16-member L = 64 call spent 0.36 s of its 1.36 s here with only the whole set cached)."""
+    of another batch (another realisation, another gain) mostly hold the same kinds, so a cache of
+    whole sets of kinds alone would recompute most of them."""
     J = mode_jacobian(np.linspace(*V_RANGE, 31), np.linspace(-8.0, 0.0, 9), cell, n_p, ca, gamma, D)
     ev = np.linalg.eigvals(J.reshape(-1, 4, 4)).ravel()
     ev = ev[ev.real < -1e-12]
