@@ -79,6 +79,7 @@ def lazy(module: str, name: str) -> Callable[[xr.Dataset], Any]:
 
     call.__name__ = name
     call.__qualname__ = name
+    call.target = f"myometrium.{module}.{name}"  # what it resolves to (read by the registry's tests)
     return call
 
 
