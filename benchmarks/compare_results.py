@@ -4,7 +4,8 @@
 ``report.md``). Compared:
 
 * every figure Dataset ``data/fig-*.nc``: each data variable and coordinate with
-  ``numpy.array_equal`` (NaN equal to NaN), and the attributes other than wall-clock ones;
+  ``numpy.array_equal`` (NaN equal to NaN), and the attributes; variables and attributes that
+  record wall-clock time (a name containing ``wall_s``, or ``saved``/``created``) are skipped;
 * every stored task result ``store/??/*.nc``, paired by the ``(label, name)`` its JSON sidecar
   records (the store key also hashes the task function's module path and argument types, so a
   result computed by a moved or retyped task still pairs with its counterpart); same checks;
@@ -24,12 +25,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-#: Attributes that record how long something took (or when), not what was computed.
-WALL_CLOCK = ("wall_s", "figure_wall_s", "sim_wall_s", "ews_metric_wall_s", "saved", "created")
+#: Names (of variables or attributes) that record when something ran, not what was computed; any
+#: name containing "wall_s" (wall_s, figure_wall_s, task_sim_wall_s_total, ...) is one too.
+WALL_CLOCK = ("saved", "created")
 
 
-def _is_wall(name: str) -> bool:
-    return name in WALL_CLOCK or name.endswith("wall_s")
+def _is_wall(name) -> bool:
+    return str(name) in WALL_CLOCK or "wall_s" in str(name)
 
 
 def _open(path: Path) -> xr.Dataset:
@@ -57,6 +59,8 @@ def compare_datasets(a: xr.Dataset, b: xr.Dataset, where: str) -> list[str]:
     out = []
     for kind, va, vb in (("variable", a.data_vars, b.data_vars), ("coordinate", a.coords, b.coords)):
         for k in sorted(set(va) | set(vb), key=str):
+            if _is_wall(k):
+                continue
             if k not in va or k not in vb:
                 out.append(f"{where}: {kind} {k!s} only in {'A' if k in va else 'B'}")
             elif not _equal(va[k].values, vb[k].values):

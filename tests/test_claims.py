@@ -45,7 +45,7 @@ def _compare_module():
 
 def _fake_run(root: Path, v: np.ndarray, key: str, wall: float) -> None:
     (root / "data").mkdir(parents=True)
-    ds = xr.Dataset({"x": (("i",), v)}, attrs={"figure_wall_s": wall, "L": 16})
+    ds = xr.Dataset({"x": (("i",), v), "wall_s": ((), wall)}, attrs={"figure_wall_s": wall, "L": 16})
     ds.to_netcdf(root / "data" / "fig-9z.nc", engine="h5netcdf")
     (root / "data" / "fig-9z.json").write_text(json.dumps({"claims": [{"claim": "c", "verdict": "holds"}]}))
     d = root / "store" / key[:2]

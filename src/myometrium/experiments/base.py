@@ -83,17 +83,30 @@ def lazy(module: str, name: str) -> Callable[[xr.Dataset], Any]:
     return call
 
 
+def run(tasks: list, ctx: RunContext, label: str) -> list[xr.Dataset]:
+    """:func:`myometrium.runtime.run_tasks` (imported on call: the runtime sits above experiments)."""
+    from ..runtime import run_tasks
+
+    return run_tasks(tasks, ctx, label=label)
+
+
+def realisation(tissue: Any, seed: int, m: int) -> Any:
+    """Realisation ``m`` of the tissue parameters ``tissue`` under master ``seed``: the same (seed,
+    m) gives the same tissue in every task and figure that asks (common random numbers across D,
+    noise levels and ramps)."""
+    from ..tissue import member_rng, realise_tissue
+
+    return realise_tissue(tissue, member_rng(int(seed), int(m)))
+
+
 def run_groups(ctx: RunContext, label: str, groups: list[list], extra: list | None = None):
     """Run several groups of tasks in ONE ``run_tasks`` call (so the executor parallelises across
     groups); each group's results are concatenated over ``member``.
 
     Returns (list of group Datasets, list of the ``extra`` tasks' Datasets, in order).
     """
-    from ..runtime import run_tasks
-
     extra = list(extra or [])
-    flat = [t for g in groups for t in g] + extra
-    res = run_tasks(flat, ctx, label=label)
+    res = run([t for g in groups for t in g] + extra, ctx, label)
     out, i = [], 0
     for g in groups:
         out.append(xr.concat(res[i : i + len(g)], dim="member"))

@@ -57,7 +57,7 @@ from ..analysis.tails import fit_power_law_tail
 from ..analysis.wave_clusters import DEFAULT_TAU_MEAN, DEFAULT_THRESHOLD, WaveClusterObserver
 from ..errors import ParameterError
 from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
-from .base import FigureSpec, Profile, RunContext, lazy
+from .base import FigureSpec, Profile, RunContext, lazy, run
 
 __all__ = [
     "FIGURES",
@@ -220,12 +220,6 @@ def tail_fit_task(a: dict) -> xr.Dataset:
 # ----------------------------------------------------------------------------- sweeps
 
 
-def _run(tasks, ctx: RunContext, label: str):
-    from ..runtime import run_tasks
-
-    return run_tasks(tasks, ctx, label=label)
-
-
 def _common(sc: Scale) -> dict:
     return {"L": sc.L, "D": sc.D, "sigma": sc.sigma, "dt": sc.dt, "seed": sc.seed}
 
@@ -263,7 +257,7 @@ def effort_map(
     M = sc.M_effort if M is None else int(M)
     tasks = [Task(effort_task, dict(base, nc=nc, alpha=al, steps=steps, eq=eq, M=M), name=f"effort nc={nc} a={al}")
              for nc in ncs for al in als]
-    res = _run(tasks, ctx, "effort map")
+    res = run(tasks, ctx, "effort map")
     it = iter(res)
     ds = xr.concat([xr.concat([next(it) for _ in als], dim="alpha") for _ in ncs], dim="nc")
     ds = ds.assign_coords(nc=list(ncs), alpha=list(als))
@@ -308,7 +302,7 @@ def compute_2c(profile: Profile, ctx: RunContext) -> xr.Dataset:
     tasks = [Task(effort_task, dict(base, nc=float(nc), alpha=float(round(ac + sc.delta, 10)), steps=sc.steps_effort,
                                     eq=sc.eq_effort, M=max(sc.M_effort, 2)), name=f"effort on boundary nc={nc}")
              for nc, ac in zip(ncs_b, acs)]
-    res = _run(tasks, ctx, "effort on the boundary") if tasks else []
+    res = run(tasks, ctx, "effort on the boundary") if tasks else []
     mb = np.full(bd.sizes["nc_boundary"], np.nan)
     mb_sd = np.full(bd.sizes["nc_boundary"], np.nan)
     idx = np.flatnonzero(ok)
@@ -380,7 +374,7 @@ def clusters_near_boundary(
             tasks.append(Task(cluster_task, dict(base, nc=nc, alpha=al, steps=sc.steps_clusters, eq=sc.eq_clusters,
                                                  m=m, thresholds=list(ths), tau_mean=sc.tau_mean),
                               name=f"clusters nc={nc} m={m}"))
-    res = _run(tasks, ctx, "wave clusters")
+    res = run(tasks, ctx, "wave clusters")
     per: list[list[xr.Dataset]] = [[] for _ in ncs]
     mu_bar, f_o = np.full((len(ncs), M), np.nan), np.full((len(ncs), M), np.nan)
     for (i, m), r in zip(where, res):
@@ -412,7 +406,7 @@ def clusters_near_boundary(
             fit_tasks.append(Task(tail_fit_task, {"values": u.tolist(), "counts": pooled_c[i, k].tolist(),
                                                   "max_points": FIT_MAX_POINTS, "seed": 1000 * i + k},
                                   name=f"tail fit nc={ncs[i]} th={ths[k]}"))
-    for (i, k), f in zip(fit_where, _run(fit_tasks, ctx, "tail fits") if fit_tasks else []):
+    for (i, k), f in zip(fit_where, run(fit_tasks, ctx, "tail fits") if fit_tasks else []):
         for name, arr in fits.items():
             arr[i, k] = float(f[name])
     dims2 = ("nc", "activity_threshold")

@@ -52,8 +52,7 @@ from ..analysis.phase_boundary import (
 from ..errors import ParameterError
 from ..observers import MemoryRecorder
 from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
-from ..tissue import member_rng, realise_tissue
-from .base import FigureSpec, Profile, RunContext, lazy
+from .base import FigureSpec, Profile, RunContext, lazy, realisation, run
 
 __all__ = [
     "FIGURES",
@@ -113,7 +112,7 @@ def _config(a: dict) -> SimulationConfig:
 
 def _tissue(a: dict, cfg: SimulationConfig):
     # realisation m of the sweep; the same m gives the same tissue at every D (common random numbers)
-    return realise_tissue(cfg.tissue, member_rng(int(a["seed"]), int(a["m"])))
+    return realisation(cfg.tissue, a["seed"], a["m"])
 
 
 def _task_args(sc: Scale, D: float, nc: float, m: int) -> dict:
@@ -266,12 +265,6 @@ def trajectory_task(a: dict) -> xr.Dataset:
 # --------------------------------------------------------------------------- sweeps
 
 
-def _run(tasks, ctx: RunContext, label: str):
-    from ..runtime import run_tasks
-
-    return run_tasks(tasks, ctx, label=label)
-
-
 def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> xr.Dataset:
     """The (D, n_c, realisation) sweep of :func:`realisation_task`, one task each.
 
@@ -289,7 +282,7 @@ def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> x
     ncs = tuple(sc.nc_values if nc_values is None else nc_values)
     tasks = [Task(realisation_task, _task_args(sc, D, nc, m), name=f"pb D={D} nc={nc} m={m}")
              for D in Ds for nc in ncs for m in range(sc.M)]
-    res = _run(tasks, ctx, "phase boundary")
+    res = run(tasks, ctx, "phase boundary")
     it = iter(res)
     rows = [[xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in ncs] for _ in Ds]
     ds = xr.concat([xr.concat(r, dim="nc") for r in rows], dim="D")
@@ -348,7 +341,7 @@ def _pth_sweep(profile: Profile, ctx: RunContext) -> xr.Dataset:
                 a["pth_values"] = list(sc.pth_values)
                 a["steps"] = int(sc.steps * fac)
                 tasks.append(Task(pth_task, a, name=f"p_th T={a['steps']} nc={nc} m={m}"))
-    res = _run(tasks, ctx, "p_th robustness")
+    res = run(tasks, ctx, "p_th robustness")
     it = iter(res)
     per_T = [xr.concat([xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in sc.pth_nc],
                        dim="pth_nc") for _ in sc.pth_T_factors]
@@ -386,7 +379,7 @@ def compute_2b(profile: Profile, ctx: RunContext) -> xr.Dataset:
     # residual oscillation rather than a slowly decaying near-critical transient
     steps = profile.pick(3000, 30_000, 327_680)
     a.update(above=1.5, steps=steps, stride=max(5, steps // 4000), tol_2b=sc.tol / 8, sites="hottest+3")
-    return _run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
+    return run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
 
 
 def compute_a4(profile: Profile, ctx: RunContext) -> xr.Dataset:

@@ -97,9 +97,9 @@ from ..params import (
     Tabulated,
     TissueParams,
 )
-from ..tissue import Tissue, member_rng, realise_tissue
+from ..tissue import Tissue
 from ..validate import finite_real, int_at_least
-from .base import FigureSpec, Profile, RunContext, lazy, run_groups
+from .base import FigureSpec, Profile, RunContext, lazy, realisation, run, run_groups
 
 __all__ = [
     "FIGURES",
@@ -493,7 +493,7 @@ def _lattice_config(a: LatticeTask | LatticeStaticTask, steps: int, sigma: float
 
 def _lattice_tissue(a: LatticeTask | LatticeStaticTask, cfg: SimulationConfig) -> Tissue:
     # realisation m; the same m gives the same tissue with and without noise (common random numbers)
-    return realise_tissue(cfg.tissue, member_rng(int(a.seed), int(a.m), 0))
+    return realisation(cfg.tissue, a.seed, a.m)
 
 
 def lattice_schedule(
@@ -633,9 +633,9 @@ def compute_3a(profile: Profile, ctx: RunContext) -> xr.Dataset:
     sc = scale(profile)
     th = single_cell_theory()
     base = _base(sc, sc.r_main, stop=None, alpha_min=sc.alpha_min, record_stride=2)
-    run = run_groups(ctx, "fig 3a", [_cell_tasks("fig 3a", base, [sc.alpha0_main])])[0][0].isel(member=0)
-    v = run["V"].values
-    t = run["time"].values
+    cell = run_groups(ctx, "fig 3a", [_cell_tasks("fig 3a", base, [sc.alpha0_main])])[0][0].isel(member=0)
+    v = cell["V"].values
+    t = cell["time"].values
     on = np.full((len(SENS_THRESHOLDS), len(SENS_K)), np.nan)
     off = np.full_like(on, np.nan)
     sched = RampDownUp(alpha0=sc.alpha0_main, rate=sc.r_main, alpha_min=sc.alpha_min)
@@ -651,11 +651,11 @@ def compute_3a(profile: Profile, ctx: RunContext) -> xr.Dataset:
     return xr.Dataset(
         {
             "V": (("time",), v, {"long_name": "membrane potential V"}),
-            "alpha": (("time",), run["alpha"].values, {"long_name": "control gain alpha(t)"}),
-            "onset_time": ((), float(run["onset_time"])),
-            "onset_alpha": ((), float(run["onset_alpha"])),
-            "offset_time": ((), float(run["offset_time"])),
-            "offset_alpha": ((), float(run["offset_alpha"])),
+            "alpha": (("time",), cell["alpha"].values, {"long_name": "control gain alpha(t)"}),
+            "onset_time": ((), float(cell["onset_time"])),
+            "onset_alpha": ((), float(cell["onset_alpha"])),
+            "offset_time": ((), float(cell["offset_time"])),
+            "offset_alpha": ((), float(cell["offset_alpha"])),
             "alpha_onset_predicted": ((), predicted_cell_onset(sc.alpha0_main, sc.r_main)),
             "sens_onset_alpha": (("threshold", "k"), on),
             "sens_offset_alpha": (("threshold", "k"), off),
@@ -783,7 +783,7 @@ def compute_3c(profile: Profile, ctx: RunContext) -> xr.Dataset:
             )
         )
     runs, (ref,) = run_groups(ctx, "fig 3c", groups, _reference_tasks(ac, sc.alpha0_3c, [sc.r_3c]))
-    rows = [run["onset_alpha"].values for run in runs]
+    rows = [r["onset_alpha"].values for r in runs]
     nmax = max(len(r) for r in rows)
     onset = np.full((len(sig_all), nmax), np.nan)
     for i, r in enumerate(rows):
@@ -834,7 +834,7 @@ def compute_3c(profile: Profile, ctx: RunContext) -> xr.Dataset:
 def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
     """Fig. 3d: the lattice (n_c = 0.7, D = 1) ramped down past the transition and back, with and
     without noise; per-realisation static alpha_c on the same tissues."""
-    from ..runtime import Task, run_tasks
+    from ..runtime import Task
 
     sc = scale(profile)
     common = {"L": sc.L, "D": 1.0, "nc": 0.7, "seed": sc.seed, "dt": DT}
@@ -871,7 +871,7 @@ def compute_3d(profile: Profile, ctx: RunContext) -> xr.Dataset:
     ]
     M = sc.n_real_3d
     # one call: the executor runs the static bisections and the ramps side by side
-    out = run_tasks(static_tasks + tasks, ctx, label="fig 3d")
+    out = run(static_tasks + tasks, ctx, "fig 3d")
     static, res = out[:M], out[M:]
     sched = lattice_schedule(sc.alpha0_3d, sc.r_3d, sc.alpha_min_3d, sc.t_burn_3d, sc.t_hold_3d)
 
