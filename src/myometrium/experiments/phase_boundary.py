@@ -16,7 +16,7 @@ Scales (``Profile``):
   all but the slowest near-critical runs.
 * ``paper``: L = 64, M = 10, n_c = 0.1 .. 0.9, T = 2^15 time units = 327,680 steps at dt = 0.1.
 
-Cost (measured 2026-12-13 on the shared 2-core machine, load average ~8-10 from other jobs):
+Cost (on a shared 2-core machine, load average ~8-10 from other jobs):
 the engine ran 1.7-1.9e7 site-steps/s on one thread at L = 64 (3.0e7 on two). A task makes
 ~17 bisection runs (tol 0.005 from [0, 2], k = 3) plus f_o runs on the grid below alpha_c. With
 early stopping a settled run ends after ~4-6 blocks (absolute time, independent of T), an
@@ -52,8 +52,7 @@ from ..analysis.phase_boundary import (
 from ..errors import ParameterError
 from ..observers import MemoryRecorder
 from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
-from ..tissue import member_rng, realise_tissue
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy, realisation, run
 
 __all__ = [
     "FIGURES",
@@ -113,7 +112,7 @@ def _config(a: dict) -> SimulationConfig:
 
 def _tissue(a: dict, cfg: SimulationConfig):
     # realisation m of the sweep; the same m gives the same tissue at every D (common random numbers)
-    return realise_tissue(cfg.tissue, member_rng(int(a["seed"]), int(a["m"])))
+    return realisation(cfg.tissue, a["seed"], a["m"])
 
 
 def _task_args(sc: Scale, D: float, nc: float, m: int) -> dict:
@@ -266,12 +265,6 @@ def trajectory_task(a: dict) -> xr.Dataset:
 # --------------------------------------------------------------------------- sweeps
 
 
-def _run(tasks, ctx: RunContext, label: str):
-    from ..runtime import run_tasks
-
-    return run_tasks(tasks, ctx, label=label)
-
-
 def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> xr.Dataset:
     """The (D, n_c, realisation) sweep of :func:`realisation_task`, one task each.
 
@@ -289,7 +282,7 @@ def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> x
     ncs = tuple(sc.nc_values if nc_values is None else nc_values)
     tasks = [Task(realisation_task, _task_args(sc, D, nc, m), name=f"pb D={D} nc={nc} m={m}")
              for D in Ds for nc in ncs for m in range(sc.M)]
-    res = _run(tasks, ctx, "phase boundary")
+    res = run(tasks, ctx, "phase boundary")
     it = iter(res)
     rows = [[xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in ncs] for _ in Ds]
     ds = xr.concat([xr.concat(r, dim="nc") for r in rows], dim="D")
@@ -348,7 +341,7 @@ def _pth_sweep(profile: Profile, ctx: RunContext) -> xr.Dataset:
                 a["pth_values"] = list(sc.pth_values)
                 a["steps"] = int(sc.steps * fac)
                 tasks.append(Task(pth_task, a, name=f"p_th T={a['steps']} nc={nc} m={m}"))
-    res = _run(tasks, ctx, "p_th robustness")
+    res = run(tasks, ctx, "p_th robustness")
     it = iter(res)
     per_T = [xr.concat([xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in sc.pth_nc],
                        dim="pth_nc") for _ in sc.pth_T_factors]
@@ -386,7 +379,7 @@ def compute_2b(profile: Profile, ctx: RunContext) -> xr.Dataset:
     # residual oscillation rather than a slowly decaying near-critical transient
     steps = profile.pick(3000, 30_000, 327_680)
     a.update(above=1.5, steps=steps, stride=max(5, steps // 4000), tol_2b=sc.tol / 8, sites="hottest+3")
-    return _run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
+    return run([Task(trajectory_task, a, name="fig 2b trajectories")], ctx, "fig 2b")[0]
 
 
 def compute_a4(profile: Profile, ctx: RunContext) -> xr.Dataset:
@@ -423,33 +416,32 @@ def compute_a7(profile: Profile, ctx: RunContext) -> xr.Dataset:
     return out
 
 
-def _plots():
-    from ..plotting import phase_boundary as P
+def fully_suppressed(ds: xr.Dataset) -> xr.DataArray:
+    """(D, nc) mask of a Fig. 2a Dataset: every realisation suppressible (the curve is drawn there)."""
+    return ds["n_suppressed"] == ds.sizes["realisation"]
 
-    return P
+
+def _plot(name):
+    return lazy("plotting.phase_boundary", name)
 
 
-def _lazy(name):
-    def f(ds):
-        return getattr(_plots(), name)(ds)
-
-    f.__name__ = name
-    return f
+def _claims(name):
+    return lazy("claims.phase_boundary", name)
 
 
 FIGURES = {
     "2a": FigureSpec("2a", "Phase boundary alpha_c(n_c) for D in {0.5, 0.7, 1.0} (mean +- SD)",
-                     compute_2a, _lazy("plot_2a"), _lazy("claims_2a")),
+                     compute_2a, _plot("plot_2a"), _claims("claims_2a")),
     "2b": FigureSpec("2b", "V(t) of sample cells: uncontrolled, almost controlled, fully controlled",
-                     compute_2b, _lazy("plot_2b"), _lazy("claims_2b")),
-    "A3": FigureSpec("A3", "CV(alpha_c) against n_c", sweep, _lazy("plot_a3"), _lazy("claims_a3"),
+                     compute_2b, _plot("plot_2b"), _claims("claims_2b")),
+    "A3": FigureSpec("A3", "CV(alpha_c) against n_c", sweep, _plot("plot_a3"), _claims("claims_A3"),
                      depends=("2a",)),
     "A4": FigureSpec("A4", "alpha_c against diam(S_max) at n_c = 0.2 and 0.7 (D = 1)", compute_a4,
-                     _lazy("plot_a4"), _lazy("claims_a4"), depends=("2a",)),
-    "A5": FigureSpec("A5", "CV(alpha_50) against n_c", sweep, _lazy("plot_a5"), _lazy("claims_a5"),
+                     _plot("plot_a4"), _claims("claims_A4"), depends=("2a",)),
+    "A5": FigureSpec("A5", "CV(alpha_50) against n_c", sweep, _plot("plot_a5"), _claims("claims_A5"),
                      depends=("2a",)),
     "A6": FigureSpec("A6", "alpha_50 against the two-cell mean-field threshold", compute_a6,
-                     _lazy("plot_a6"), _lazy("claims_a6"), depends=("2a",)),
+                     _plot("plot_a6"), _claims("claims_A6"), depends=("2a",)),
     "A7": FigureSpec("A7", "Pooled f_o(alpha) at D = 1, n_c = 0.7 with alpha_50^pool and alpha_c^(2cell)",
-                     compute_a7, _lazy("plot_a7"), _lazy("claims_a7"), depends=("2a",)),
+                     compute_a7, _plot("plot_a7"), _claims("claims_A7"), depends=("2a",)),
 }
