@@ -168,10 +168,21 @@ class StreamingClusterLabeller:
     that graph (``scipy.sparse.csgraph.connected_components``) are the merged clusters; those that
     reach the chunk's last slice stay open, the others are final.
 
+    Besides its size, every finalised cluster records its time span (first and last frame, counted
+    from the first frame pushed) and whether it *spans the lattice*: whether its sites, projected on
+    the x axis (or on the y axis), cover all ``Lx`` columns (all ``Ly`` rows). The lattice is
+    periodic, so it has no edges a cluster could touch; covering every column is the periodic
+    counterpart of touching both opposite edges (a cluster that wraps around the torus covers every
+    column, and so does a wave that has crossed the whole lattice without closing on itself): its
+    size is then bounded by the lattice and not by its own dynamics. Coverage is taken over the
+    cluster's whole life, and joined across chunks and periodic edges like the sizes.
+
     Attributes
     ----------
     sizes : list of int arrays
         Sizes of the finalised clusters, in order of finalisation (see :meth:`all_sizes`).
+    spans, first_frame, last_frame : lists of arrays
+        The same clusters' spanning flag and first and last frames (see :meth:`all_extents`).
     active_points : int
         Total number of active site-time points pushed (equals the sum of all sizes after
         :meth:`flush`).
@@ -184,7 +195,12 @@ class StreamingClusterLabeller:
         self.periodic = bool(periodic)
         self._last = np.zeros(self.shape, dtype=np.int64)  # open ids 1..m on the last slice, 0 none
         self._open = np.zeros(0, dtype=np.int64)  # size of open cluster j+1
+        self._open_t0 = np.zeros(0, dtype=np.int64)  # its first frame
+        self._open_cov = np.zeros((0, self.shape[0] + self.shape[1]), dtype=bool)  # rows | columns covered
         self.sizes: list[np.ndarray] = []
+        self.spans: list[np.ndarray] = []
+        self.first_frame: list[np.ndarray] = []
+        self.last_frame: list[np.ndarray] = []
         self.active_points = 0
         self.frames = 0
 
@@ -199,11 +215,22 @@ class StreamingClusterLabeller:
             raise ParameterError("b", f"a bool array (n, {self.shape[0]}, {self.shape[1]})", b.shape)
         if b.shape[0] == 0:
             return np.zeros(0, dtype=np.int64)
+        f0 = self.frames  # global index of this chunk's first frame
         self.frames += b.shape[0]
         lab, k = ndimage.label(b, structure=STRUCTURE)
         m = self._open.size
         local = np.bincount(lab.ravel(), minlength=k + 1)[1:]
         self.active_points += int(local.sum())
+        Ly = self.shape[0]
+        tt, yy, xx = np.nonzero(lab)
+        ll = lab[tt, yy, xx] - 1
+        cov_local = np.zeros((k, Ly + self.shape[1]), dtype=bool)
+        cov_local[ll, yy] = True
+        cov_local[ll, Ly + xx] = True
+        t0_local = np.full(k, np.iinfo(np.int64).max, dtype=np.int64)
+        t1_local = np.full(k, -1, dtype=np.int64)
+        np.minimum.at(t0_local, ll, tt + f0)
+        np.maximum.at(t1_local, ll, tt + f0)
 
         ii: list[np.ndarray] = []
         jj: list[np.ndarray] = []
@@ -226,6 +253,13 @@ class StreamingClusterLabeller:
         graph = coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n_nodes, n_nodes)).tocsr()
         n_comp, comp = connected_components(graph, directed=False)
         total = np.rint(np.bincount(comp, weights=weights, minlength=n_comp)).astype(np.int64)
+        t0 = np.full(n_comp, np.iinfo(np.int64).max, dtype=np.int64)
+        t1 = np.full(n_comp, -1, dtype=np.int64)
+        np.minimum.at(t0, comp, np.concatenate([self._open_t0, t0_local]))
+        np.maximum.at(t1, comp, np.concatenate([np.full(m, f0 - 1, dtype=np.int64), t1_local]))
+        member = coo_matrix((np.ones(n_nodes, dtype=np.int32), (comp, np.arange(n_nodes))),
+                            shape=(n_comp, n_nodes)).tocsr()
+        cov = (member @ np.concatenate([self._open_cov, cov_local]).astype(np.int32)) > 0
 
         last = lab[-1]
         on_last = last > 0
@@ -233,24 +267,56 @@ class StreamingClusterLabeller:
         still_open = np.zeros(n_comp, dtype=bool)
         still_open[last_comp] = True
         done = total[~still_open]
-        self.sizes.append(done)
+        self._finalise(done, cov[~still_open], t0[~still_open], t1[~still_open])
         new_id = np.cumsum(still_open)  # component -> 1..m' for the open ones
         self._last = np.zeros(self.shape, dtype=np.int64)
         self._last[on_last] = new_id[last_comp]
         self._open = total[still_open]
+        self._open_t0 = t0[still_open]
+        self._open_cov = cov[still_open]
         return done
+
+    def _finalise(self, sizes: np.ndarray, cov: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> None:
+        Ly = self.shape[0]
+        self.sizes.append(sizes)
+        self.spans.append(cov[:, :Ly].all(axis=1) | cov[:, Ly:].all(axis=1))
+        self.first_frame.append(t0)
+        self.last_frame.append(t1)
 
     def flush(self) -> np.ndarray:
         """Finalise the clusters still open (end of the run); returns their sizes."""
         done = self._open.copy()
-        self.sizes.append(done)
+        self._finalise(done, self._open_cov, self._open_t0, np.full(done.size, self.frames - 1, dtype=np.int64))
         self._open = np.zeros(0, dtype=np.int64)
+        self._open_t0 = np.zeros(0, dtype=np.int64)
+        self._open_cov = np.zeros((0, self._open_cov.shape[1]), dtype=bool)
         self._last[:] = 0
         return done
 
     def all_sizes(self) -> np.ndarray:
         """Sizes of every finalised cluster so far (int64)."""
         return np.concatenate(self.sizes) if self.sizes else np.zeros(0, dtype=np.int64)
+
+    def all_extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(spans, first_frame, last_frame)`` of every finalised cluster, in the order of
+        :meth:`all_sizes`: whether it spans the lattice (class docstring) and its first and last
+        frame (0 = the first frame pushed)."""
+        if not self.sizes:
+            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.concatenate(self.spans), np.concatenate(self.first_frame), np.concatenate(self.last_frame)
+
+    def giant(self) -> np.ndarray:
+        """Which finalised clusters are not avalanches, in the order of :meth:`all_sizes`: those
+        spanning the lattice, and those lasting the whole window (from the first frame pushed to
+        the last), the trace of a realisation that still oscillates. The window test is meant for
+        after :meth:`flush`.
+
+        References
+        ----------
+        Ferro, Somazzi & Sornette, Fig. 2d (the avalanche population whose tail is fitted).
+        """
+        spans, t0, t1 = self.all_extents()
+        return spans | ((t0 == 0) & (t1 == self.frames - 1))
 
 
 def _check_chunk(chunk: int | None, n: int) -> int:
@@ -375,7 +441,9 @@ class WaveClusterObserver(AbstractObserver):
     Output (merged into :func:`myometrium.engine.simulate`'s Dataset)
     -----------------------------------------------------------------
     ``wave_cluster_size`` (member, activity_threshold, wave_cluster), int64, padded with 0 beyond
-    ``wave_n_clusters`` (member, activity_threshold); ``wave_active_points`` (member,
+    ``wave_n_clusters`` (member, activity_threshold); ``wave_cluster_giant`` (same dims), bool: the
+    cluster spans the lattice or lasts the whole window (:meth:`StreamingClusterLabeller.giant`);
+    ``wave_active_points`` (member,
     activity_threshold): number of active site-time points (= sum of sizes); ``wave_window_frames``
     (member): number of frames counted. Use :func:`cluster_sizes_from` to get the sizes.
 
@@ -460,13 +528,17 @@ class WaveClusterObserver(AbstractObserver):
                     lab.flush()
             self._flushed = True
         B, T = len(self._lab), len(self.thresholds)
-        sizes = [[np.sort(lab.all_sizes())[::-1] for lab in row] for row in self._lab]
+        order = [[np.argsort(lab.all_sizes(), kind="stable")[::-1] for lab in row] for row in self._lab]
+        sizes = [[lab.all_sizes()[o] for lab, o in zip(row, orow)] for row, orow in zip(self._lab, order)]
+        giant = [[lab.giant()[o] for lab, o in zip(row, orow)] for row, orow in zip(self._lab, order)]
         counts = np.array([[s.size for s in row] for row in sizes], dtype=np.int64).reshape(B, T)
         nmax = int(counts.max()) if counts.size else 0
         arr = np.zeros((B, T, nmax), dtype=np.int64)
+        garr = np.zeros((B, T, nmax), dtype=bool)
         for b in range(B):
             for k in range(T):
                 arr[b, k, : counts[b, k]] = sizes[b][k]
+                garr[b, k, : counts[b, k]] = giant[b][k]
         pts = np.array([[lab.active_points for lab in row] for row in self._lab], dtype=np.int64).reshape(B, T)
         attrs = {"tau_mean": np.nan if self.tau_mean is None else self.tau_mean,
                  "baseline": "running mean" if self.tau_mean is not None else "warm-up mean",
@@ -476,6 +548,9 @@ class WaveClusterObserver(AbstractObserver):
                 "wave_cluster_size": (("member", "activity_threshold", "wave_cluster"), arr,
                                       {"long_name": "wave-cluster size C (site-time points), sorted, 0-padded",
                                        **attrs}),
+                "wave_cluster_giant": (("member", "activity_threshold", "wave_cluster"), garr,
+                                       {"long_name": "cluster spans the lattice or lasts the whole window "
+                                                     "(not an avalanche; StreamingClusterLabeller.giant)"}),
                 "wave_n_clusters": (("member", "activity_threshold"), counts,
                                     {"long_name": "number of wave clusters"}),
                 "wave_active_points": (("member", "activity_threshold"), pts,

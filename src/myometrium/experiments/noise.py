@@ -15,9 +15,12 @@ What each figure dataset holds
   alpha = alpha_c(n_c; D = 1) + delta (delta = 0.01 as in the paper; alpha_c is the realisation
   mean, as the paper's curve), wave clusters counted over (T_eq, T] by
   :class:`~myometrium.analysis.wave_clusters.WaveClusterObserver` for several activity thresholds
-  at once; pooled size histograms ``size_count`` (nc, activity_threshold, size) and per-curve
-  power-law tail fits (``tail_alpha``, ``tail_sigma``, ``tail_xmin``, ``tail_n``, likelihood
-  ratios ``R_lognormal``/``p_lognormal``/``R_exponential``/``p_exponential``). Sizes C are numbers
+  at once; pooled size histograms ``size_count`` (nc, activity_threshold, size) of the avalanches
+  -- clusters that neither span the lattice nor last the whole window; those, ``n_giant``, are
+  counted apart (:mod:`myometrium.analysis.tails`, "Two populations") -- and per-curve power-law
+  tail fits over [``tail_xmin``, ``tail_xmax``] (``tail_alpha``, ``tail_sigma``, ``tail_n``,
+  normalised likelihood ratios ``R_truncated``/``p_truncated``, ``R_lognormal``/``p_lognormal``,
+  ``R_exponential``/``p_exponential``, and ``bic_<law>`` for the four laws). Sizes C are numbers
   of site-time points at the integration step (dt = 0.1). ``alpha_c_own`` holds each realisation's
   own deterministic alpha_c, so one can see which runs sit below their own boundary.
 
@@ -53,7 +56,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import xarray as xr
 
-from ..analysis.tails import fit_power_law_tail
+from ..analysis.tails import CANDIDATES, fit_power_law_tail
 from ..analysis.wave_clusters import DEFAULT_TAU_MEAN, DEFAULT_THRESHOLD, WaveClusterObserver
 from ..errors import ParameterError
 from ..params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
@@ -160,8 +163,10 @@ def cluster_task(a: dict) -> xr.Dataset:
     """Wave-cluster size histograms of realisation ``m`` at (n_c, alpha) (one runtime task).
 
     ``a``: L, D, nc, alpha, sigma, dt, steps, eq, seed, m, thresholds, tau_mean. Returns
-    ``size_value``/``size_count`` (activity_threshold, k): the distinct sizes and their counts
-    (0-padded), ``n_clusters`` and ``active_points`` per threshold, ``mu_bar`` and ``f_o``.
+    ``size_value``/``size_count`` (activity_threshold, k): the distinct avalanche sizes and their
+    counts (0-padded), ``n_clusters`` (all clusters), ``n_giant`` (those spanning the lattice or
+    lasting the whole window, not in the histogram) and ``active_points`` per threshold, ``mu_bar``
+    and ``f_o``.
     """
     from ..engine import simulate
 
@@ -171,10 +176,12 @@ def cluster_task(a: dict) -> xr.Dataset:
     obs = WaveClusterObserver(tuple(float(t) for t in a["thresholds"]), tau_mean=float(a["tau_mean"]))
     ds = simulate(cfg, member_ids=[m], observers=[obs])
     ths = ds["activity_threshold"].values
-    vals, cnts = [], []
+    vals, cnts, n_giant = [], [], []
     for k in range(ths.size):
         n = int(ds["wave_n_clusters"].values[0, k])
-        u, c = np.unique(ds["wave_cluster_size"].values[0, k, :n], return_counts=True)
+        aval = ~ds["wave_cluster_giant"].values[0, k, :n]
+        n_giant.append(int(n - aval.sum()))
+        u, c = np.unique(ds["wave_cluster_size"].values[0, k, :n][aval], return_counts=True)
         vals.append(u)
         cnts.append(c)
     width = max([v.size for v in vals] + [1])
@@ -188,6 +195,7 @@ def cluster_task(a: dict) -> xr.Dataset:
             "size_value": (("activity_threshold", "k"), V),
             "size_count": (("activity_threshold", "k"), C),
             "n_clusters": (("activity_threshold",), ds["wave_n_clusters"].values[0]),
+            "n_giant": (("activity_threshold",), np.asarray(n_giant, dtype=np.int64)),
             "active_points": (("activity_threshold",), ds["wave_active_points"].values[0]),
             "mu_bar": ((), float(ds["mu_bar"].values[0])),
             "f_o": ((), float(ds["f_o"].values[0])),
@@ -210,10 +218,12 @@ def tail_fit_task(a: dict) -> xr.Dataset:
     in parallel). ``a``: values, counts (the histogram), max_points, seed."""
     x = np.repeat(np.asarray(a["values"], dtype=np.int64), np.asarray(a["counts"], dtype=np.int64))
     f = fit_power_law_tail(x, max_points=int(a["max_points"]), rng=int(a["seed"]))
-    vals = {"tail_alpha": f.alpha, "tail_sigma": f.sigma, "tail_xmin": f.xmin,
+    vals = {"tail_alpha": f.alpha, "tail_sigma": f.sigma, "tail_xmin": f.xmin, "tail_xmax": f.xmax,
             "tail_n": float(f.n_tail) if f.ok else np.nan, "tail_ks": f.ks,
+            "R_truncated": f.vs_truncated[0], "p_truncated": f.vs_truncated[1],
             "R_lognormal": f.vs_lognormal[0], "p_lognormal": f.vs_lognormal[1],
-            "R_exponential": f.vs_exponential[0], "p_exponential": f.vs_exponential[1]}
+            "R_exponential": f.vs_exponential[0], "p_exponential": f.vs_exponential[1],
+            **{f"bic_{law}": b for law, b in zip(CANDIDATES, f.bic)}}
     return xr.Dataset({k: ((), float(v)) for k, v in vals.items()}, attrs={"n": f.n})
 
 
@@ -401,8 +411,8 @@ def clusters_near_boundary(
     SV = np.zeros((len(ncs), len(ths), width), dtype=np.int64)
     SC = np.zeros_like(SV)
     fits = {k: np.full((len(ncs), len(ths)), np.nan) for k in
-            ("tail_alpha", "tail_sigma", "tail_xmin", "tail_n", "tail_ks", "R_lognormal", "p_lognormal",
-             "R_exponential", "p_exponential")}
+            ("tail_alpha", "tail_sigma", "tail_xmin", "tail_xmax", "tail_n", "tail_ks", "R_truncated", "p_truncated",
+             "R_lognormal", "p_lognormal", "R_exponential", "p_exponential", *(f"bic_{c}" for c in CANDIDATES))}
     fit_tasks, fit_where = [], []
     for (i, k), u in pooled_v.items():
         SV[i, k, : u.size] = u
@@ -418,10 +428,13 @@ def clusters_near_boundary(
     dims2 = ("nc", "activity_threshold")
     data = {
         "size_value": (("nc", "activity_threshold", "size"), SV,
-                       {"long_name": "distinct wave-cluster sizes C (site-time points), 0-padded"}),
+                       {"long_name": "distinct avalanche sizes C (site-time points), 0-padded"}),
         "size_count": (("nc", "activity_threshold", "size"), SC, {"long_name": "number of clusters of that size"}),
         "n_clusters": (dims2, np.array([[sum(int(r["n_clusters"].values[k]) for r in per[i])
                                          for k in range(len(ths))] for i in range(len(ncs))])),
+        "n_giant": (dims2, np.array([[sum(int(r["n_giant"].values[k]) for r in per[i]) for k in range(len(ths))]
+                                     for i in range(len(ncs))], dtype=np.int64).reshape(len(ncs), len(ths)),
+                    {"long_name": "clusters spanning the lattice or lasting the whole window (not in size_count)"}),
         "alpha": (("nc", "realisation"), alphas, {"long_name": "control gain of the run"}),
         "alpha_c_own": (("nc", "realisation"), own,
                         {"long_name": "deterministic alpha_c of the realisation's own tissue"}),
@@ -440,8 +453,8 @@ def clusters_near_boundary(
 
 
 #: variables of the own-boundary variant copied into the Fig. 2d Dataset (suffix ``_own``)
-_OWN_VARS = ("size_value", "size_count", "n_clusters", "alpha", "mu_bar", "tail_alpha", "tail_sigma", "tail_xmin",
-             "tail_n", "R_lognormal", "p_lognormal", "R_exponential", "p_exponential")
+_OWN_VARS = ("size_value", "size_count", "n_clusters", "n_giant", "alpha", "mu_bar", "tail_alpha", "tail_sigma",
+             "tail_xmin", "tail_xmax", "tail_n", "R_lognormal", "p_lognormal", "R_exponential", "p_exponential")
 
 
 def compute_2d(profile: Profile, ctx: RunContext) -> xr.Dataset:

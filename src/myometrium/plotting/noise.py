@@ -86,11 +86,13 @@ def plot_2d(ds: xr.Dataset):
         a, xmin = float(f["tail_alpha"]), float(f["tail_xmin"])
         if math.isfinite(a) and math.isfinite(xmin):
             p0 = float(np.mean(s >= xmin))
-            xx = np.geomspace(xmin, x.max(), 30)
+            xx = np.geomspace(xmin, float(f["tail_xmax"]) if "tail_xmax" in f else x.max(), 30)  # fitted range only
             ax.loglog(xx, p0 * (xx / xmin) ** (1.0 - a), ls=":", color=line.get_color(), lw=1.2)
     ax.set_xlabel("wave-cluster size $C$ (site-steps)")
     ax.set_ylabel(r"$P(C \geq x)$")
-    ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)", fontsize=8)
+    ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)"
+                 + (f"\navalanches only ({int(ds['n_giant'].sel(activity_threshold=th).sum())} spanning or "
+                    "whole-window clusters left out)" if "n_giant" in ds else ""), fontsize=8)
     ax.legend(fontsize=7, loc="lower left")
     ths = ds["activity_threshold"].values
     for nc in ds["nc"].values:
@@ -232,7 +234,7 @@ def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
         good = (Re > 0) & (pe < 0.1) & ~((Rl < 0) & (pl < 0.1))
         beats_exp = (Re > 0) & (pe < 0.1)
         ln_better = (Rl < 0) & (pl < 0.1)
-        txt = "; ".join(f"n_c={n:g}: xmin={xm:g}, n_tail={nt:.0f}, vs exp R={re:.0f} (p={p1:.1g}), "
+        txt = "; ".join(f"n_c={n:g}: xmin={xm:g}, n_tail={nt:.0f}, vs exp R={re:.1f} (p={p1:.1g}), "
                         f"vs lognormal R={rl:.1f} (p={p2:.2g})"
                         for n, xm, nt, re, p1, rl, p2, o in zip(nc, d["tail_xmin"].values, d["tail_n"].values,
                                                                  Re, pe, Rl, pl, ok) if o)
