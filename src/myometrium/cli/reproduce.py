@@ -211,12 +211,12 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001
         rec.update(status="compute failed", error=f"{type(exc).__name__}: {exc}",
                    wall_s=time.perf_counter() - t0, finished=_now())
-        rec["tasks"] = {k: stats[k] - before.get(k, 0) for k in ("computed", "cached")}
+        rec["tasks"] = _task_counts(stats, before)
         log.error("figure %s: compute failed\n%s", spec.id, traceback.format_exc())
         _write_record(paths["record"], rec)
         return rec
     rec["wall_s"] = time.perf_counter() - t0
-    rec["tasks"] = {k: stats[k] - before.get(k, 0) for k in ("computed", "cached")}
+    rec["tasks"] = _task_counts(stats, before)
     rec["finished"] = _now()
     rec["sizes"] = {str(k): int(v) for k, v in ds.sizes.items()}
     rec["parameters"] = _parameters(ds)
@@ -234,6 +234,16 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
              rec["wall_s"], rec["tasks"]["computed"], rec["tasks"]["cached"])
     _write_record(paths["record"], rec)
     return rec
+
+
+def _task_counts(stats: dict, before: dict) -> dict[str, int]:
+    """Tasks computed and read from the store during one figure; ``stale`` (when any): stored
+    results made by other code, computed again (counted among ``computed``)."""
+    out = {k: stats.get(k, 0) - before.get(k, 0) for k in ("computed", "cached")}
+    stale = stats.get("stale", 0) - before.get("stale", 0)
+    if stale:
+        out["stale"] = stale
+    return out
 
 
 def redraw_figure(spec, src: Path, out: Path) -> dict[str, Any]:
@@ -302,8 +312,11 @@ def reproduce(
             recs.append(rec)
             if echo:
                 extra = f" ({rec['error']})" if rec["status"] != "ok" else ""
+                stale = rec["tasks"].get("stale", 0)
                 echo(f"[{i}/{len(order)}] fig {fid}: {rec['status']} in {rec.get('wall_s', 0):.1f} s"
-                     f", {rec['tasks']['computed']} tasks computed, {rec['tasks']['cached']} from store{extra}")
+                     f", {rec['tasks']['computed']} tasks computed"
+                     + (f" ({stale} of them stale: stored results made by other code)" if stale else "")
+                     + f", {rec['tasks']['cached']} from store{extra}")
     finally:
         shutdown(ctx)
         write_report(out)

@@ -6,16 +6,20 @@
 See :mod:`myometrium.runtime.executors` and :mod:`myometrium.runtime.store`.
 """
 
-from .executors import EXECUTORS, Task, TaskFailed, run_tasks, shutdown
+from .codehash import code_hash
+from .executors import EXECUTORS, Task, TaskFailed, WorkersDied, run_tasks, shutdown
 from .log import get_logger
-from .store import ResultStore, canonical_json, read_netcdf, task_key, write_netcdf
+from .store import ResultStore, StaleResult, canonical_json, read_netcdf, task_key, write_netcdf
 
 __all__ = [
     "EXECUTORS",
     "ResultStore",
+    "StaleResult",
     "Task",
     "TaskFailed",
+    "WorkersDied",
     "canonical_json",
+    "code_hash",
     "get_logger",
     "read_netcdf",
     "run_tasks",

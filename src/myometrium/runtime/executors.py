@@ -27,6 +27,24 @@ Pool and LocalCluster workers share this machine's file system and write their r
 store themselves, in parallel (a NetCDF write costs ~0.1 s of HDF5 bookkeeping, which would
 otherwise serialise in this process).
 
+Workers that die
+----------------
+A pool worker killed mid-task (SIGKILL, the kernel's out-of-memory killer) breaks the whole
+``ProcessPoolExecutor``: every task not yet finished fails with ``BrokenProcessPool``, and no task
+can tell whether it was the one killed. :func:`run_tasks` then starts a new pool and submits again
+every task whose result is not in the store (a task is pure, so its result is the one an
+uninterrupted run would have made, bit for bit). It gives up, with :class:`WorkersDied`, after
+:data:`MAX_POOL_BREAKS` breaks in a row with no task finished in between (a task that kills every
+worker it runs on). A Dask worker that dies is restarted by its nanny and the scheduler runs its
+tasks on another worker, up to ``distributed.scheduler.allowed-failures`` times per task (Dask's
+own retry; then the task fails with ``KilledWorker``).
+
+Stale results
+-------------
+A task's key includes the hash of the code it runs (:mod:`.store`, :mod:`.codehash`); a result
+stored for the same configuration by other code is counted, reported on stderr and in the log
+("N stored results are stale (made by other code); recomputing"), and computed again.
+
 The pool or cluster is kept in ``ctx.extra`` and reused by later calls with the same context;
 :func:`shutdown` closes it.
 """
@@ -36,11 +54,13 @@ from __future__ import annotations
 import atexit
 import multiprocessing
 import os
+import sys
 import time
 import traceback
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,9 +68,16 @@ import xarray as xr
 
 from ..errors import MyometriumError, ParameterError
 from .log import get_logger
+from .codehash import code_files, code_hash
 from .store import ResultStore, canonical, fn_name, task_key
 
-__all__ = ["EXECUTORS", "Task", "TaskFailed", "run_tasks", "shutdown"]
+__all__ = ["EXECUTORS", "MAX_POOL_BREAKS", "Task", "TaskFailed", "WorkersDied", "run_tasks", "shutdown"]
+
+#: Pool breaks (a worker process died) tolerated in a row, with no task finished in between.
+MAX_POOL_BREAKS = 3
+
+#: Hex digits of the code hash kept in a store key (128 bits).
+CODE_DIGITS = 32
 
 EXECUTORS = ("serial", "local", "dask")
 
@@ -89,14 +116,20 @@ class Task:
 
     @property
     def key(self) -> str:
-        """The store key (see :func:`myometrium.runtime.store.task_key`)."""
+        """The store key ``CONFIG-CODE``: :func:`myometrium.runtime.store.task_key` of the
+        function and arguments, and the first :data:`CODE_DIGITS` hex digits of
+        :func:`myometrium.runtime.codehash.code_hash` of the function."""
         if not self._key:
-            self._key.append(task_key(self.fn, self.args))
+            self._key.append(f"{task_key(self.fn, self.args)}-{code_hash(self.fn)[:CODE_DIGITS]}")
         return self._key[0]
 
     @property
     def label(self) -> str:
         return self.name or fn_name(self.fn).rsplit(".", 1)[-1]
+
+
+class WorkersDied(RuntimeError):
+    """Pool worker processes died (killed, out of memory) :data:`MAX_POOL_BREAKS` times in a row."""
 
 
 class TaskFailed(RuntimeError):
@@ -129,7 +162,8 @@ def _set_threads(nthreads: int | None) -> None:
 
 def _meta(task: Task, label: str, executor: str) -> dict[str, Any]:
     return {"fn": fn_name(task.fn), "args": canonical(task.args), "name": task.name,
-            "label": label, "executor": executor}
+            "label": label, "executor": executor, "code_hash": code_hash(task.fn),
+            "code_files": code_files(task.fn)}
 
 
 def _execute(task: Task, nthreads: int | None = None, store_root: str | None = None,
@@ -333,8 +367,14 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
             missing[k] = t
     n_unique = len(set(keys))
     n_cached = n_unique - len(missing)
+    n_stale = sum(1 for k in missing if store.stale(k))
     stats = ctx.extra.setdefault("task_stats", {"computed": 0, "cached": 0, "task_wall_s": 0.0})
     stats["cached"] += n_cached
+    stats["stale"] = stats.get("stale", 0) + n_stale
+    if n_stale:
+        msg = f"{label or 'tasks'}: {n_stale} stored results are stale (made by other code); recomputing"
+        log.warning("%s", msg)
+        print(f"myometrium: {msg}", file=sys.stderr, flush=True)
     if executor == "local" and (int(ctx.workers) <= 1 or len(missing) <= 1):
         executor = "serial"
     log.info("%s: %d tasks (%d distinct, %d in store, %d to run, executor %s)",
@@ -375,7 +415,7 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
                 finish(t, _Outcome(True, ds.load(), time.perf_counter() - t0))
         elif executor == "local":
             subs = {k: (_execute, t, 1, root, _meta(t, label, executor)) for k, t in missing.items()}
-            _run_pool(_local_pool(ctx), missing, subs, finish, fail, ctx.extra["_pool_notices"])
+            _run_pool(ctx, missing, subs, finish, fail, store, log)
         else:
             # workers of a LocalCluster share this file system and save in parallel; those of a
             # remote scheduler may not, so their results come back here to be saved
@@ -452,29 +492,58 @@ def _forward_notices(notices) -> None:
         forward(notices.get())
 
 
-def _run_pool(pool: ProcessPoolExecutor, missing: dict[str, Task], subs, finish, fail,
-              notices=None) -> None:
-    futs = {pool.submit(*subs[k]): t for k, t in missing.items()}
+def _run_pool(ctx, missing: dict[str, Task], subs, finish, fail, store: ResultStore, log) -> None:
+    """Run ``missing`` on the context's pool; after a pool break (a worker died), on a new pool,
+    every task whose result is not in the store (module docstring, "Workers that die")."""
+    todo = dict(missing)
     first_error: Exception | None = None
-    pending = set(futs)
-    try:
-        while pending:
-            done, pending = wait(pending, timeout=NOTICE_POLL_S, return_when=FIRST_COMPLETED)
-            _forward_notices(notices)
-            for f in done:
-                if f.cancelled():
-                    continue
-                out = f.result()
-                if out.ok:
-                    finish(futs[f], out)
-                elif first_error is None:
-                    first_error = fail(futs[f], out)
-                    for g in pending:  # stop starting new tasks; let running ones finish and save
-                        g.cancel()
-    except BaseException:
-        for g in futs:
-            g.cancel()
-        raise
+    breaks = 0
+    while todo and first_error is None:
+        pool = _local_pool(ctx)
+        notices = ctx.extra.get("_pool_notices")
+        futs = {pool.submit(*subs[k]): k for k in todo}
+        pending = set(futs)
+        broken = progressed = False
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=NOTICE_POLL_S, return_when=FIRST_COMPLETED)
+                _forward_notices(notices)
+                for f in done:
+                    if f.cancelled():
+                        continue
+                    k = futs[f]
+                    try:
+                        out = f.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        continue
+                    task = todo.pop(k)
+                    if out.ok:
+                        finish(task, out)
+                        progressed = True
+                    elif first_error is None:
+                        first_error = fail(task, out)
+                        for g in pending:  # stop starting new tasks; let running ones finish and save
+                            g.cancel()
+        except BaseException:
+            for g in futs:
+                g.cancel()
+            raise
+        if not broken:
+            break
+        breaks = 1 if progressed else breaks + 1
+        # the broken pool is of no further use; the next round starts a fresh one
+        for key in [key for key in ctx.extra if isinstance(key, tuple) and key[0] == "_pool"]:
+            ctx.extra.pop(key).shutdown(wait=False, cancel_futures=True)
+        for k in [k for k in todo if store.has(k)]:  # saved before its worker died
+            finish(todo.pop(k), _Outcome(True, store.load(k), 0.0, saved=True))
+        if breaks > MAX_POOL_BREAKS:
+            raise WorkersDied(f"pool worker processes died {breaks} times in a row with no task finished "
+                              f"in between ({len(todo)} tasks left); a task may be killing its worker "
+                              f"(memory?); see the log")
+        if todo and first_error is None:
+            log.warning("a pool worker process died; %d tasks not finished are submitted again to a new pool",
+                        len(todo))
     if first_error is not None:
         raise first_error
 

@@ -1,8 +1,14 @@
-"""The result store: one NetCDF file per task, keyed by the task's full configuration.
+"""The result store: one NetCDF file per task, keyed by the task's configuration and code.
 
-A task's key is the SHA-256 of its function's qualified name, the canonical JSON of its arguments
-and the package version (:func:`task_key`), so a rerun with the same configuration finds the result
-and a change of any parameter, of the function or of the package version computes it anew.
+A task's key has two parts, ``CONFIG-CODE``. ``CONFIG`` is the SHA-256 of its function's qualified
+name, the canonical JSON of its arguments and the package version (:func:`task_key`); ``CODE`` is
+the hash of the source the task can execute, its module and the package modules it reaches through
+imports (:func:`myometrium.runtime.codehash.code_hash`). A rerun with the same configuration and
+the same code finds the result; a change of any parameter, of the package version or of the code
+the task runs computes it anew. A paper-scale run is stopped and resumed many times, so a result
+made by other code must never be reused: a stored result with the same ``CONFIG`` and another
+``CODE`` (or none, a key of ``CONFIG`` only) is *stale*; :meth:`ResultStore.load` refuses it
+(:class:`StaleResult`), :meth:`ResultStore.stale` lists it, and saving the fresh result removes it.
 
 Every write goes to a uniquely named temporary file in the destination directory and is moved into
 place with :func:`os.replace`, which is atomic on POSIX file systems: a reader sees either no
@@ -44,6 +50,7 @@ from .. import __version__
 
 __all__ = [
     "ResultStore",
+    "StaleResult",
     "canonical",
     "canonical_json",
     "fn_name",
@@ -226,6 +233,21 @@ def _write_json_atomic(obj: Any, path: Path) -> None:
 # the store
 
 
+class StaleResult(KeyError):
+    """A result is stored for the task's configuration but was made by other code."""
+
+    def __init__(self, key: str, stale: list[str]) -> None:
+        self.key, self.stale = key, stale
+        super().__init__(f"result {key[:12]} is stored only as made by other code ({', '.join(stale)}); "
+                         f"it must be computed again")
+
+
+def split_key(key: str) -> tuple[str, str]:
+    """``(CONFIG, CODE)`` of a store key (``CODE`` is ``""`` for a key of ``CONFIG`` only)."""
+    config, _, code = key.partition("-")
+    return config, code
+
+
 class ResultStore:
     """Task results on disk, one NetCDF file (plus a JSON provenance sidecar) per key.
 
@@ -248,9 +270,20 @@ class ResultStore:
 
     def path(self, key: str) -> Path:
         """The NetCDF file of ``key``."""
-        if not key or any(c not in "0123456789abcdef" for c in key):
-            raise ValueError(f"store key must be a lowercase hex digest; got {key!r}")
+        config, code = split_key(key)
+        if (not config or any(c not in "0123456789abcdef" for c in config + code)
+                or key.count("-") > 1 or key.endswith("-")):
+            raise ValueError(f"store key must be a lowercase hex digest, or two joined by '-'; got {key!r}")
         return self.root / key[:2] / f"{key}.nc"
+
+    def stale(self, key: str) -> list[str]:
+        """Keys stored for the configuration of ``key`` with other code (or with no code hash)."""
+        config, _ = split_key(key)
+        d = self.path(key).parent
+        if not d.is_dir():
+            return []
+        out = [p.stem for p in d.glob(f"{config}*.nc") if p.stem != key and split_key(p.stem)[0] == config]
+        return sorted(out)
 
     def meta_path(self, key: str) -> Path:
         """The JSON provenance sidecar of ``key``."""
@@ -261,9 +294,15 @@ class ResultStore:
         return self.path(key).is_file()
 
     def load(self, key: str) -> xr.Dataset:
-        """The stored Dataset of ``key``, loaded into memory. Raises ``KeyError`` if absent."""
+        """The stored Dataset of ``key``, loaded into memory.
+
+        Raises :class:`StaleResult` (a ``KeyError``) if only results of the same configuration made
+        by other code are stored, ``KeyError`` if none is."""
         p = self.path(key)
         if not p.is_file():
+            stale = self.stale(key)
+            if stale:
+                raise StaleResult(key, stale)
             raise KeyError(key)
         return read_netcdf(p)
 
@@ -288,7 +327,14 @@ class ResultStore:
             **(meta or {}),
         }
         _write_json_atomic(record, self.meta_path(key))
-        return write_netcdf(ds, p)
+        out = write_netcdf(ds, p)
+        for old in self.stale(key):  # the fresh result replaces those made by other code
+            for q in (self.path(old), self.meta_path(old)):
+                try:
+                    q.unlink()
+                except FileNotFoundError:  # another process removed it first
+                    pass
+        return out
 
     def keys(self) -> list[str]:
         """All keys with a complete result."""
