@@ -67,3 +67,27 @@ def test_hand_made_spanning_and_whole_window():
     by_size = {s: (g, sp) for s, g, sp in zip(lab.all_sizes(), lab.giant(), lab.all_extents()[0])}
     assert by_size == {10: (True, True), 8: (True, True), 15: (False, False), 4: (False, False),
                        12: (True, False), 11: (False, False)}
+
+
+def test_observer_giant_flags_match_reference_on_a_run():
+    # the engine observer's (size, giant) pairs, streamed through engine chunks of 256 steps, equal
+    # the networkx reference on the offline activity volume of the same recorded run; both gains
+    # are below this tissue's alpha_c, so the lattice still oscillates: 4-5 giant clusters of
+    # thousands of site-steps beside 70-270 small avalanches
+    from myometrium.analysis.wave_clusters import WaveClusterObserver, activity_volume
+    from myometrium.engine import simulate
+    from myometrium.observers import MemoryRecorder
+    from myometrium.params import ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+
+    for alpha in (0.0, 0.1):
+        cfg = SimulationConfig(tissue=TissueParams(L=10, D=1.0, nc=0.6), control=ControlParams(alpha=alpha),
+                               noise=NoiseParams(sigma=0.05), integration=IntegrationParams(steps=900, equilibration=300),
+                               seed=3)
+        obs = WaveClusterObserver((0.05,), tau_mean=20.0)
+        ds = simulate(cfg, observers=[obs, MemoryRecorder(("V",), stride=1)], chunk=256)
+        n = int(ds.wave_n_clusters.values[0, 0])
+        got = sorted(zip(ds.wave_cluster_size.values[0, 0, :n].tolist(), ds.wave_cluster_giant.values[0, 0, :n].tolist()))
+        b = activity_volume(ds.rec_V.values[0], 0.05, dt=0.1, tau_mean=20.0, start=300)
+        ref = sorted((s, bool(sp or (t0 == 0 and t1 == b.shape[0] - 1))) for s, sp, t0, t1 in _reference(b))
+        assert got == ref
+        assert 0 < sum(g for _, g in got) < n - 5  # both populations are there

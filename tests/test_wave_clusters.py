@@ -222,7 +222,8 @@ def test_cli_clusters_and_effort_map_match_direct_runs(capsys):
     s = cluster_sizes_from(ds)
     assert s.size > 5 and out["n_clusters"] == s.size
     assert out["sizes_summary"]["max"] == s.max() and out["sizes_summary"]["total_active"] == s.sum()
-    f = fit_power_law_tail(s)
+    f = fit_power_law_tail(s, giant=ds["wave_cluster_giant"].values[0, 0, : s.size])
+    assert out["tail"]["n_giant"] == f.n_giant and out["tail"]["xmax"] == f.xmax
     assert out["tail"]["xmin"] == f.xmin and out["tail"]["alpha"] == pytest.approx(f.alpha, rel=1e-12)
     assert set(out["tail"]) >= {"alpha", "xmin", "vs_lognormal", "vs_exponential"}
 

@@ -152,17 +152,15 @@ def register(app: typer.Typer) -> None:
         obs = WaveClusterObserver(th, tau_mean=tau_mean)
         ds = simulate(cfg, member_ids=[member], observers=[obs])
         s = cluster_sizes_from(ds)
-        fit = fit_power_law_tail(s)
+        giant = ds["wave_cluster_giant"].values[0, 0, : s.size]  # one member, one threshold: same order as s
+        fit = fit_power_law_tail(s, giant=giant)  # the avalanches' tail (analysis.tails, "Two populations")
         summary = {"total_active": int(s.sum()), "mean": float(s.mean()) if s.size else None,
                    "median": float(np.median(s)) if s.size else None, "max": int(s.max()) if s.size else None,
                    "q90": float(np.quantile(s, 0.9)) if s.size else None,
                    "q99": float(np.quantile(s, 0.99)) if s.size else None,
                    "frames": int(ds["wave_window_frames"].values[0]), "active_fraction":
                    float(s.sum() / max(1, int(ds["wave_window_frames"].values[0]) * L * L))}
-        tail = {"alpha": fit.alpha, "sigma": fit.sigma, "xmin": fit.xmin, "n_tail": fit.n_tail, "ks": fit.ks,
-                "vs_lognormal": {"R": fit.vs_lognormal[0], "p": fit.vs_lognormal[1]},
-                "vs_exponential": {"R": fit.vs_exponential[0], "p": fit.vs_exponential[1]},
-                "power_law_preferred": fit.power_law_preferred}
+        tail = {**fit.to_dict(), "power_law_preferred": fit.power_law_preferred}
         out = {"nc": nc, "alpha": alpha, "sigma": sigma, "D": D, "L": L, "steps": steps, "equilibration": eq,
                "threshold": th, "tau_mean": tau_mean, "seed": seed, "member": member,
                "mu_bar": float(ds["mu_bar"].values[0]), "n_clusters": int(s.size),
