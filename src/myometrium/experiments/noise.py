@@ -16,8 +16,10 @@ What each figure dataset holds
   mean, as the paper's curve), wave clusters counted over (T_eq, T] by
   :class:`~myometrium.analysis.wave_clusters.WaveClusterObserver` for several activity thresholds
   at once; pooled size histograms ``size_count`` (nc, activity_threshold, size) of the avalanches
-  -- clusters that neither span the lattice nor last the whole window; those, ``n_giant``, are
-  counted apart (:mod:`myometrium.analysis.tails`, "Two populations") -- and per-curve power-law
+  -- clusters that neither span the lattice nor last the whole window (those, ``n_giant``, are
+  counted apart: :mod:`myometrium.analysis.tails`, "Two populations"), in realisations that do not
+  run below their own deterministic alpha_c (those oscillate; their clusters, ``n_oscillating``,
+  are counted apart too: :func:`clusters_near_boundary`) -- and per-curve power-law
   tail fits over [``tail_xmin``, ``tail_xmax``] (``tail_alpha``, ``tail_sigma``, ``tail_n``,
   normalised likelihood ratios ``R_truncated``/``p_truncated``, ``R_lognormal``/``p_lognormal``,
   ``R_exponential``/``p_exponential``, and ``bic_<law>`` for the four laws). Sizes C are numbers
@@ -340,6 +342,7 @@ def clusters_near_boundary(
     nc_values=None,
     thresholds=None,
     alpha_ref: str = "mean",
+    separate_oscillating: bool = True,
 ) -> xr.Dataset:
     """Fig. 2d data: pooled wave-cluster size histograms and tail fits per (n_c, threshold).
 
@@ -353,6 +356,16 @@ def clusters_near_boundary(
         ``"mean"`` (paper): alpha = mean alpha_c(n_c) + delta for every realisation;
         ``"realisation"``: each realisation at its own alpha_c^(m) + delta (only for m < M of the
         boundary).
+    separate_oscillating : bool
+        Set apart the realisations that run below their own deterministic boundary, alpha <
+        alpha_c^(m) (or whose tissue no alpha of the boundary scan suppresses): their limit cycle
+        is stable, so they oscillate whatever the noise, and their clusters are the recurring
+        cycles of an oscillating patch -- at L = 20 ~5e3 site-steps each, on a quarter of the
+        lattice, neither spanning it nor lasting the window -- which pooled with the avalanches
+        make the CCDF's plateau from ~10 to ~1e4. Their clusters are counted in ``n_oscillating``
+        and left out of the histograms and fits (default True; the paper does not say; only
+        realisations with a known alpha_c^(m), m < M of the boundary, can be judged). With
+        ``alpha_ref="realisation"`` no realisation is below its own boundary.
     """
     from ..runtime import Task
 
@@ -391,10 +404,15 @@ def clusters_near_boundary(
                                                  m=m, thresholds=list(ths), tau_mean=sc.tau_mean),
                               name=f"clusters nc={nc} m={m}"))
     res = _run(tasks, ctx, "wave clusters")
-    per: list[list[xr.Dataset]] = [[] for _ in ncs]
+    osc = np.zeros((len(ncs), M), dtype=bool)  # below its own deterministic boundary (docstring)
+    if separate_oscillating:
+        for i, m in where:
+            osc[i, m] = m < Mb and not alphas[i, m] >= own[i, m]  # a NaN alpha_c^(m): never suppressed
+    per: list[list[xr.Dataset]] = [[] for _ in ncs]  # pooled into the avalanche histograms
+    rest: list[list[xr.Dataset]] = [[] for _ in ncs]  # oscillating realisations, set apart
     mu_bar, f_o = np.full((len(ncs), M), np.nan), np.full((len(ncs), M), np.nan)
     for (i, m), r in zip(where, res):
-        per[i].append(r)
+        (rest if osc[i, m] else per)[i].append(r)
         mu_bar[i, m], f_o[i, m] = float(r["mu_bar"]), float(r["f_o"])
 
     # pool realisations: one histogram per (nc, threshold) on a common padded axis
@@ -430,8 +448,14 @@ def clusters_near_boundary(
         "size_value": (("nc", "activity_threshold", "size"), SV,
                        {"long_name": "distinct avalanche sizes C (site-time points), 0-padded"}),
         "size_count": (("nc", "activity_threshold", "size"), SC, {"long_name": "number of clusters of that size"}),
-        "n_clusters": (dims2, np.array([[sum(int(r["n_clusters"].values[k]) for r in per[i])
+        "n_clusters": (dims2, np.array([[sum(int(r["n_clusters"].values[k]) for r in per[i] + rest[i])
                                          for k in range(len(ths))] for i in range(len(ncs))])),
+        "n_oscillating": (dims2, np.array([[sum(int(r["n_clusters"].values[k]) for r in rest[i])
+                                            for k in range(len(ths))] for i in range(len(ncs))],
+                                          dtype=np.int64).reshape(len(ncs), len(ths)),
+                          {"long_name": "clusters of realisations below their own alpha_c (not in size_count)"}),
+        "oscillating": (("nc", "realisation"), osc,
+                        {"long_name": "realisation below its own deterministic alpha_c, set apart"}),
         "n_giant": (dims2, np.array([[sum(int(r["n_giant"].values[k]) for r in per[i]) for k in range(len(ths))]
                                      for i in range(len(ncs))], dtype=np.int64).reshape(len(ncs), len(ths)),
                     {"long_name": "clusters spanning the lattice or lasting the whole window (not in size_count)"}),
@@ -453,7 +477,7 @@ def clusters_near_boundary(
 
 
 #: variables of the own-boundary variant copied into the Fig. 2d Dataset (suffix ``_own``)
-_OWN_VARS = ("size_value", "size_count", "n_clusters", "n_giant", "alpha", "mu_bar", "tail_alpha", "tail_sigma",
+_OWN_VARS = ("size_value", "size_count", "n_clusters", "n_giant", "n_oscillating", "alpha", "mu_bar", "tail_alpha", "tail_sigma",
              "tail_xmin", "tail_xmax", "tail_n", "R_lognormal", "p_lognormal", "R_exponential", "p_exponential")
 
 

@@ -91,8 +91,9 @@ def plot_2d(ds: xr.Dataset):
     ax.set_xlabel("wave-cluster size $C$ (site-steps)")
     ax.set_ylabel(r"$P(C \geq x)$")
     ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)"
-                 + (f"\navalanches only ({int(ds['n_giant'].sel(activity_threshold=th).sum())} spanning or "
-                    "whole-window clusters left out)" if "n_giant" in ds else ""), fontsize=8)
+                 + (f"\nleft out: {int(ds['oscillating'].sum())} runs below their own $\\alpha_c$, "
+                    f"{int(ds['n_giant'].sel(activity_threshold=th).sum())} spanning clusters"
+                    if "n_oscillating" in ds else ""), fontsize=8)
     ax.legend(fontsize=7, loc="lower left")
     ths = ds["activity_threshold"].values
     for nc in ds["nc"].values:
