@@ -20,7 +20,10 @@ pooled with the avalanches they make a plateau in the CCDF over which no x_min s
 avalanches' tail. :func:`fit_power_law_tail` takes the giant flag of each size (``giant=``, from
 :meth:`myometrium.analysis.wave_clusters.StreamingClusterLabeller.giant`) and fits the avalanche
 population only; ``xmin`` and ``xmax`` of the result are the range the laws were fitted on, the
-only range over which a fitted law may be drawn.
+only range over which a fitted law may be drawn. An oscillating realisation need not leave
+spanning clusters (at L = 20 an oscillating patch repeats clusters on a quarter of the lattice);
+Fig. 2d also sets apart, realisation by realisation, the runs below their own deterministic
+boundary (:func:`myometrium.experiments.noise.clusters_near_boundary`).
 
 Note that ``alpha`` is the exponent of the probability mass function; the CCDF P(C >= x) then
 falls as ``x^(1 - alpha)``.
