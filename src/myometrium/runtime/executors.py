@@ -501,9 +501,14 @@ def _run_pool(ctx, missing: dict[str, Task], subs, finish, fail, store: ResultSt
     while todo and first_error is None:
         pool = _local_pool(ctx)
         notices = ctx.extra.get("_pool_notices")
-        futs = {pool.submit(*subs[k]): k for k in todo}
-        pending = set(futs)
+        futs = {}
         broken = progressed = False
+        try:
+            for k in todo:
+                futs[pool.submit(*subs[k])] = k
+        except BrokenProcessPool:  # a worker died while the tasks were being submitted
+            broken = True
+        pending = set(futs)
         try:
             while pending:
                 done, pending = wait(pending, timeout=NOTICE_POLL_S, return_when=FIRST_COMPLETED)
@@ -537,7 +542,7 @@ def _run_pool(ctx, missing: dict[str, Task], subs, finish, fail, store: ResultSt
             ctx.extra.pop(key).shutdown(wait=False, cancel_futures=True)
         for k in [k for k in todo if store.has(k)]:  # saved before its worker died
             finish(todo.pop(k), _Outcome(True, store.load(k), 0.0, saved=True))
-        if breaks > MAX_POOL_BREAKS:
+        if breaks > MAX_POOL_BREAKS and first_error is None:
             raise WorkersDied(f"pool worker processes died {breaks} times in a row with no task finished "
                               f"in between ({len(todo)} tasks left); a task may be killing its worker "
                               f"(memory?); see the log")
