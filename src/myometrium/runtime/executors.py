@@ -34,8 +34,8 @@ A pool worker killed mid-task (SIGKILL, the kernel's out-of-memory killer) break
 can tell whether it was the one killed. :func:`run_tasks` then starts a new pool and submits again
 every task whose result is not in the store (a task is pure, so its result is the one an
 uninterrupted run would have made, bit for bit). It gives up, with :class:`WorkersDied`, after
-:data:`MAX_POOL_BREAKS` breaks in a row with no task finished in between (a task that kills every
-worker it runs on). A Dask worker that dies is restarted by its nanny and the scheduler runs its
+more than :data:`MAX_POOL_BREAKS` breaks in a row with no task finished in between (a task that
+kills every worker it runs on). A Dask worker that dies is restarted by its nanny and the scheduler runs its
 tasks on another worker, up to ``distributed.scheduler.allowed-failures`` times per task (Dask's
 own retry; then the task fails with ``KilledWorker``).
 
@@ -129,7 +129,8 @@ class Task:
 
 
 class WorkersDied(RuntimeError):
-    """Pool worker processes died (killed, out of memory) :data:`MAX_POOL_BREAKS` times in a row."""
+    """Pool worker processes died (killed, out of memory) more than :data:`MAX_POOL_BREAKS` times in
+    a row with no task finished in between."""
 
 
 class TaskFailed(RuntimeError):
