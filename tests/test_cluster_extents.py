@@ -81,12 +81,13 @@ def test_observer_giant_flags_match_reference_on_a_run():
 
     for alpha in (0.0, 0.1):
         cfg = SimulationConfig(tissue=TissueParams(L=10, D=1.0, nc=0.6), control=ControlParams(alpha=alpha),
-                               noise=NoiseParams(sigma=0.05), integration=IntegrationParams(steps=900, equilibration=300),
-                               seed=3)
+                               noise=NoiseParams(sigma=0.05),
+                               integration=IntegrationParams(steps=900, equilibration=300), seed=3)
         obs = WaveClusterObserver((0.05,), tau_mean=20.0)
         ds = simulate(cfg, observers=[obs, MemoryRecorder(("V",), stride=1)], chunk=256)
         n = int(ds.wave_n_clusters.values[0, 0])
-        got = sorted(zip(ds.wave_cluster_size.values[0, 0, :n].tolist(), ds.wave_cluster_giant.values[0, 0, :n].tolist()))
+        got = sorted(zip(ds.wave_cluster_size.values[0, 0, :n].tolist(),
+                         ds.wave_cluster_giant.values[0, 0, :n].tolist()))
         b = activity_volume(ds.rec_V.values[0], 0.05, dt=0.1, tau_mean=20.0, start=300)
         ref = sorted((s, bool(sp or (t0 == 0 and t1 == b.shape[0] - 1))) for s, sp, t0, t1 in _reference(b))
         assert got == ref

@@ -41,8 +41,8 @@ def test_code_files_cover_the_task_module_and_what_it_imports_only():
     assert all((PKG.parent / f).is_file() for f in sim)
 
 
-_HASH_SCRIPT = "import sys, json; from myometrium.experiments import noise; from myometrium.runtime import code_hash; " \
-               "print(json.dumps([code_hash(noise.tail_fit_task), code_hash(noise.cluster_task)]))"
+_HASH_SCRIPT = ("import json; from myometrium.experiments import noise; from myometrium.runtime import code_hash; "
+                "print(json.dumps([code_hash(noise.tail_fit_task), code_hash(noise.cluster_task)]))")
 
 
 def _python(code_or_script, pythonpath: Path, *args, cwd=None):

@@ -477,7 +477,8 @@ def clusters_near_boundary(
 
 
 #: variables of the own-boundary variant copied into the Fig. 2d Dataset (suffix ``_own``)
-_OWN_VARS = ("size_value", "size_count", "n_clusters", "n_giant", "n_oscillating", "alpha", "mu_bar", "tail_alpha", "tail_sigma",
+_OWN_VARS = ("size_value", "size_count", "n_clusters", "n_giant", "n_oscillating", "alpha", "mu_bar", "tail_alpha",
+             "tail_sigma",
              "tail_xmin", "tail_xmax", "tail_n", "R_lognormal", "p_lognormal", "R_exponential", "p_exponential")
 
 
