@@ -137,7 +137,7 @@ def claims_2d(ds: xr.Dataset) -> list[dict[str, str]]:
         good = (Re > 0) & (pe < 0.1) & ~((Rl < 0) & (pl < 0.1))
         beats_exp = (Re > 0) & (pe < 0.1)
         ln_better = (Rl < 0) & (pl < 0.1)
-        txt = "; ".join(f"n_c={n:g}: xmin={xm:g}, n_tail={nt:.0f}, vs exp R={re:.0f} (p={p1:.1g}), "
+        txt = "; ".join(f"n_c={n:g}: xmin={xm:g}, n_tail={nt:.0f}, vs exp R={re:.1f} (p={p1:.1g}), "
                         f"vs lognormal R={rl:.1f} (p={p2:.2g})"
                         for n, xm, nt, re, p1, rl, p2, o in zip(nc, d["tail_xmin"].values, d["tail_n"].values,
                                                                  Re, pe, Rl, pl, ok) if o)

@@ -67,11 +67,14 @@ def plot_2d(ds: xr.Dataset):
         a, xmin = float(f["tail_alpha"]), float(f["tail_xmin"])
         if math.isfinite(a) and math.isfinite(xmin):
             p0 = float(np.mean(s >= xmin))
-            xx = np.geomspace(xmin, x.max(), 30)
+            xx = np.geomspace(xmin, float(f["tail_xmax"]) if "tail_xmax" in f else x.max(), 30)  # fitted range only
             ax.loglog(xx, p0 * (xx / xmin) ** (1.0 - a), ls=":", color=line.get_color(), lw=1.2)
     ax.set_xlabel("wave-cluster size $C$ (site-steps)")
     ax.set_ylabel(r"$P(C \geq x)$")
-    ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)", fontsize=8)
+    ax.set_title(rf"$\alpha=\alpha_c(n_c)+{ds.attrs.get('delta', 0.01)}$, threshold {th:g} (dotted: fits)"
+                 + (f"\nleft out: {int(ds['oscillating'].sum())} runs below their own $\\alpha_c$, "
+                    f"{int(ds['n_giant'].sel(activity_threshold=th).sum())} spanning clusters"
+                    if "n_oscillating" in ds else ""), fontsize=8)
     ax.legend(fontsize=7, loc="lower left")
     ths = ds["activity_threshold"].values
     for nc in ds["nc"].values:
