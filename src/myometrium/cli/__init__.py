@@ -50,6 +50,9 @@ def _register() -> None:
     from . import noise as _noise
 
     _noise.register(app)
+    from . import ehg as _ehg
+
+    _ehg.register(app)
 
 
 _register()

@@ -83,8 +83,8 @@ def write_record(ds: xr.Dataset, path: str | Path, member=None, comments: list[s
 
 
 def _checksum(col: np.ndarray) -> int:
-    s = int(np.asarray(col, dtype=np.int64).sum()) & 0xFFFF
-    return s - 0x10000 if s >= 0x8000 else s
+    """The 16-bit sum of a signal's samples (written signed or unsigned: compared modulo 2^16)."""
+    return int(np.asarray(col, dtype=np.int64).sum()) & 0xFFFF
 
 
 def read_record(path: str | Path) -> xr.Dataset:
@@ -139,7 +139,7 @@ def read_record(path: str | Path) -> xr.Dataset:
         raise ParameterError("WFDB record", f"{h.sig_len} x {h.n_sig} samples as its header states", dig.shape)
     for k in range(h.n_sig):
         want = h.checksum[k] if h.checksum is not None else None
-        if want is not None and _checksum(dig[:, k]) != int(want):
+        if want is not None and _checksum(dig[:, k]) != int(want) & 0xFFFF:
             raise ParameterError(f"checksum of signal {k} ({h.sig_name[k]})", f"{want} as the header states",
                                  _checksum(dig[:, k]), "the header disagrees with the data")
     gain = np.array([g if g else 200.0 for g in rec.adc_gain], dtype=float)  # WFDB: gain 0 means 200
