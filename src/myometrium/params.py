@@ -138,6 +138,11 @@ class TissueParams(_Params):
     nc : fraction n_c of controlled myocytes; exactly ``round(nc * L**2)`` sites are controlled.
     init_amplitude : initial V, g, V_p drawn uniformly in [0, init_amplitude) ("small random values");
         mu(0) = 0 always (paper, Methods).
+    nc_gradient : change of the controlled fraction across the lattice along y, the fundus-cervix
+        axis: row y holds ``round(n_c(y) L)`` controlled sites with
+        ``n_c(y) = nc + nc_gradient * ((y + 1/2) / L - 1/2)`` (row 0 the fundal edge; a positive
+        gradient leaves the fundus weakly controlled). 0 (default): the paper's uniform draw,
+        bit for bit, and absent from :meth:`to_dict` so that parameter hashes are unchanged.
     """
 
     L: int = 64
@@ -145,6 +150,7 @@ class TissueParams(_Params):
     f: float = 0.7
     nc: float = 0.7
     init_amplitude: float = 0.01
+    nc_gradient: float = 0.0
 
     def __post_init__(self) -> None:
         _check_int("L", self.L, 1, 4096)
@@ -152,6 +158,18 @@ class TissueParams(_Params):
         _check_range("f", self.f, 0.0, 50.0)
         _check_range("n_c", self.nc, 0.0, 1.0)
         _check_range("init_amplitude", self.init_amplitude, 0.0)
+        _check_finite("nc_gradient", self.nc_gradient)
+        if self.nc_gradient != 0:
+            half = 0.5 * abs(float(self.nc_gradient))
+            if self.nc - half < -1e-12 or self.nc + half > 1 + 1e-12:
+                raise ParameterError("nc_gradient", f"such that n_c(y) stays in [0, 1]: |nc_gradient| <= "
+                                     f"{2 * min(self.nc, 1 - self.nc):g} at n_c = {self.nc:g}", self.nc_gradient)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        if d["nc_gradient"] == 0:
+            del d["nc_gradient"]
+        return d
 
 
 @dataclass(frozen=True)

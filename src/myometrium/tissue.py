@@ -19,7 +19,7 @@ import numpy as np
 from .errors import ParameterError
 from .params import TissueParams
 
-__all__ = ["Tissue", "as_generator", "member_rng", "noise_key", "realise_tissue"]
+__all__ = ["Tissue", "as_generator", "controlled_fraction_profile", "member_rng", "noise_key", "realise_tissue"]
 
 
 def as_generator(rng: np.random.Generator | int | np.random.SeedSequence) -> np.random.Generator:
@@ -104,8 +104,15 @@ class Tissue:
         return cls(np.full((L, L), n_p), np.full((L, L), 1.0 if controlled else 0.0), st)
 
 
+def controlled_fraction_profile(params: TissueParams) -> np.ndarray:
+    """n_c(y) of each row y (row 0: the fundal edge), see ``TissueParams.nc_gradient``."""
+    y = (np.arange(params.L) + 0.5) / params.L - 0.5
+    return params.nc + params.nc_gradient * y
+
+
 def realise_tissue(params: TissueParams, rng: np.random.Generator | int) -> Tissue:
-    """Draw one realisation: exactly ``round(nc L^2)`` controlled sites uniformly without replacement,
+    """Draw one realisation: exactly ``round(nc L^2)`` controlled sites uniformly without replacement
+    (with ``params.nc_gradient``: ``round(n_c(y) L)`` in each row y instead),
     n_p,i i.i.d. Poisson(f), and (V, g, V_p) uniform in [0, init_amplitude), mu = 0.
 
     References
@@ -115,9 +122,15 @@ def realise_tissue(params: TissueParams, rng: np.random.Generator | int) -> Tiss
     rng = as_generator(rng)
     L = params.L
     n = L * L
-    n_ctrl = int(round(params.nc * n))
     ctrl = np.zeros(n)
-    ctrl[rng.choice(n, size=n_ctrl, replace=False)] = 1.0
+    if params.nc_gradient == 0:
+        n_ctrl = int(round(params.nc * n))
+        ctrl[rng.choice(n, size=n_ctrl, replace=False)] = 1.0
+    else:
+        # fundus-cervix gradient: round(n_c(y) L) controlled sites drawn uniformly in each row
+        for y, nc_y in enumerate(controlled_fraction_profile(params)):
+            k = int(round(min(max(nc_y, 0.0), 1.0) * L))
+            ctrl[y * L + rng.choice(L, size=k, replace=False)] = 1.0
     n_p = rng.poisson(params.f, size=n)
     init = np.zeros((4, L, L))
     init[:3] = rng.uniform(0.0, params.init_amplitude, size=(3, L, L)) if params.init_amplitude > 0 else 0.0
