@@ -34,7 +34,7 @@ import xarray as xr
 from ..errors import ParameterError
 from .ews import Preprocessing, kendall_tau, window_cell_stats
 
-__all__ = ["FEATURES", "channel_features", "pair_features", "sentinel", "windows"]
+__all__ = ["FEATURES", "channel_features", "electrode_event_clusters", "pair_features", "sentinel", "windows"]
 
 FEATURES = ("rms", "peak_frequency", "median_frequency", "sample_entropy")
 
@@ -180,3 +180,68 @@ def sentinel(sig: np.ndarray, window: int, stride: int, W: int | None = None,
         coords={"kind": ["avgpower", "maxpeak"], "window_start": ("window", starts)},
         attrs={"window_samples": int(window), "stride_samples": int(stride), "W": W},
     )
+
+
+def electrode_event_clusters(potential: np.ndarray, grid: tuple[int, int], dt_sample: float, *,
+                             k: float = 3.0, tau_mean: float = 200.0, start: int = 0) -> dict[str, np.ndarray]:
+    """Events seen by a grid of electrodes and their space-time clusters (what the EHG can infer
+    about the wave clusters of Sec. 3.1).
+
+    An electrode is *active* at a sample when its amplitude ``|phi_e - m_e|`` (``m_e`` the causal
+    exponential running mean with time constant ``tau_mean`` model units, the recursion of
+    :func:`myometrium.analysis.wave_clusters.ema_amplitude`) exceeds ``k`` robust standard
+    deviations (``1.4826 x`` the median absolute deviation of ``phi_e - m_e`` over the counted
+    samples). Why
+    this rule: the electrodes see a sum over many sites, whose scale depends on the layout and the
+    height, so an absolute threshold (as 0.05 on V for the lattice) has no meaning there; a
+    multiple of each channel's own robust spread is what a clinician's detector does, and
+    ``k = 3`` keeps a Gaussian channel active ~0.3 % of the time, the order of the lattice's active
+    fraction at the default threshold (0.02-0.4 %).
+
+    Clusters are the 6-connected components (``scipy.ndimage.label``) of the active set in
+    (sample, grid row, grid column), not periodic (a grid has edges); the size of a cluster is its
+    number of electrode-samples and its extent the number of distinct electrodes it covers.
+
+    Parameters
+    ----------
+    potential : (electrode, sample), electrodes row-major over ``grid``
+    grid : (rows, columns)
+    dt_sample : model time between samples
+    start : first sample counted (the running mean runs from sample 0)
+
+    Returns
+    -------
+    dict with ``sizes``, ``extents`` (per cluster), ``events_per_electrode`` (up-crossings of the
+    threshold per electrode over the counted samples) and ``active_fraction``.
+    """
+    from scipy import ndimage
+
+    from .wave_clusters import STRUCTURE
+
+    P = np.asarray(potential, dtype=float)
+    ny, nx = int(grid[0]), int(grid[1])
+    if P.ndim != 2 or P.shape[0] != ny * nx:
+        raise ParameterError("potential", f"an (electrode, sample) array with {ny * nx} electrodes", P.shape)
+    if not 0 <= start < P.shape[1]:
+        raise ParameterError("start", f"in [0, {P.shape[1] - 1}]", start)
+    w = float(-np.expm1(-dt_sample / tau_mean))
+    dev = np.empty_like(P)
+    m = P[:, 0].copy()
+    for t in range(P.shape[1]):  # signed deviation from the causal running mean
+        dev[:, t] = P[:, t] - m
+        m += w * dev[:, t]
+    dev = dev[:, start:]
+    mad = np.median(np.abs(dev - np.median(dev, axis=1, keepdims=True)), axis=1)
+    th = k * 1.4826 * mad
+    active = np.abs(dev) > th[:, None]
+    active[th <= 0] = False
+    vol = active.T.reshape(-1, ny, nx)
+    lab, n = ndimage.label(vol, structure=STRUCTURE)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)[1:]
+    e_idx = np.broadcast_to(np.arange(ny * nx).reshape(1, ny, nx), vol.shape)
+    on = lab > 0
+    pairs = np.unique(np.stack([lab[on], e_idx[on]], axis=1), axis=0) if on.any() else np.zeros((0, 2), int)
+    extents = np.bincount(pairs[:, 0], minlength=n + 1)[1:] if n else np.zeros(0, int)
+    ups = (active[:, 1:] & ~active[:, :-1]).sum(axis=1) + active[:, 0]
+    return {"sizes": sizes.astype(np.int64), "extents": extents.astype(np.int64),
+            "events_per_electrode": ups.astype(np.int64), "active_fraction": float(active.mean())}

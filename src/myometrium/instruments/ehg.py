@@ -398,6 +398,10 @@ class EHGObserver(AbstractObserver):
         Which recorded field drives the electrodes.
     start_step : int
         Samples are kept for global steps > ``start_step`` (default 0: the whole run).
+    name : str
+        Prefix of the output's variable and dimensions (default ``"ehg"``: ``ehg_potential``,
+        ``electrode``, ``sample``); another name (``NAME_potential``, ``NAME_electrode``,
+        ``NAME_sample``) lets several layouts watch one run side by side.
 
     Output
     ------
@@ -412,7 +416,10 @@ class EHGObserver(AbstractObserver):
 
     def __init__(self, layout: Layout, fs: float = 20.0, scale: PhysicalScale = PhysicalScale(),
                  conductor: VolumeConductor = VolumeConductor(), D: float = 1.0, field: str = "V",
-                 start_step: int = 0):
+                 start_step: int = 0, name: str = "ehg"):
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ParameterError("name", "an identifier", name)
+        self.name = name
         if not isinstance(layout, Layout):
             raise ParameterError("layout", "a Layout", type(layout).__name__)
         if field not in ("V", "V_obs"):
@@ -451,8 +458,12 @@ class EHGObserver(AbstractObserver):
         B, n_e = self.info.n_members, self.layout.n_electrodes
         arr = np.concatenate(self._chunks, axis=2) if self._chunks else np.zeros((B, n_e, 0))
         steps = np.concatenate(self._steps) if self._steps else np.zeros(0, dtype=np.int64)
-        return potentials_dataset(arr, steps, self.info.dt, self.layout, self.fs, self.scale, self.conductor,
-                                  self.D)
+        ds = potentials_dataset(arr, steps, self.info.dt, self.layout, self.fs, self.scale, self.conductor, self.D)
+        if self.name != "ehg":
+            n = self.name
+            ds = ds.rename({"ehg_potential": f"{n}_potential", "electrode": f"{n}_electrode", "sample": f"{n}_sample",
+                            "sample_step": f"{n}_sample_step", "sample_time_s": f"{n}_sample_time_s"})
+        return ds
 
 
 def potentials_dataset(arr, steps, dt, layout, fs, scale, conductor, D) -> xr.Dataset:
