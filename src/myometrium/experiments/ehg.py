@@ -10,6 +10,8 @@ grid (:func:`myometrium.analysis.ehg_features.electrode_event_clusters`); the po
 of their sizes (:func:`myometrium.analysis.tails.fit_power_law_tail`) is set against the lattice's
 own wave-cluster exponent (:class:`myometrium.analysis.wave_clusters.WaveClusterObserver`, the
 paper's definition). The question: which electrode density recovers the exponent within its error?
+Electrode cluster sizes count electrode-samples (one sample per 10 steps at 20 Hz), the lattice's
+site-steps: the units differ, a power-law exponent does not depend on them.
 
 **EHG2 -- structured control and fundal sentinels.** The controlled fraction varies along the
 fundus-cervix axis (``TissueParams.nc_gradient``: n_c(y) from nc - g/2 at the fundal edge to
@@ -33,9 +35,11 @@ height 10 mm.
 
 * ``tiny``: EHG1 at the tiny phase boundary's L = 8, one run of 3,000 steps; EHG2 at L = 8, 4
   members per class, the tiny EWS ramp. Seconds.
-* ``quick``: EHG1 at L = 20 (the quick boundary), 2 runs of 16,000 steps (T_eq = 4,000); EHG2 at
-  L = 16, 8 members per class, the quick EWS ramp (N_burn 500, N_ramp 10,000, N_win 1,024,
-  stride 128). Measured on the shared 2-core machine (load ~6-10): see CHANGELOG / the report.
+* ``quick``: EHG1 at L = 20 (the quick boundary), 4 runs of 16,000 steps (T_eq = 4,000); EHG2 at
+  L = 16, 16 members per class, the quick EWS ramp (N_burn 500, N_ramp 10,000, N_win 1,024,
+  stride 128). Measured on the shared 2-core machine under a load of ~8, phase boundary cached:
+  EHG1 26 s with half its runs cached (from scratch ~35 s), EHG2 15 s with half its trajectories
+  cached (~25 s from scratch).
 * ``paper``: EHG1 at L = 64, 10 runs of 327,680 steps; EHG2 at L = 64 with the paper's ramp, 100
   members per class.
 
@@ -79,7 +83,7 @@ class UndersamplingSetup:
 
 def undersampling_setup(profile: Profile) -> UndersamplingSetup:
     return profile.pick(UndersamplingSetup(M=1, steps=3000, eq=1000),
-                        UndersamplingSetup(M=2, steps=16_000, eq=4000),
+                        UndersamplingSetup(M=4, steps=16_000, eq=4000),
                         UndersamplingSetup())
 
 
@@ -172,13 +176,14 @@ def compute_undersampling(profile: Profile, ctx: RunContext) -> xr.Dataset:
     res = run_tasks([Task(undersampling_task, dict(base, m=m), name=f"EHG1 run {m}") for m in range(su.M)], ctx,
                     label="EHG undersampling")
     sources = ["lattice"] + [f"grid{n}" for n in grids]
-    fit = {k: np.full(len(sources), np.nan) for k in ("alpha", "sigma", "xmin", "n_tail", "n")}
+    fit = {k: np.full(len(sources), np.nan) for k in ("alpha", "sigma", "xmin", "n_tail", "n", "largest")}
     ccdf_x, ccdf_y = [], []
     for i, s in enumerate(sources):
         x = _pool(res, "size_value", "size_count", "source", s)
         f = fit_power_law_tail(x, rng=i)
         fit["alpha"][i], fit["sigma"][i], fit["xmin"][i] = f.alpha, f.sigma, f.xmin
         fit["n_tail"][i], fit["n"][i] = f.n_tail, f.n
+        fit["largest"][i] = x.max() if x.size else 0
         u = np.unique(x)
         ccdf_x.append(u)
         ccdf_y.append(np.array([(x >= v).mean() for v in u]))
@@ -196,6 +201,7 @@ def compute_undersampling(profile: Profile, ctx: RunContext) -> xr.Dataset:
         {"tail_alpha": ("source", fit["alpha"], {"long_name": "power-law exponent of P(C) above x_min"}),
          "tail_sigma": ("source", fit["sigma"]), "tail_xmin": ("source", fit["xmin"]),
          "tail_n": ("source", fit["n_tail"]), "n_clusters": ("source", fit["n"]),
+         "largest": ("source", fit["largest"], {"long_name": "largest cluster size"}),
          "ccdf_x": (("source", "rank"), CX), "ccdf_y": (("source", "rank"), CY),
          "mean_extent": ("grid", ext_mean, {"long_name": "mean number of electrodes a cluster covers"}),
          "events_per_min": ("grid", rate, {"long_name": "events per electrode per minute"})},
@@ -230,6 +236,8 @@ def claims_undersampling(ds: xr.Dataset) -> list[dict[str, str]]:
         rows.append({"claim": "4x4 EHG grids undersample the power law of cluster sizes (exponent differs from the "
                               "lattice's by more than twice the combined error)",
                      "measured": desc, "verdict": "holds" if differs else "does not hold"})
+    big = ", ".join(f"{k}: {int(v)}" for k, v in zip(src, ds["largest"].values))
+    rows[0]["measured"] += f"; largest cluster {big}"
     rows.append({"claim": "an electrode density recovers the lattice exponent within its error (2 sigma)",
                  "measured": f"coarsest grid within 2 sigma: {first}; grids: {', '.join(grids)}",
                  "verdict": "holds" if within else "does not hold"})
@@ -259,7 +267,7 @@ class FundalSetup:
 def fundal_setup(profile: Profile) -> FundalSetup:
     return profile.pick(
         FundalSetup(L=8, members=4, n_burn=500, n_ramp=1_500, window=256, stride=64),
-        FundalSetup(L=16, members=8, n_burn=500, n_ramp=10_000, window=1_024, stride=128),
+        FundalSetup(L=16, members=16, n_burn=500, n_ramp=10_000, window=1_024, stride=128),
         FundalSetup(),
     )
 
@@ -344,19 +352,34 @@ def compute_fundal(profile: Profile, ctx: RunContext) -> xr.Dataset:
     )
 
 
+def auc_standard_error(auc: float, n_pos: int, n_neg: int) -> float:
+    """Hanley & McNeil (1982) standard error of an AUC from ``n_pos`` and ``n_neg`` scores."""
+    a = float(auc)
+    q1, q2 = a / (2 - a), 2 * a * a / (1 + a)
+    return math.sqrt(max(a * (1 - a) + (n_pos - 1) * (q1 - a * a) + (n_neg - 1) * (q2 - a * a), 0.0) / (n_pos * n_neg))
+
+
 def claims_fundal(ds: xr.Dataset) -> list[dict[str, str]]:
+    """The fundal row against the cervical row; a difference within two standard errors (Hanley-McNeil
+    of a single AUC, for each row, combined in quadrature: the rows' mean AUC is no more precise
+    than that, its electrodes seeing overlapping tissue) is not measurable at this ensemble size."""
     auc = ds["auc"].sel(kind="avgpower")
     rows = []
     top = auc.where(ds["grid_row"] == 0, drop=True).mean("electrode")
     bot = auc.where(ds["grid_row"] == 3, drop=True).mean("electrode")
-    small = int(ds.attrs["members"]) < 8
+    M = int(ds.attrs["members"])
     for f in ds["fraction"].values:
         t, b = float(top.sel(fraction=f)), float(bot.sel(fraction=f))
         ok = math.isfinite(t) and math.isfinite(b)
-        verdict = ("not measurable at this scale" if small or not ok else ("holds" if t > b else "does not hold"))
+        se = math.hypot(auc_standard_error(t, M, M), auc_standard_error(b, M, M)) if ok else math.nan
+        if not ok or abs(t - b) <= 2 * se:
+            verdict = "not measurable at this scale"
+        else:
+            verdict = "holds" if t > b else "does not hold"
         rows.append({"claim": f"electrodes over the weakly controlled (fundal) rows warn better: sentinel AUC "
                               f"(avgpower) of the fundal row above the cervical row, evaluated at {f:.0%} of the ramp",
-                     "measured": f"AUC fundal row {t:.2f}, cervical row {b:.2f} (n_c under them "
+                     "measured": f"AUC fundal row {t:.2f}, cervical row {b:.2f}, difference {t - b:+.2f} +- "
+                                 f"{2 * se:.2f} (2 s.e.) (n_c under them "
                                  f"{float(ds['nc_under'].where(ds['grid_row'] == 0, drop=True).mean()):.2f} / "
                                  f"{float(ds['nc_under'].where(ds['grid_row'] == 3, drop=True).mean()):.2f}; "
                                  f"{int(ds.attrs['members'])} members per class)",

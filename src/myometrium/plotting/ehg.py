@@ -20,7 +20,8 @@ def plot_undersampling(ds: xr.Dataset):
         ok = np.isfinite(x) & np.isfinite(y) & (y > 0)
         if ok.any():
             a.loglog(x[ok], y[ok], drawstyle="steps-post", color=OKABE_ITO[i % len(OKABE_ITO)],
-                     label="lattice (sites)" if s == "lattice" else f"{s[4:]}x{s[4:]} electrodes")
+                     label="lattice (sites)" if s == "lattice" else
+                     f"{s[4:]}x{s[4:]} electrodes" + (" (one per site)" if int(s[4:]) == ds.attrs["L"] else ""))
     a.set_xlabel("cluster size C")
     a.set_ylabel("P(size >= C)")
     a.legend(fontsize=6)
@@ -34,7 +35,7 @@ def plot_undersampling(ds: xr.Dataset):
     b.set_xscale("log", base=2)
     b.set_xlabel("electrodes per side")
     b.set_ylabel("tail exponent alpha")
-    b.set_title(f"L = {ds.attrs['L']}, n_c = {ds.attrs['nc']:g}, alpha = {ds.attrs['alpha']:g}", fontsize=7)
+    b.set_title(f"L = {ds.attrs['L']}, n_c = {ds.attrs['nc']:g}, alpha = {ds.attrs['alpha']:.3f}", fontsize=7)
     b.legend(fontsize=6)
     fig.tight_layout()
     return fig
