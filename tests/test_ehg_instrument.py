@@ -262,3 +262,21 @@ def test_observer_during_the_run_equals_the_stored_recording(tmp_path):
     assert json.loads(ds["ehg_potential"].attrs["ehg_layout"])["name"] == "icelandic-4x4"
     with pytest.raises(ParameterError, match="sampling rate"):
         potentials_from_recording(store, lay, fs=200.0, scale=scale)  # recording stride 5 > 1
+
+
+def test_observer_holds_samples_only_not_frames():
+    """Memory flat in the number of steps apart from the samples themselves: after a run the
+    observer holds exactly n_electrodes x n_samples doubles per member (no recorded frames), and
+    the lead field is one (L^2, n_electrodes) matrix."""
+    from myometrium.engine import simulate
+    from myometrium.params import IntegrationParams, SimulationConfig, TissueParams
+
+    scale = PhysicalScale(mm_per_site=6.0)
+    lay = make_layout("icelandic-4x4", 16, scale)
+    for steps in (500, 2000):
+        obs = EHGObserver(lay, fs=20.0, scale=scale)
+        simulate(SimulationConfig(tissue=TissueParams(L=16), integration=IntegrationParams(steps=steps)),
+                 observers=[obs])
+        held = sum(c.nbytes for c in obs._chunks)
+        assert held == 16 * (steps // 10) * 8
+        assert obs._MT.shape == (256, 16)
