@@ -55,7 +55,7 @@ def test_several_layouts_watch_one_run_side_by_side():
 def test_auc_standard_error_at_chance_is_the_mann_whitney_null_variance(n1, n2):
     """At AUC = 1/2 Hanley-McNeil's Q1 = Q2 = 1/3 give (n1 + n2 + 1) / (12 n1 n2), the exact
     variance of U / (n1 n2) under the null (no ties)."""
-    from myometrium.experiments.ehg import auc_standard_error
+    from myometrium.claims.ews import auc_se as auc_standard_error
 
     assert auc_standard_error(0.5, n1, n2) ** 2 == pytest.approx((n1 + n2 + 1) / (12 * n1 * n2), rel=1e-12)
     assert auc_standard_error(1.0, n1, n2) == 0.0

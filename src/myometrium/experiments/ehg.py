@@ -51,14 +51,13 @@ Discussion (4 x 4 EHG grids; fundal sentinels).
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import xarray as xr
 
 from ..analysis.tails import fit_power_law_tail
-from .base import FigureSpec, Profile, RunContext
+from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = ["FIGURES", "FundalSetup", "UndersamplingSetup", "compute_fundal", "compute_undersampling",
            "fundal_task", "undersampling_task"]
@@ -213,37 +212,6 @@ def compute_undersampling(profile: Profile, ctx: RunContext) -> xr.Dataset:
     )
 
 
-def claims_undersampling(ds: xr.Dataset) -> list[dict[str, str]]:
-    a = ds["tail_alpha"].values
-    s = ds["tail_sigma"].values
-    src = list(ds["source"].values)
-    lat, sl = a[0], s[0]
-    desc = ", ".join(f"{k}: {v:.2f}+-{e:.2f}" for k, v, e in zip(src, a, s))
-    grids = [k for k in src[1:]]
-    if not math.isfinite(lat):
-        return [{"claim": "4x4 EHG grids undersample the power law of cluster sizes (the exponent seen by a "
-                          "4x4 grid differs from the lattice's)",
-                 "measured": f"no lattice tail fit at this scale ({desc})", "verdict": "not measurable at this scale"}]
-    within = [k for k, v, e in zip(src[1:], a[1:], s[1:]) if math.isfinite(v) and abs(v - lat) <= 2 * math.hypot(e, sl)]
-    first = within[0] if within else "none"
-    g4 = src.index("grid4") if "grid4" in src else None
-    rows = []
-    if g4 is None or not math.isfinite(a[g4]):
-        rows.append({"claim": "4x4 EHG grids undersample the power law of cluster sizes",
-                     "measured": desc, "verdict": "not measurable at this scale"})
-    else:
-        differs = abs(a[g4] - lat) > 2 * math.hypot(s[g4], sl)
-        rows.append({"claim": "4x4 EHG grids undersample the power law of cluster sizes (exponent differs from the "
-                              "lattice's by more than twice the combined error)",
-                     "measured": desc, "verdict": "holds" if differs else "does not hold"})
-    big = ", ".join(f"{k}: {int(v)}" for k, v in zip(src, ds["largest"].values))
-    rows[0]["measured"] += f"; largest cluster {big}"
-    rows.append({"claim": "an electrode density recovers the lattice exponent within its error (2 sigma)",
-                 "measured": f"coarsest grid within 2 sigma: {first}; grids: {', '.join(grids)}",
-                 "verdict": "holds" if within else "does not hold"})
-    return rows
-
-
 # ----------------------------------------------------------------------------- EHG2
 
 
@@ -352,55 +320,12 @@ def compute_fundal(profile: Profile, ctx: RunContext) -> xr.Dataset:
     )
 
 
-def auc_standard_error(auc: float, n_pos: int, n_neg: int) -> float:
-    """Hanley & McNeil (1982) standard error of an AUC from ``n_pos`` and ``n_neg`` scores."""
-    a = float(auc)
-    q1, q2 = a / (2 - a), 2 * a * a / (1 + a)
-    return math.sqrt(max(a * (1 - a) + (n_pos - 1) * (q1 - a * a) + (n_neg - 1) * (q2 - a * a), 0.0) / (n_pos * n_neg))
-
-
-def claims_fundal(ds: xr.Dataset) -> list[dict[str, str]]:
-    """The fundal row against the cervical row; a difference within two standard errors (Hanley-McNeil
-    of a single AUC, for each row, combined in quadrature: the rows' mean AUC is no more precise
-    than that, its electrodes seeing overlapping tissue) is not measurable at this ensemble size."""
-    auc = ds["auc"].sel(kind="avgpower")
-    rows = []
-    top = auc.where(ds["grid_row"] == 0, drop=True).mean("electrode")
-    bot = auc.where(ds["grid_row"] == 3, drop=True).mean("electrode")
-    M = int(ds.attrs["members"])
-    for f in ds["fraction"].values:
-        t, b = float(top.sel(fraction=f)), float(bot.sel(fraction=f))
-        ok = math.isfinite(t) and math.isfinite(b)
-        se = math.hypot(auc_standard_error(t, M, M), auc_standard_error(b, M, M)) if ok else math.nan
-        if not ok or abs(t - b) <= 2 * se:
-            verdict = "not measurable at this scale"
-        else:
-            verdict = "holds" if t > b else "does not hold"
-        rows.append({"claim": f"electrodes over the weakly controlled (fundal) rows warn better: sentinel AUC "
-                              f"(avgpower) of the fundal row above the cervical row, evaluated at {f:.0%} of the ramp",
-                     "measured": f"AUC fundal row {t:.2f}, cervical row {b:.2f}, difference {t - b:+.2f} +- "
-                                 f"{2 * se:.2f} (2 s.e.) (n_c under them "
-                                 f"{float(ds['nc_under'].where(ds['grid_row'] == 0, drop=True).mean()):.2f} / "
-                                 f"{float(ds['nc_under'].where(ds['grid_row'] == 3, drop=True).mean()):.2f}; "
-                                 f"{int(ds.attrs['members'])} members per class)",
-                     "verdict": verdict})
-    return rows
-
-
-def _lazy(name):
-    def f(ds):
-        from ..plotting import ehg as P
-
-        return getattr(P, name)(ds)
-
-    f.__name__ = name
-    return f
-
-
 FIGURES = {
     "EHG1": FigureSpec("EHG1", "Virtual EHG: cluster-size exponent from 4x4 ... full-resolution electrode grids "
                        "against the lattice's (noisy runs at alpha_c + 0.01)", compute_undersampling,
-                       _lazy("plot_undersampling"), claims_undersampling, depends=("2a",)),
+                       lazy("plotting.ehg", "plot_undersampling"),
+                       lazy("claims.ehg", "claims_EHG1"), depends=("2a",)),
     "EHG2": FigureSpec("EHG2", "Virtual EHG: sentinel AUC per electrode of the 4x4 grid over a fundus-cervix "
-                       "gradient of n_c", compute_fundal, _lazy("plot_fundal"), claims_fundal, depends=("2a",)),
+                       "gradient of n_c", compute_fundal,
+                       lazy("plotting.ehg", "plot_fundal"), lazy("claims.ehg", "claims_EHG2"), depends=("2a",)),
 }
