@@ -50,6 +50,9 @@ def _register() -> None:
     from . import noise as _noise
 
     _noise.register(app)
+    from . import animate as _animate
+
+    _animate.register(app)
 
 
 _register()
