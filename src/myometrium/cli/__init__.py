@@ -53,6 +53,9 @@ def _register() -> None:
     from . import animate as _animate
 
     _animate.register(app)
+    from . import explore as _explore
+
+    _explore.register(app)
 
 
 _register()

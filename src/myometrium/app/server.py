@@ -1,0 +1,344 @@
+"""The explorer: a Bokeh server application over :class:`myometrium.app.session.LiveRun`.
+
+Why Bokeh (and not Panel): the page needs a handful of widgets, an image updated many times a
+second and a few streaming line plots; Bokeh's server gives all of them, sends the image as a
+binary buffer over its websocket and is one dependency. Panel is built on Bokeh and would add its
+own layer (and dependencies) for no feature used here. The server is embedded
+(:class:`bokeh.server.server.Server`), so ``myometrium explore`` is one process.
+
+The server binds 127.0.0.1 by default; any other address is refused unless ``allow_remote`` is
+given (:func:`check_host`), since the page runs simulations on the host's CPUs for whoever can
+reach it.
+"""
+
+from __future__ import annotations
+
+import html
+import ipaddress
+import math
+import socket
+import time
+from collections import deque
+from collections.abc import Callable
+
+import numpy as np
+
+from ..analysis.meanfield import alpha_c_two_cell
+from ..errors import MyometriumError, ParameterError
+from ..model.stability import V_RANGE
+from .session import LiveRun, Settings
+
+__all__ = ["check_host", "make_document", "presets", "serve"]
+
+L_CHOICES = ("16", "32", "48", "64", "96", "128")
+TRACE_POINTS = 2000  # points kept in each trace (rollover): the page's memory is bounded too
+
+
+def presets() -> dict[str, Settings]:
+    """The paper's cases at D = 1, n_c = 0.7, f = 0.7, L = 64.
+
+    Gains are set relative to the two-cell mean-field threshold alpha_c^(2cell)(D, n_c)
+    (:func:`myometrium.analysis.meanfield.alpha_c_two_cell`, SI Eq. A8), which the lattice's own
+    alpha_c matches on average (Fig. 2a): Fig. 2b's three lattices (uncontrolled; just below
+    alpha_c, 0.9 alpha_c; above it, 1.5 alpha_c as in the package's Fig. 2b), the lattice near the
+    boundary with noise (alpha_c + 0.01 and sigma = 0.05, as Fig. 2d) and control withdrawn at
+    term (1.5 alpha_c until t = 150, then 0).
+    """
+    base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
+    ac = alpha_c_two_cell(base.D, base.nc, base.f)
+    return {
+        "Fig. 2b: uncontrolled (alpha = 0)": base.replace(alpha=0.0),
+        "Fig. 2b: just below alpha_c": base.replace(alpha=round(0.9 * ac, 4)),
+        "Fig. 2b: above alpha_c": base.replace(alpha=round(1.5 * ac, 4)),
+        "Near the boundary with noise (sigma = 0.05)": base.replace(alpha=round(ac + 0.01, 4), sigma=0.05),
+        "Control withdrawn at t = 150": base.replace(alpha=round(1.5 * ac, 4), t_withdraw=150.0),
+    }
+
+
+def check_host(host: str, allow_remote: bool = False) -> str:
+    """``host`` if the server may bind it: a loopback address (127.0.0.0/8, ::1, ``localhost``),
+    or any address when ``allow_remote`` is given.
+
+    Examples
+    --------
+    >>> check_host("127.0.0.1")
+    '127.0.0.1'
+    >>> check_host("0.0.0.0")
+    Traceback (most recent call last):
+    ...
+    myometrium.errors.ParameterError: --host must be a loopback address (127.0.0.1, ::1 or localhost) unless --allow-remote is given; got '0.0.0.0' (the explorer runs simulations for whoever reaches it)
+    >>> check_host("0.0.0.0", allow_remote=True)
+    '0.0.0.0'
+    """
+    if host == "localhost":
+        return host
+    try:
+        loop = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loop = False
+    if not loop and not allow_remote:
+        raise ParameterError("--host", "a loopback address (127.0.0.1, ::1 or localhost) unless --allow-remote is given",
+                             host, "the explorer runs simulations for whoever reaches it")
+    return host
+
+
+def _free_port(host: str) -> int:
+    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(fam, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> None:
+    """Build the explorer's page in the Bokeh document ``doc`` (one :class:`LiveRun` per page)."""
+    from bokeh.events import Tap
+    from bokeh.layouts import column, row
+    from bokeh.models import (
+        Button,
+        ColorBar,
+        ColumnDataSource,
+        Div,
+        LinearColorMapper,
+        NumericInput,
+        Select,
+        Slider,
+        Spinner,
+        Toggle,
+    )
+    from bokeh.plotting import figure
+
+    pre = presets()
+    s0 = initial if initial is not None else pre["Fig. 2b: uncontrolled (alpha = 0)"]
+    run = LiveRun(s0)
+    L = s0.L
+
+    # ------------------------------------------------------------------ widgets
+    w_preset = Select(title="Preset (the paper's cases)", value="(custom)", options=["(custom)", *pre],
+                      name="preset", css_classes=["w-preset"], width=280)
+    sl = {
+        "D": Slider(title="D (coupling)", start=0.0, end=3.0, step=0.05, value=s0.D, name="D", css_classes=["w-D"]),
+        "nc": Slider(title="n_c (controlled fraction)", start=0.0, end=1.0, step=0.01, value=s0.nc, name="nc", css_classes=["w-nc"]),
+        "alpha": Slider(title="alpha (control gain)", start=0.0, end=1.0, step=0.002, value=s0.alpha,
+                        name="alpha", css_classes=["w-alpha"]),
+        "sigma": Slider(title="sigma (noise)", start=0.0, end=0.2, step=0.005, value=s0.sigma, name="sigma", css_classes=["w-sigma"]),
+        "f": Slider(title="f (mean passive cells)", start=0.0, end=3.0, step=0.05, value=s0.f, name="f", css_classes=["w-f"]),
+        "gamma": Slider(title="gamma (control rate)", start=0.1, end=5.0, step=0.1, value=s0.gamma, name="gamma", css_classes=["w-gamma"]),
+        "VT": Slider(title="V_T (control target)", start=-0.5, end=0.5, step=0.01, value=s0.VT, name="VT", css_classes=["w-VT"]),
+        "steps_per_frame": Slider(title="steps per frame", start=1, end=50, step=1, value=s0.steps_per_frame,
+                                  name="steps_per_frame", css_classes=["w-steps_per_frame"]),
+    }
+    for w in sl.values():
+        w.width = 280
+    w_L = Select(title="L (lattice side)", value=str(L), options=list(L_CHOICES), name="L", css_classes=["w-L"], width=135)
+    w_seed = Spinner(title="seed", low=0, step=1, value=s0.seed, mode="int", name="seed", css_classes=["w-seed"], width=135)
+    w_dt = NumericInput(title="dt (RK4 step)", value=s0.dt, mode="float", name="dt", css_classes=["w-dt"], width=135)
+    w_tw = NumericInput(title="withdraw control at t (empty: never)", value=s0.t_withdraw, mode="float",
+                        name="t_withdraw", css_classes=["w-t_withdraw"], width=280)
+    w_play = Toggle(label="Play / pause", active=False, button_type="success", name="play", css_classes=["w-play"], width=90)
+    w_step = Button(label="Step", name="step", css_classes=["w-step"], width=90)
+    w_reset = Button(label="Restart", name="reset", css_classes=["w-reset"], width=90)
+    msg = Div(text="", name="message", css_classes=["w-message"], width=560, styles={"color": "#b2182b", "font-weight": "bold"})
+    status = Div(text="", name="status", css_classes=["w-status"], width=560)
+
+    # ------------------------------------------------------------------ plots
+    cmap = LinearColorMapper(palette="Viridis256", low=V_RANGE[0], high=V_RANGE[1])
+    img_src = ColumnDataSource({"image": [run.state[0].astype(np.float32)]}, name="lattice_source")
+    p_img = figure(width=560, height=520, x_range=(0, L), y_range=(0, L), tools="tap,reset",
+                   title="V (click a site for its V(t))", match_aspect=True, name="lattice", css_classes=["w-lattice"])
+    glyph = p_img.image(image="image", x=0, y=0, dw=L, dh=L, color_mapper=cmap, source=img_src)
+    p_img.add_layout(ColorBar(color_mapper=cmap, width=12), "right")
+    p_img.axis.visible = False
+    p_img.grid.visible = False
+    mark_src = ColumnDataSource({"x": [], "y": []})
+    p_img.scatter("x", "y", source=mark_src, size=12, marker="square", fill_alpha=0, line_color="red",
+                  line_width=2)
+
+    tr_src = ColumnDataSource({"t": [], "f_o": [], "alpha": [], "mu_bar": [], "power": []}, name="traces")
+    opts = dict(width=420, height=150, tools="", toolbar_location=None)
+    p_fo = figure(title="f_o (Eq. 5, exponential window) and alpha(t)", y_range=(0, 1.05), **opts)
+    p_fo.line("t", "f_o", source=tr_src, color="#0072B2", legend_label="f_o")
+    p_fo.line("t", "alpha", source=tr_src, color="#D55E00", line_dash="dashed", legend_label="alpha")
+    p_fo.legend.location = "top_left"
+    p_mu = figure(title="mu_bar (mean mu^2, Eq. 6)", x_range=p_fo.x_range, **opts)
+    p_mu.line("t", "mu_bar", source=tr_src, color="#009E73")
+    p_pw = figure(title="rolling power (site mean of p_i)", x_range=p_fo.x_range, **opts)
+    p_pw.line("t", "power", source=tr_src, color="#CC79A7")
+    site_src = ColumnDataSource({"t": [], "V": []}, name="site_trace")
+    p_site = figure(title="V(t) of the clicked site", x_range=p_fo.x_range, **opts)
+    p_site.line("t", "V", source=site_src, color="#000000")
+
+    state = {"site": None, "applying": False, "times": deque(maxlen=30), "cb": None}
+
+    # ------------------------------------------------------------------ behaviour
+    def settings_from_widgets() -> Settings:
+        def num(w, name):
+            if w.value is None or (isinstance(w.value, float) and not math.isfinite(w.value)):
+                raise ParameterError(name, "a number", w.value)
+            return w.value
+
+        return run.settings.replace(
+            L=int(w_L.value), D=float(sl["D"].value), nc=float(sl["nc"].value), alpha=float(sl["alpha"].value),
+            sigma=float(sl["sigma"].value), f=float(sl["f"].value), gamma=float(sl["gamma"].value),
+            VT=float(sl["VT"].value), steps_per_frame=int(sl["steps_per_frame"].value),
+            seed=int(num(w_seed, "seed")), dt=float(num(w_dt, "dt")),
+            t_withdraw=None if w_tw.value is None else float(w_tw.value),
+        )
+
+    def show_error(exc: Exception) -> None:
+        msg.text = html.escape(str(exc))
+        w_play.active = False
+
+    def redraw(new_L: bool) -> None:
+        Lr = run.settings.L
+        if new_L:
+            glyph.glyph.dw = Lr
+            glyph.glyph.dh = Lr
+            p_img.x_range.end = Lr
+            p_img.y_range.end = Lr
+        img_src.data = {"image": [run.state[0].astype(np.float32)]}
+        tr_src.data = {k: [] for k in tr_src.data}
+        site_src.data = {"t": [], "V": []}
+        mark_src.data = {"x": [], "y": []}
+        state["site"] = None
+        status.text = f"t = {run.t:.1f} (new realisation: L = {Lr}, n_c = {run.settings.nc:g}, " \
+                      f"f = {run.settings.f:g}, seed = {run.settings.seed})"
+
+    def apply(attr, old, new) -> None:
+        if state["applying"]:
+            return
+        try:
+            s = settings_from_widgets()
+            oldL = run.settings.L
+            if run.update(s):
+                redraw(s.L != oldL)
+            msg.text = ""
+        except MyometriumError as exc:
+            show_error(exc)
+
+    def one_frame() -> None:
+        try:
+            fr = run.advance()
+        except MyometriumError as exc:
+            show_error(exc)
+            return
+        msg.text = ""
+        img_src.data = {"image": [fr["V"].astype(np.float32)]}
+        tr_src.stream({"t": [fr["t"]], "f_o": [fr["f_o"]], "alpha": [fr["alpha"]], "mu_bar": [fr["mu_bar"]],
+                       "power": [fr["power"]]}, rollover=TRACE_POINTS)
+        if state["site"] is not None:
+            y, x = state["site"]
+            site_src.stream({"t": [fr["t"]], "V": [float(fr["V"][y, x])]}, rollover=run.history)
+        now = time.perf_counter()
+        state["times"].append(now)
+        ts = state["times"]
+        rate = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else float("nan")
+        status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}"
+                       + (f" &nbsp; frames/s (server, last 30) = {rate:.1f}" if state["cb"] is not None else ""))
+
+    def toggle(attr, old, new) -> None:
+        if new and state["cb"] is None:
+            state["times"].clear()
+            state["cb"] = doc.add_periodic_callback(one_frame, period_ms)
+        elif not new and state["cb"] is not None:
+            doc.remove_periodic_callback(state["cb"])
+            state["cb"] = None
+
+    def restart() -> None:
+        try:
+            run.reset(settings_from_widgets())
+            redraw(True)
+            msg.text = ""
+        except MyometriumError as exc:
+            show_error(exc)
+
+    def choose_preset(attr, old, new) -> None:
+        if new not in pre:
+            return
+        s = pre[new]
+        state["applying"] = True
+        try:
+            for k, w in sl.items():
+                w.value = getattr(s, k)
+            w_L.value = str(s.L)
+            w_seed.value = s.seed
+            w_dt.value = s.dt
+            w_tw.value = s.t_withdraw
+        finally:
+            state["applying"] = False
+        restart()
+
+    def tap(event) -> None:
+        Lr = run.settings.L
+        if event.x is None or event.y is None:
+            return
+        x, y = int(math.floor(event.x)), int(math.floor(event.y))
+        if not (0 <= x < Lr and 0 <= y < Lr):
+            return
+        state["site"] = (y, x)
+        t, v = run.site_trace(y, x)
+        site_src.data = {"t": list(t), "V": list(v)}
+        mark_src.data = {"x": [x + 0.5], "y": [y + 0.5]}
+        p_site.title.text = f"V(t) of site (y = {y}, x = {x})"
+
+    for w in [*sl.values(), w_L, w_seed, w_dt, w_tw]:
+        w.on_change("value", apply)
+    w_preset.on_change("value", choose_preset)
+    w_play.on_change("active", toggle)
+    w_step.on_click(one_frame)
+    w_reset.on_click(restart)
+    p_img.on_event(Tap, tap)
+
+    controls = column(
+        Div(text="<b>myometrium explorer</b> &mdash; Eq. (1) on an L&times;L lattice"),
+        w_preset, *sl.values(), row(w_L, w_seed), row(w_dt), w_tw,
+        row(w_play, w_step, w_reset),
+    )
+    doc.add_root(row(controls, column(p_img, status, msg), column(p_fo, p_mu, p_pw, p_site)))
+    doc.title = "myometrium explorer"
+    status.text = f"t = 0.0 (press Play or Step; L = {L})"
+
+
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 5006,
+    *,
+    allow_remote: bool = False,
+    initial: Settings | None = None,
+    announce: Callable[[str], None] = print,
+    show: bool = False,
+) -> None:
+    """Start the explorer and serve until interrupted; ``announce`` gets the page's URL.
+
+    Raises :class:`myometrium.errors.ParameterError` for a non-loopback ``host`` without
+    ``allow_remote``, before anything is bound.
+    """
+    from bokeh.application import Application
+    from bokeh.application.handlers.function import FunctionHandler
+    from bokeh.server.server import Server
+
+    host = check_host(host, allow_remote)
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ParameterError("--port", "an integer in [0, 65535] (0: any free port)", port)
+    if initial is not None:
+        initial.config()
+        LiveRun(initial, history=1)  # a bad initial setting fails here, not in the page
+    port = port or _free_port(host)
+    origins = ["*"] if allow_remote else [f"127.0.0.1:{port}", f"localhost:{port}"]
+    app = Application(FunctionHandler(lambda doc: make_document(doc, initial)))
+    try:
+        server = Server({"/": app}, address=host, port=port, allow_websocket_origin=origins, num_procs=1)
+    except OSError as exc:  # in use, or an address this machine does not have
+        raise ParameterError("--host/--port", "an address and port this machine can bind", f"{host}:{port}",
+                             exc.strerror or str(exc)) from None
+    server.start()
+    shown = f"[{host}]" if ":" in host else host
+    url = f"http://{shown}:{port}/"
+    announce(url)
+    if show:
+        server.io_loop.add_callback(server.show, "/")
+    try:
+        server.io_loop.start()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
