@@ -42,7 +42,8 @@ def presets() -> dict[str, Settings]:
     alpha_c matches on average (Fig. 2a): Fig. 2b's three lattices (uncontrolled; just below
     alpha_c, 0.9 alpha_c; above it, 1.5 alpha_c as in the package's Fig. 2b), the lattice near the
     boundary with noise (alpha_c + 0.01 and sigma = 0.05, as Fig. 2d) and control withdrawn at
-    term (1.5 alpha_c until t = 150, then 0).
+    term (4 alpha_c until t = 200, then 0: the lattice is quiescent from t ~ 120 at that gain,
+    and 1.5 alpha_c would still be relaxing at t = 200).
     """
     base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
     ac = alpha_c_two_cell(base.D, base.nc, base.f)
@@ -51,7 +52,7 @@ def presets() -> dict[str, Settings]:
         "Fig. 2b: just below alpha_c": base.replace(alpha=round(0.9 * ac, 4)),
         "Fig. 2b: above alpha_c": base.replace(alpha=round(1.5 * ac, 4)),
         "Near the boundary with noise (sigma = 0.05)": base.replace(alpha=round(ac + 0.01, 4), sigma=0.05),
-        "Control withdrawn at t = 150": base.replace(alpha=round(1.5 * ac, 4), t_withdraw=150.0),
+        "Control withdrawn at t = 200": base.replace(alpha=round(4 * ac, 4), t_withdraw=200.0),
     }
 
 
@@ -215,12 +216,12 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         except MyometriumError as exc:
             show_error(exc)
 
-    def one_frame() -> None:
+    def one_frame() -> bool:
         try:
             fr = run.advance()
         except MyometriumError as exc:
             show_error(exc)
-            return
+            return False
         msg.text = ""
         img_src.data = {"image": [fr["V"].astype(np.float32)]}
         tr_src.stream({"t": [fr["t"]], "f_o": [fr["f_o"]], "alpha": [fr["alpha"]], "mu_bar": [fr["mu_bar"]],
@@ -231,16 +232,32 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         now = time.perf_counter()
         state["times"].append(now)
         ts = state["times"]
-        rate = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else float("nan")
-        status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}"
-                       + (f" &nbsp; frames/s (server, last 30) = {rate:.1f}" if state["cb"] is not None else ""))
+        playing = bool(w_play.active)
+        if not playing or len(ts) % 3 == 0:  # the status line: every third frame while playing
+            rate = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else float("nan")
+            status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}"
+                           + (f" &nbsp; frames/s (server, last 30) = {rate:.1f}" if playing else ""))
+        return True
+
+    def play_tick() -> None:
+        # Each frame schedules the next (after at most period_ms in all): a periodic callback
+        # whose work overruns its period skips to the next multiple of it (a frame of 40 ms at a
+        # period of 33 ms would give 15 frames a second, not 25). Between frames the server's
+        # loop sends the page its updates.
+        state["cb"] = None
+        if not w_play.active:
+            return
+        t0 = time.perf_counter()
+        if one_frame() and w_play.active:
+            wait_ms = max(0.0, period_ms - 1e3 * (time.perf_counter() - t0))
+            state["cb"] = doc.add_timeout_callback(play_tick, int(wait_ms))
 
     def toggle(attr, old, new) -> None:
         if new and state["cb"] is None:
             state["times"].clear()
-            state["cb"] = doc.add_periodic_callback(one_frame, period_ms)
+            state["cb"] = doc.add_timeout_callback(play_tick, 0)
         elif not new and state["cb"] is not None:
-            doc.remove_periodic_callback(state["cb"])
+            doc.remove_timeout_callback(state["cb"])
             state["cb"] = None
 
     def restart() -> None:
@@ -306,8 +323,15 @@ def serve(
     initial: Settings | None = None,
     announce: Callable[[str], None] = print,
     show: bool = False,
+    threads: int = 1,
 ) -> None:
     """Start the explorer and serve until interrupted; ``announce`` gets the page's URL.
+
+    ``threads``: Numba threads of this process (default 1). A frame is one short ``simulate``
+    call, and each call opens the kernels' parallel region once: with two threads on a loaded
+    two-core machine waiting for the second thread to be scheduled cost ~14 ms a call (a 10-step
+    call at L = 64: 16 ms with two threads, 2.0 ms with one; BENCHMARKS.md), more than the
+    lattice's ten steps themselves.
 
     Raises :class:`myometrium.errors.ParameterError` for a non-loopback ``host`` without
     ``allow_remote``, before anything is bound.
@@ -317,6 +341,11 @@ def serve(
     from bokeh.server.server import Server
 
     host = check_host(host, allow_remote)
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ParameterError("--threads", "an integer >= 1", threads)
+    import numba
+
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise ParameterError("--port", "an integer in [0, 65535] (0: any free port)", port)
     if initial is not None:

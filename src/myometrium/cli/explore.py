@@ -18,6 +18,7 @@ def register(app: typer.Typer) -> None:
         allow_remote: Annotated[bool, Opt("--allow-remote", help="allow binding a non-loopback address: whoever reaches it can run simulations on this machine")] = False,
         L: Annotated[int | None, Opt("--L", help="initial lattice side")] = None,
         show: Annotated[bool, Opt("--show/--no-show", help="open the page in the default browser")] = False,
+        threads: Annotated[int, Opt("--threads", help="Numba threads for the simulation (one lattice: 1 is fastest for short frames)")] = 1,
     ) -> None:
         """Start the explorer (a local web page) and print its URL; Ctrl-C stops it.
 
@@ -34,4 +35,5 @@ def register(app: typer.Typer) -> None:
             print(f"myometrium explorer at {url} (Ctrl-C stops it)", flush=True)
             sys.stdout.flush()
 
-        serve(host, port, allow_remote=allow_remote, initial=initial, announce=announce, show=show)
+        serve(host, port, allow_remote=allow_remote, initial=initial, announce=announce, show=show,
+              threads=threads)
