@@ -108,6 +108,17 @@ def realise_tissue(params: TissueParams, rng: np.random.Generator | int) -> Tiss
     """Draw one realisation: exactly ``round(nc L^2)`` controlled sites uniformly without replacement,
     n_p,i i.i.d. Poisson(f), and (V, g, V_p) uniform in [0, init_amplitude), mu = 0.
 
+    Examples
+    --------
+    >>> from myometrium.params import TissueParams
+    >>> t = realise_tissue(TissueParams(L=4, nc=0.5), rng=3)
+    >>> int(t.controlled.sum()), t.nc, t.init.shape
+    (8, 0.5, (4, 4, 4))
+    >>> t.n_p.tolist()
+    [[1, 0, 1, 1], [1, 1, 0, 0], [1, 0, 2, 1], [1, 0, 2, 1]]
+    >>> bool((realise_tissue(TissueParams(L=4, nc=0.5), rng=3).n_p == t.n_p).all())  # same seed, same tissue
+    True
+
     References
     ----------
     Paper, Sec. 3.1, steps (i)-(iii) of the realisation procedure.

@@ -82,6 +82,11 @@ def alpha_c_two_cell(
         unstable at ``alpha_max`` (no Hopf point in range, e.g. n_c = 0, where the free unit is
         isolated and no control reaches it).
 
+    Examples
+    --------
+    >>> round(alpha_c_two_cell(D=1.0, nc=0.7), 4)
+    0.0938
+
     References
     ----------
     SI Sec. "Robust control onset estimator": "We locate the Hopf point by solving

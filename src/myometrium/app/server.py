@@ -42,8 +42,9 @@ def presets() -> dict[str, Settings]:
     alpha_c matches on average (Fig. 2a): Fig. 2b's three lattices (uncontrolled; just below
     alpha_c, 0.9 alpha_c; above it, 1.5 alpha_c as in the package's Fig. 2b), the lattice near the
     boundary with noise (alpha_c + 0.01 and sigma = 0.05, as Fig. 2d) and control withdrawn at
-    term (4 alpha_c until t = 200, then 0: the lattice is quiescent from t ~ 120 at that gain,
-    and 1.5 alpha_c would still be relaxing at t = 200).
+    term (4 alpha_c until t = 300, then 0: at that gain the initial transient has died out
+    before the withdrawal; f_o = 0 from t ~ 205 in the documentation's L = 32 movie,
+    docs/make_movies.sh).
     """
     base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
     ac = alpha_c_two_cell(base.D, base.nc, base.f)
@@ -52,7 +53,7 @@ def presets() -> dict[str, Settings]:
         "Fig. 2b: just below alpha_c": base.replace(alpha=round(0.9 * ac, 4)),
         "Fig. 2b: above alpha_c": base.replace(alpha=round(1.5 * ac, 4)),
         "Near the boundary with noise (sigma = 0.05)": base.replace(alpha=round(ac + 0.01, 4), sigma=0.05),
-        "Control withdrawn at t = 200": base.replace(alpha=round(4 * ac, 4), t_withdraw=200.0),
+        "Control withdrawn at t = 300": base.replace(alpha=round(4 * ac, 4), t_withdraw=300.0),
     }
 
 

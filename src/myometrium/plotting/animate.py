@@ -187,9 +187,9 @@ class Movie:
                     segs = controlled_edges(controlled)
                     ax.add_collection(LineCollection(segs, colors="white", linewidths=0.6, alpha=0.8))
                 self.images.append(im)
-            self.time_text = fig.text(0.5, 0.965, "", ha="center", va="center", fontsize=10)
+            self.time_text = fig.text(0.5, 0.955, "", ha="center", va="center", fontsize=10)
             if title:
-                fig.text(0.02, 0.965, title, ha="left", va="center", fontsize=8)
+                fig.text(0.5, 0.985, title, ha="center", va="center", fontsize=8)
             ax = fig.add_axes((0.12, 0.07, 0.8, 0.2))
             ax.set_xlim(0.0, max(float(t_end), 1e-9))
             ax.set_ylim(0.0, max(1.05, 1.05 * float(alpha_max)))
