@@ -191,7 +191,8 @@ def server():
 @pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's Chromium (/usr/bin/chromium) is not installed; "
                     ".ci/run installs it (apt-get install chromium)")
 def test_page_in_chromium(server, tmp_path):
-    """The page loads without console errors; Step advances the clock; moving the n_c slider draws
+    """The page loads without console errors; Step advances the clock; a click plots a site's V(t);
+    moving the n_c slider draws
     a new realisation (the picture changes); an unstable dt shows the engine's message and the
     page keeps working once dt is fixed."""
     from playwright.sync_api import sync_playwright
@@ -209,6 +210,10 @@ def test_page_in_chromium(server, tmp_path):
             page.locator(".w-step button").click()
             _wait_text(page, ".w-status", r"t = 1\.0\s", 600)
             canvas = page.locator(".w-lattice").first
+            # a click on a site plots its V(t) (the frames in the ring so far: one)
+            page.locator(".w-lattice .bk-events").first.click(position={"x": 250, "y": 250})
+            page.wait_for_function("() => Bokeh.documents[0].get_model_by_name('site_trace').data.t.length == 1",
+                                   timeout=30_000)
             before = canvas.screenshot()
             handle = page.locator(".w-nc .noUi-handle").first
             handle.focus()
