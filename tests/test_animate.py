@@ -148,6 +148,7 @@ def test_memory_flat_in_run_length(tmp_path):
     (["--L", "8", "--out", "m.gif", "--fields", "g"], "--fields must be 'V' or 'V,mu'"),
     (["--L", "8", "--out", "m.gif", "--vlim", "1:0"], "--vlim must be 'LOW:HIGH' with LOW < HIGH"),
     (["--L", "8", "--out", "m.gif", "--stride", "500", "--steps", "100"], "--stride must be an integer in [1, steps = 100]"),
+    (["--L", "8", "--out", "sub/m.gif", "--window", "0"], "t_window must be a finite number > 0"),
 ])
 def test_cli_bad_options_exit_2_and_write_nothing(tmp_path, monkeypatch, capsys, argv, what):
     monkeypatch.chdir(tmp_path)

@@ -337,10 +337,10 @@ def movie_from_run(
     tissue = realise_tissue(config.tissue, member_rng(config.seed, member, 0))
     lim = {f: default_limits(f, a_max, config.control.VT) for f in fields}
     lim.update(limits or {})
+    stats = RunningStats(config.tissue.L, t_window)
     movie = Movie(out, config.tissue.L, fields=fields, limits=lim,
                   controlled=tissue.controlled if outline else None, t_end=t_end,
                   alpha_max=a_max, fps=fps, title=title)
-    stats = RunningStats(config.tissue.L, t_window)
 
     def on_frame(step, frame):
         stats.push(frame[fields[0]], frame.get("mu"), dt_frame=stride * dt)
@@ -432,9 +432,9 @@ def movie_from_zarr(
     controlled = tissues_for(cfg, [member])[0].controlled if outline else None
     lim = {f: default_limits(f, a_max, VT) for f in fields}
     lim.update(limits or {})
+    stats = RunningStats(L, t_window)
     movie = Movie(out, L, fields=fields, limits=lim, controlled=controlled, t_end=t_end,
                   alpha_max=a_max, fps=fps, title=title)
-    stats = RunningStats(L, t_window)
     idx = np.arange(0, T, every)
     try:
         for a, b in _blocks(len(idx), max(1, block)):
