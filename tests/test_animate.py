@@ -15,8 +15,20 @@ from myometrium.cli import main
 from myometrium.engine import simulate
 from myometrium.live import FrameStream, RunningStats
 from myometrium.observers import ZarrRecorder
-from myometrium.params import BurnInRamp, ControlParams, IntegrationParams, SimulationConfig, TissueParams
-from myometrium.plotting.animate import Movie, controlled_edges, default_limits, movie_from_run, movie_from_zarr
+from myometrium.params import (
+    BurnInRamp,
+    ControlParams,
+    IntegrationParams,
+    SimulationConfig,
+    TissueParams,
+)
+from myometrium.plotting.animate import (
+    Movie,
+    controlled_edges,
+    default_limits,
+    movie_from_run,
+    movie_from_zarr,
+)
 
 
 def test_running_stats_match_pandas_ewm():

@@ -23,7 +23,6 @@ from myometrium.errors import ParameterError, UnstableTimeStepError
 from myometrium.params import (
     ControlParams,
     IntegrationParams,
-    NoiseParams,
     SimulationConfig,
     Tabulated,
     TissueParams,

@@ -41,7 +41,7 @@ from ..params import (
 )
 from ..tissue import Tissue, member_rng, realise_tissue
 
-__all__ = ["LiveRun", "Settings", "Shifted", "REALISATION_KEYS"]
+__all__ = ["REALISATION_KEYS", "LiveRun", "Settings", "Shifted"]
 
 #: Settings that define the quenched realisation: changing one draws a new tissue and restarts.
 REALISATION_KEYS = ("L", "nc", "f", "seed")
