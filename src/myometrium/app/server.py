@@ -313,7 +313,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     )
     doc.add_root(row(controls, column(p_img, status, msg), column(p_fo, p_mu, p_pw, p_site)))
     doc.title = "myometrium explorer"
-    status.text = f"t = 0.0 (press Play or Step; L = {L})"
+    status.text = (f"t = 0.0 (press Play or Step; L = {L}. The first frame after an install compiles the "
+                   "simulation kernels: a few minutes, once)")
 
 
 def serve(
