@@ -53,6 +53,12 @@ def _register() -> None:
     from . import ehg as _ehg
 
     _ehg.register(app)
+    from . import animate as _animate
+
+    _animate.register(app)
+    from . import explore as _explore
+
+    _explore.register(app)
 
 
 _register()
