@@ -122,12 +122,12 @@ class Spectrum:
 
 
 def _eigs_near(lin: LatticeLinearisation, sigma: complex, k: int, v0=None, tol: float = 1e-12,
-               maxiter: int | None = None):
+               maxiter: int | None = None, ncv: int = 20):
     """Eigenpairs of J nearest ``sigma`` by shift-invert Arnoldi (ARPACK, ``which="LM"`` on
     (J - sigma I)^{-1}; lambda = sigma + 1/nu). Eigenpairs ARPACK did not converge are dropped."""
     op = lin.shift_invert(sigma)
     k = min(k, lin.size - 2)
-    ncv = min(lin.size - 1, max(2 * k + 1, 20))
+    ncv = min(lin.size - 1, max(2 * k + 1, ncv))
     try:
         nu, vec = sla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol, maxiter=maxiter)
     except sla.ArpackNoConvergence as exc:
@@ -336,18 +336,24 @@ class _Tracker:
     def fixed_point(self, a: float) -> LatticeFixedPoint:
         if a in self.fps:
             return self.fps[a]
-        above = [x for x in self.fps if x > a]
-        if above:  # follow the branch down from the nearest computed gain above
-            a0 = min(above)
-            br = follow_fixed_point(self.tissue, self.D, a, a0, self.cell, self.control.VT,
+        # the branch was followed down from alpha_max once (points at least every 0.5); here Newton
+        # starts from the line through the two computed points nearest a (one or two steps for the
+        # small gain changes of the root finder), and a failure is handed to the continuation
+        near = sorted(self.fps, key=lambda x: abs(x - a))[:2]
+        V0 = self.fps[near[0]].V
+        if len(near) == 2 and abs(near[0] - near[1]) <= 0.1:
+            a0, a1 = near
+            V0 = V0 + (self.fps[a0].V - self.fps[a1].V) * ((a - a0) / (a0 - a1))
+        p = lattice_fixed_point(self.tissue, self.D, a, self.cell, self.control.VT, V0=V0)
+        if not p.converged:
+            above = [x for x in self.fps if x > a]
+            a0 = min(above) if above else max(self.fps)
+            br = follow_fixed_point(self.tissue, self.D, min(a, a0), a0, self.cell, self.control.VT,
                                     start=self.fps[a0], max_step=max(a0 - a, 1e-12))
             if br.status != "ok":
                 self.fold = br.alpha_fold
                 raise _Fold(br.alpha_fold)
             p = br.points[-1]
-        else:
-            a0 = max(self.fps)
-            p = lattice_fixed_point(self.tissue, self.D, a, self.cell, self.control.VT, V0=self.fps[a0].V)
         self.fps[a] = p
         return p
 
@@ -357,7 +363,8 @@ class _Tracker:
     def follow(self, a: float, guess: complex, v0=None) -> tuple[complex, np.ndarray]:
         """The eigenvalue nearest ``guess`` at gain ``a`` (one shift-invert solve)."""
         lin = self.lin(a)
-        lam, vec = _eigs_near(lin, guess, 3, v0=v0)
+        # the shift sits within ~1e-3 of the wanted eigenvalue: a short Krylov space suffices
+        lam, vec = _eigs_near(lin, guess, 2, v0=v0, tol=1e-11, ncv=8)
         self.solves += 1
         i = int(np.argmin(np.abs(lam - guess)))
         out = (complex(lam[i]), vec[:, i])
@@ -385,6 +392,7 @@ def linear_critical_gain(
     tol: float = 1e-4,
     k: int = 6,
     max_restarts: int = 4,
+    start: str = "bottom",
 ) -> LinearBoundary:
     """alpha_lin: the gain below which the quiescent state of ``tissue`` is linearly unstable.
 
@@ -393,19 +401,25 @@ def linear_critical_gain(
     1. The fixed-point branch is followed from ``alpha_max`` down to ``alpha_lo``
        (:func:`~myometrium.model.lattice_fixed_point.follow_fixed_point`); if it folds on the way,
        the fold is a real crossing and alpha_lin is the fold gain (``crossing="fold"``).
-    2. A full scan (:func:`rightmost_eigenvalues`) at ``alpha_lo``: if no eigenvalue has Re > 0
-       and F_V is negative definite, the state is stable there (``status="stable_at_lo"``,
-       alpha_lin = alpha_lo). Otherwise its rightmost eigenvalue is followed up in alpha, one
-       shift-invert solve per gain with the shift at the eigenvalue extrapolated from the last two
-       gains (secant steps on Re lambda(alpha) until it changes sign, then Brent's method to
-       ``tol`` / 10). If it stays unstable at ``alpha_max`` the realisation is not stabilised.
-    3. A full scan at b = alpha_lin + tol verifies that nothing else is unstable there. If an
-       eigenvalue with Re >= 0 remains, it crossed at a higher gain: it is followed up from b in
-       the same way (at most ``max_restarts`` times).
+    2. ``start="bottom"`` (default): a full scan at ``alpha_lo``; if no eigenvalue has Re >= 0
+       and F_V is negative definite the state is stable there (``status="stable_at_lo"``,
+       alpha_lin = alpha_lo); otherwise its rightmost eigenvalue is followed up in alpha to its
+       crossing, as below. ``start="top"``: a full scan (:func:`rightmost_eigenvalues`) at ``alpha_max`` (any
+       eigenvalue with Re >= 0 there: ``status="not_stabilised"``); its rightmost eigenvalue is
+       followed down in alpha, one shift-invert solve per gain with the shift at the eigenvalue
+       extrapolated from the last two gains (secant steps on Re lambda(alpha) until it changes
+       sign, then Brent's method to ``tol`` / 4). If it never crosses, the "bottom" procedure
+       follows. ("bottom" took 16 solves against 26 for "top" on L = 24, D = 1, n_c = 0.7, where
+       following the eigenvalue from alpha_max = 2 takes many steps.)
+    3. A full scan at b = alpha_lin + tol / 2 verifies that nothing else is unstable there. If an
+       eigenvalue with Re >= 0 remains, it crosses at a higher gain: the rightmost such one is
+       followed up from b in the same way (at most ``max_restarts`` times; then
+       ``status="unverified"``).
 
     The result brackets the crossing by [a, b], b - a <= tol, unstable at a, stable at b. Stability
-    on (b, alpha_max] is the monotone behaviour of the abscissa in alpha (increasing gain damps
-    every controlled site), not checked gain by gain.
+    on (b, alpha_max) is the monotone behaviour of the abscissa in alpha (increasing gain damps
+    every controlled site), not checked gain by gain; the tests check it against dense
+    eigenvalues on a grid of gains.
 
     Parameters
     ----------
@@ -418,6 +432,10 @@ def linear_critical_gain(
         Width of the final bracket (default 1e-4).
     k : int
         Eigenvalues per shift of the full scans.
+    max_restarts : int
+        Verification failures tolerated (step 3).
+    start : {"top", "bottom"}
+        Where the followed eigenvalue is taken from (step 2).
 
     Returns
     -------
@@ -432,77 +450,91 @@ def linear_critical_gain(
         raise ParameterError("alpha_lo, alpha_max", "finite with 0 <= alpha_lo < alpha_max", (alpha_lo, alpha_max))
     if not (math.isfinite(tol) and tol > 0):
         raise ParameterError("tol", "a finite number > 0", tol)
+    if start not in ("top", "bottom"):
+        raise ParameterError("start", "'top' or 'bottom'", start)
     # ARPACK's vectors are short (3 L^2 + m): threaded BLAS only adds synchronisation, and on a
     # loaded machine it made one shift-invert solve at L = 8 take 8 s instead of 0.06 s (measured)
     with threadpool_limits(limits=1, user_api="blas"):
-        return _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k, max_restarts)
+        return _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k, max_restarts, start)
 
 
-def _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k, max_restarts):
+def _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k, max_restarts, start):
     t0 = time.perf_counter()
     br = follow_fixed_point(tissue, D, alpha_lo, alpha_max, cell, control.VT)
     if br.status == "fold" and br.alpha_fold >= alpha_max:
         return LinearBoundary(math.nan, "not_stabilised", "fold", fold_eig=br.fold_eig,
                               wall_s=time.perf_counter() - t0)
-    top = br.points[0]
-    tr = _Tracker(tissue, D, cell, control, top)
+    tr = _Tracker(tissue, D, cell, control, br.points[0])
     for p in br.points[1:]:
         tr.fps[p.alpha] = p
     solves = 0
-    if br.status == "fold":
-        a_f = br.alpha_fold
+
+    def fold_result(a_f, restarts):
         p = tr.fps[a_f]
         lin = LatticeLinearisation(tissue, p, cell, control)
         sp_ = rightmost_eigenvalues(lin, k=k)
-        w = lin.site_amplitude(_null_mode(lin))
-        return _result(a_f, "ok", "fold", 0j, (a_f - tol, a_f), w, tissue, p, sp_,
-                       sp_.solves, t0, 0)
-    lo_lin = LatticeLinearisation(tissue, tr.fps[alpha_lo], cell, control)
-    scan = rightmost_eigenvalues(lin=lo_lin, k=k)
-    solves += scan.solves
-    if scan.abscissa < 0 and scan.fold_eig < 0:
-        return _result(alpha_lo, "stable_at_lo", "", complex(scan.eigenvalues[0]), (alpha_lo, alpha_lo),
-                       lo_lin.site_amplitude(scan.vectors[:, 0]), tissue, tr.fps[alpha_lo], scan, solves, t0, 0)
-    lam0, vec0 = complex(scan.eigenvalues[0]), scan.vectors[:, 0]
-    a_start = alpha_lo
-    restarts = 0
-    while True:
-        tr.eig = {a_start: (lam0, vec0)}
+        return _result(a_f, "ok", "fold", 0j, (a_f - tol, a_f), lin.site_amplitude(_null_mode(lin)), tissue, p,
+                       sp_, solves + sp_.solves, t0, restarts)
+
+    if br.status == "fold":
+        return fold_result(br.alpha_fold, 0)
+
+    def follow(a0, a1):
+        """Crossing of the eigenvalue stored at a0, followed towards a1 (NaN: none; a fold raises)."""
+        nonlocal solves
         tr.solves = 0
         try:
-            a_root = _follow_to_crossing(tr, a_start, alpha_max, tol)
-        except _Fold as f:
-            a_root = None
-            fold_at = f.alpha
-        solves += tr.solves
-        if a_root is None:
-            p = tr.fps[fold_at]
-            lin = LatticeLinearisation(tissue, p, cell, control)
-            sp_ = rightmost_eigenvalues(lin, k=k)
-            return _result(fold_at, "ok", "fold", 0j, (fold_at - tol, fold_at),
-                           lin.site_amplitude(_null_mode(lin)), tissue, p, sp_, solves + sp_.solves, t0, restarts)
+            return _follow_to_crossing(tr, a0, a1, tol)
+        finally:
+            solves += tr.solves
+
+    a_root = math.nan
+    try:
+        if start == "top":
+            # the rightmost eigenvalue at alpha_max, followed down to its crossing
+            scan = rightmost_eigenvalues(tr.lin(alpha_max), k=k)
+            solves += scan.solves
+            if scan.abscissa >= 0 or scan.fold_eig >= 0:
+                return LinearBoundary(math.nan, "not_stabilised", "hopf", leading=scan.eigenvalues, solves=solves,
+                                      wall_s=time.perf_counter() - t0)
+            tr.eig = {alpha_max: (complex(scan.eigenvalues[0]), scan.vectors[:, 0])}
+            a_root = follow(alpha_max, alpha_lo)
         if math.isnan(a_root):
-            return LinearBoundary(math.nan, "not_stabilised", "hopf", solves=solves,
-                                  wall_s=time.perf_counter() - t0, restarts=restarts)
-        b = min(a_root + 0.5 * tol, alpha_max)
-        a = max(a_root - 0.5 * tol, alpha_lo)
-        ver = rightmost_eigenvalues(tr.lin(b), k=k)
-        solves += ver.solves
-        lam_b, _ = tr.nearest(b)
-        others = [i for i in range(ver.eigenvalues.size)
-                  if ver.eigenvalues[i].real >= 0 and abs(ver.eigenvalues[i] - lam_b) > 1e-6]
-        if not others or restarts >= max_restarts:
-            status = "ok" if not others else "unverified"
-            lam_a, vec_a = tr.follow(a, tr.nearest(a)[0], v0=tr.nearest(a)[1])
-            solves += 1
-            lin_a = tr.lin(a)
-            crossing = "hopf" if abs(lam_a.imag) > 1e-8 else "fold"
-            return _result(a_root, status, crossing, lam_a, (a, b), lin_a.site_amplitude(vec_a), tissue,
-                           tr.fps[a], ver, solves, t0, restarts)
-        i = others[0]
-        lam0, vec0 = complex(ver.eigenvalues[i]), ver.vectors[:, i]
-        a_start = b
-        restarts += 1
+            # from below: the rightmost eigenvalue at alpha_lo, followed up to its crossing
+            scan = rightmost_eigenvalues(tr.lin(alpha_lo), k=k)
+            solves += scan.solves
+            if scan.abscissa < 0 and scan.fold_eig < 0:
+                return _result(alpha_lo, "stable_at_lo", "", complex(scan.eigenvalues[0]), (alpha_lo, alpha_lo),
+                               tr.lin(alpha_lo).site_amplitude(scan.vectors[:, 0]), tissue, tr.fps[alpha_lo], scan,
+                               solves, t0, 0)
+            tr.eig = {alpha_lo: (complex(scan.eigenvalues[0]), scan.vectors[:, 0])}
+            a_root = follow(alpha_lo, alpha_max)
+        restarts = 0
+        while True:
+            if math.isnan(a_root):
+                return LinearBoundary(math.nan, "not_stabilised", "hopf", solves=solves,
+                                      wall_s=time.perf_counter() - t0, restarts=restarts)
+            b = min(a_root + 0.5 * tol, alpha_max)
+            a = max(a_root - 0.5 * tol, alpha_lo)
+            # only the signs of the real parts matter here: a looser ARPACK tolerance
+            ver = rightmost_eigenvalues(tr.lin(b), k=k, tol=1e-8)
+            solves += ver.solves
+            lam_b, _ = tr.nearest(b)
+            others = [i for i in range(ver.eigenvalues.size)
+                      if ver.eigenvalues[i].real >= 0 and abs(ver.eigenvalues[i] - lam_b) > 1e-6]
+            if not others or restarts >= max_restarts:
+                lam_a, vec_a = tr.follow(a, tr.nearest(a)[0], v0=tr.nearest(a)[1])
+                solves += 1
+                crossing = "hopf" if abs(lam_a.imag) > 1e-8 else "fold"
+                return _result(a_root, "ok" if not others else "unverified", crossing, lam_a, (a, b),
+                               tr.lin(a).site_amplitude(vec_a), tissue, tr.fps[a], ver, solves, t0, restarts)
+            # another eigenvalue is still unstable at b: it crosses at a higher gain
+            i = max(others, key=lambda j: ver.eigenvalues[j].real)
+            tr.eig = {b: (complex(ver.eigenvalues[i]), ver.vectors[:, i])}
+            restarts += 1
+            a_root = follow(b, alpha_max)
+    except _Fold as f:
+        return fold_result(f.alpha, 0)
 
 
 def _null_mode(lin: LatticeLinearisation) -> np.ndarray:
@@ -516,16 +548,21 @@ def _null_mode(lin: LatticeLinearisation) -> np.ndarray:
     return np.concatenate([x, np.zeros(lin.size - x.size)])
 
 
-def _follow_to_crossing(tr: _Tracker, a_start: float, alpha_max: float, tol: float) -> float:
-    """Follow the eigenvalue stored at ``a_start`` (Re > 0 there) up in alpha to where its real part
-    changes sign; the root to tol / 10, NaN if it is still unstable at alpha_max."""
+def _follow_to_crossing(tr: _Tracker, a_start: float, a_end: float, tol: float) -> float:
+    """Follow the eigenvalue stored at ``a_start`` towards ``a_end`` (up or down in alpha) to where
+    its real part changes sign; the root to tol / 4, NaN if it does not change sign on the way.
+
+    Steps: 0.05 first, then the secant prediction of the crossing (x 1.2), between tol and 4x the
+    last step; the shift of each solve is the eigenvalue extrapolated from the last two gains."""
     lam, vec = tr.eig[a_start]
+    sgn0 = lam.real >= 0
+    d = 1.0 if a_end > a_start else -1.0
     pts = [(a_start, lam)]
-    h = min(0.05, alpha_max - a_start)
+    h = min(0.05, abs(a_end - a_start))
     a = a_start
     while True:
-        an = min(alpha_max, a + h)
-        # shift at the eigenvalue extrapolated from the last two gains
+        an = a + d * h
+        an = min(an, a_end) if d > 0 else max(an, a_end)
         if len(pts) >= 2:
             (a1, l1), (a2, l2) = pts[-2], pts[-1]
             guess = l2 + (l2 - l1) * (an - a2) / (a2 - a1)
@@ -533,26 +570,26 @@ def _follow_to_crossing(tr: _Tracker, a_start: float, alpha_max: float, tol: flo
             guess = lam
         lam_n, vec = tr.follow(an, guess, v0=vec)
         pts.append((an, lam_n))
-        if lam_n.real < 0:
+        if (lam_n.real >= 0) != sgn0:
             break
-        if an >= alpha_max:
+        if an == a_end:
             return math.nan
-        # secant prediction of the crossing, at most 4x the last step, at least the last step
         (a1, l1), (a2, l2) = pts[-2], pts[-1]
-        slope = (l2.real - l1.real) / (a2 - a1)
-        h_pred = -l2.real / slope * 1.2 if slope < 0 else 2 * h
-        h = float(np.clip(h_pred, tol, 4 * (a2 - a1)))
+        slope = (l2.real - l1.real) / (a2 - a1) * d  # dRe/d(step)
+        toward = slope * l2.real < 0
+        h_pred = abs(l2.real / slope) * 1.2 if toward else 2 * h
+        h = float(np.clip(h_pred, tol, 4 * abs(a2 - a1)))
         a = an
-    lo, hi = pts[-2][0], pts[-1][0]
+    lo, hi = sorted((pts[-2][0], pts[-1][0]))
 
     def f(x):
         b = min(tr.eig, key=lambda y: abs(y - x))
         g, v = tr.eig[b]
         return tr.follow(x, g, v0=v)[0].real
 
-    if hi - lo <= tol / 10:
+    if hi - lo <= tol / 4:
         return 0.5 * (lo + hi)
-    return float(optimize.brentq(f, lo, hi, xtol=tol / 10, rtol=1e-12))
+    return float(optimize.brentq(f, lo, hi, xtol=tol / 4, rtol=1e-12))
 
 
 def _result(alpha_lin, status, crossing, lam, bracket, weight, tissue, fp, spec: Spectrum, solves, t0, restarts):

@@ -50,6 +50,9 @@ def _register() -> None:
     from . import noise as _noise
 
     _noise.register(app)
+    from . import stability as _stability
+
+    _stability.register(app)
 
 
 _register()

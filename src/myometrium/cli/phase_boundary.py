@@ -25,6 +25,8 @@ def register(app: typer.Typer) -> None:
         k: Annotated[int, Opt("--k", help="gains per batched call in the k-section")] = 3,
         p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
         np_2cell: Annotated[float, Opt("--np-2cell", help="passive cells per two-cell mean-field unit (0.7 = the lattice mean f tracked alpha_50 better than 1 in our sweeps)")] = 0.7,
+        method: Annotated[str, Opt("--method", help="simulate (bisection), linear (alpha_lin, tau = 0) or both (alpha_lin is the bisection's lower end)")] = "simulate",
+        tau: Annotated[float, Opt("--tau", help="feedback delay (only 0 is supported here)")] = 0.0,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """alpha_c per realisation (bisection), its mean and SD, alpha_50 (logistic fit of f_o(alpha)),
@@ -45,9 +47,18 @@ def register(app: typer.Typer) -> None:
             raise ParameterError("realizations", "an integer >= 1", realizations)
         if not (0 < tol and 0 < grid_step and 0 < alpha_max):
             raise ParameterError("tol, grid-step, alpha-max", "> 0", (tol, grid_step, alpha_max))
+        from .stability import check_tau, linear_boundary
+
+        check_tau(tau)
+        if method not in ("simulate", "linear", "both"):
+            raise ParameterError("--method", "one of simulate, linear, both", method)
+        lin = linear_boundary(L, D, nc, seed, realizations, alpha_max) if method != "simulate" else None
+        if method == "linear":
+            return emit_json(lin) if as_json else typer.echo(lin["summary"])
         args = {"L": L, "D": D, "nc": nc, "steps": steps, "dt": dt, "tol": tol, "k": k, "alpha_max": alpha_max,
                 "grid_step": grid_step, "p_th": p_th, "seed": seed}
-        res = [realisation_task({**args, "m": m}) for m in range(realizations)]
+        lo = [a if a == a else 0.0 for a in lin["alpha_lin"]] if lin else [0.0] * realizations
+        res = [realisation_task({**args, "m": m, **({"alpha_lo": lo[m]} if lin else {})}) for m in range(realizations)]
         ds = xr.concat(res, dim="realisation")
         ac = ds["alpha_c"].values
         fin = ac[np.isfinite(ac)]
@@ -65,6 +76,8 @@ def register(app: typer.Typer) -> None:
             "site_steps": int(ds["site_steps"].sum()),
             "site_steps_without_early_stop": int(ds["site_steps_full"].sum()),
         }
+        if lin:
+            out["linear"] = lin
         if as_json:
             emit_json(out)
         else:

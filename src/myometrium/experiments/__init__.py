@@ -17,6 +17,7 @@ MODULES = (
     "noise",
     "slow_passage",
     "ews",
+    "bistable",
 )
 
 

@@ -144,8 +144,9 @@ def realisation_task(a: dict) -> xr.Dataset:
     """
     cfg = _config(a)
     tis = _tissue(a, cfg)
-    res = critical_gain_bisection(tis, cfg, 0.0, float(a["alpha_max"]), float(a["tol"]), k=int(a["k"]),
-                                  p_th=float(a["p_th"]))
+    # a["alpha_lo"] (optional): the bracket's lower end, e.g. alpha_lin (below it the quiescent state is unstable)
+    res = critical_gain_bisection(tis, cfg, float(a.get("alpha_lo", 0.0)), float(a["alpha_max"]), float(a["tol"]),
+                                  k=int(a["k"]), p_th=float(a["p_th"]))
     grid = alpha_grid(float(a["alpha_max"]), float(a["grid_step"]))
     ac = res.alpha_c
     # the grid spans [0, alpha_c) (SI A2); a realisation no gain suppresses has no alpha_50 here
