@@ -5,11 +5,11 @@
   the Laplacian added to its V entry.
 * :func:`rightmost_eigenvalues`: shift-invert Arnoldi (``scipy.sparse.linalg.eigs`` on
   ``(J - sigma I)^{-1}``, applied through the Schur complement of
-  :class:`~myometrium.model.lattice_fixed_point.LatticeLinearisation`) at shifts i omega_j spanning
-  the Hopf band, plus the real shift sigma = 0. At sigma = 0 the Schur complement is the symmetric
-  F_V, singular exactly when J has the eigenvalue 0; its largest eigenvalue (Lanczos,
-  ``eigsh``) is the real-crossing indicator ``fold_eig`` (< 0: no real eigenvalue of J has
-  crossed zero).
+  :class:`~myometrium.model.lattice_fixed_point.LatticeLinearisation`) at shifts 0.05 + i omega_j
+  beside the imaginary axis, spanning the Hopf band, plus the real shift sigma = 0. At sigma = 0
+  the Schur complement is the symmetric F_V, singular exactly when J has the eigenvalue 0; its
+  largest eigenvalue (Lanczos, ``eigsh``) is the real-crossing indicator ``fold_eig`` (< 0: no
+  real eigenvalue of J has crossed zero).
 * :func:`linear_critical_gain`: alpha_lin, the gain below which the quiescent state is unstable,
   by following the critical eigenvalue in alpha (one shift at the previous eigenvalue per gain) and
   Brent's method on its real part, with full scans only at the start and to verify the result.
