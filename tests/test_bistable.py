@@ -53,3 +53,11 @@ def test_claims_follow_the_windows():
     rows = {r["claim"]: r for r in B.claims_bistable(_fake([0.0, 0.05, 0.002]))}
     sup = rows["the onset in f_o is supercritical (continuous)"]
     assert sup["verdict"].startswith("does not hold") and "1/3" in sup["measured"] and "0.050" in sup["measured"]
+
+
+def test_claims_not_measurable_when_windows_are_below_the_resolution():
+    ds = _fake([0.0, 0.05, 0.002]).assign(window_resolution=(("D", "nc", "realisation"), np.full((1, 1, 3), 0.1)))
+    ds["has_window"][:] = 0  # 0.05 < resolution 0.1: not counted
+    ds["n_window"][:] = 0
+    sup = {r["claim"]: r for r in B.claims_bistable(ds)}["the onset in f_o is supercritical (continuous)"]
+    assert sup["verdict"] == "not measurable at this scale" and "0.100" in sup["measured"]

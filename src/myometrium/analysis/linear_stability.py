@@ -243,7 +243,8 @@ class LinearBoundary:
         :func:`mode_diagnostics`.
     fixed_point : the quiescent state at alpha_lin.
     leading : the rightmost eigenvalues of the verifying scan at b.
-    solves, wall_s : cost counters.
+    solves, wall_s, restarts : cost counters.
+    slope : d Re lambda / d alpha of the critical eigenvalue at alpha_lin (Hopf crossings).
     """
 
     alpha_lin: float
@@ -265,6 +266,7 @@ class LinearBoundary:
     solves: int = 0
     wall_s: float = 0.0
     restarts: int = 0
+    slope: float = math.nan
 
     def to_dict(self) -> dict:
         return {
@@ -274,6 +276,7 @@ class LinearBoundary:
             "participation_fraction": self.participation_fraction, "smax_overlap": self.smax_overlap,
             "smax_size": self.smax_size, "u_overlap": self.u_overlap, "peak_in_smax": self.peak_in_smax,
             "fold_eig": self.fold_eig, "solves": self.solves, "wall_s": self.wall_s, "restarts": self.restarts,
+            "slope": self.slope,
             "leading_eigenvalues": [[z.real, z.imag] for z in self.leading[:8]],
             "fixed_point": self.fixed_point.summary() if self.fixed_point is not None else None,
         }
@@ -526,8 +529,12 @@ def _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k,
                 lam_a, vec_a = tr.follow(a, tr.nearest(a)[0], v0=tr.nearest(a)[1])
                 solves += 1
                 crossing = "hopf" if abs(lam_a.imag) > 1e-8 else "fold"
-                return _result(a_root, "ok" if not others else "unverified", crossing, lam_a, (a, b),
-                               tr.lin(a).site_amplitude(vec_a), tissue, tr.fps[a], ver, solves, t0, restarts)
+                out = _result(a_root, "ok" if not others else "unverified", crossing, lam_a, (a, b),
+                              tr.lin(a).site_amplitude(vec_a), tissue, tr.fps[a], ver, solves, t0, restarts)
+                # d Re lambda / d alpha at the crossing, from the two followed gains nearest it
+                (x1, (l1, _)), (x2, (l2, _)) = sorted(tr.eig.items(), key=lambda kv: abs(kv[0] - a_root))[:2]
+                out.slope = (l2.real - l1.real) / (x2 - x1) if x2 != x1 else math.nan
+                return out
             # another eigenvalue is still unstable at b: it crosses at a higher gain
             i = max(others, key=lambda j: ver.eigenvalues[j].real)
             tr.eig = {b: (complex(ver.eigenvalues[i]), ver.vectors[:, i])}

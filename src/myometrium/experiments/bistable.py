@@ -18,7 +18,9 @@ One task per (D, n_c, realisation) (:func:`window_task`):
 
 Each ramp gain runs ``ramp_steps`` steps with the phase boundary's early stopping
 (``SettleOrOscillate``, ``mode="all"``): f_o is measured on the second half of that run. A window
-is "wider than the bisection tolerance" when alpha_off - alpha_lin > tol.
+counts when alpha_off - alpha_lin exceeds both the bisection tolerance and the width the ramp's run
+length can resolve: at alpha_lin + w the slowest mode decays at |d Re lambda / d alpha| w, so a
+narrower "window" is the critical slowing down of a continuous onset, not coexistence.
 
 Scales (``Profile``): ``tiny`` L = 8, one (D, n_c) = (1, 0.7), M = 2 (seconds); ``quick`` L = 20,
 D = 1, n_c in {0.5, 0.7, 0.9}, M = 3; ``paper`` L = 64, D in {0.5, 0.7, 1.0}, n_c = 0.1 .. 0.9,
@@ -122,6 +124,7 @@ def _linear_vars(r) -> xr.Dataset:
         "smax_size_lin": ((), r.smax_size),
         "lin_wall_s": ((), r.wall_s, {"long_name": "computation time of alpha_lin"}),
         "lin_solves": ((), r.solves),
+        "slope_lin": ((), r.slope, {"long_name": "d Re lambda / d alpha at alpha_lin"}),
     })
 
 
@@ -216,8 +219,10 @@ def window_sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=Non
     -------
     xarray.Dataset
         dims (D, nc, realisation[, dalpha]); plus ``window`` = alpha_off - alpha_lin,
-        ``window_c`` = alpha_c - alpha_lin, ``has_window`` (window > tol) and their counts over
-        realisations (``n_window``, ``window_mean``, ``window_max``).
+        ``window_c`` = alpha_c - alpha_lin, ``window_resolution`` (the smallest window the ramp's
+        run length resolves, see the code), ``has_window`` (window > max(tol, resolution), or the
+        oscillation survived the whole ramp) and their counts over realisations (``n_window``,
+        ``window_mean``, ``window_max``).
     """
     from ..runtime import Task, run_tasks
 
@@ -230,9 +235,14 @@ def window_sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=Non
     ds.attrs = {"profile": profile.name, **{k: (str(v) if isinstance(v, tuple) else v) for k, v in asdict(sc).items()}}
     w = ds["alpha_off"] - ds["alpha_lin"]
     wc = ds["alpha_c"] - ds["alpha_lin"]
-    has = (w > sc.tol) | (ds["alpha_off_censored"] == 1)
+    # the width a ramp of ramp_steps per gain can resolve: at alpha_lin + w the slowest mode decays
+    # at |slope| w, and an oscillation of amplitude ~0.1 must lose ln(0.1 / sqrt(p_th)) = 3.4
+    # e-folds within the first half of the run (f_o is measured on the second half) to read f_o = 0
+    t_half = 0.5 * sc.ramp_steps * sc.dt
+    w_res = np.log(0.1 / np.sqrt(sc.p_th)) / (np.abs(ds["slope_lin"]) * t_half)
+    has = (w > np.maximum(sc.tol, w_res)) | (ds["alpha_off_censored"] == 1)
     return ds.assign(
-        window=w, window_c=wc, has_window=has.astype(np.int8),
+        window=w, window_c=wc, has_window=has.astype(np.int8), window_resolution=w_res,
         n_window=has.sum("realisation"), window_mean=w.where(has).mean("realisation"),
         window_max=w.where(has).max("realisation"), window_c_max=wc.max("realisation"),
     )
@@ -278,12 +288,20 @@ def claims_bistable(ds: xr.Dataset) -> list[dict[str, str]]:
             if k:
                 parts.append(f"D={D:g}, n_c={nc:g}: {k}/{s.sizes['realisation']} (max width "
                              f"{float(s['window_max']):.3f})")
-    meas = (f"windows alpha_off - alpha_lin > tol={tol:g} in {int(has.sum())}/{n} realisations"
+    res = ds["window_resolution"].values if "window_resolution" in ds else np.full(has.shape, np.nan)
+    res_txt = f", resolvable width {np.nanmin(res):.3f}-{np.nanmax(res):.3f}" if np.isfinite(res).any() else ""
+    wall = ds["window"].values
+    meas = (f"windows alpha_off - alpha_lin > max(tol={tol:g}, resolvable width) in {int(has.sum())}/{n} "
+            f"realisations (all widths: {np.nanmin(wall):.3f}-{np.nanmax(wall):.3f}{res_txt})"
             + (": " + "; ".join(parts) if parts else ""))
     if n == 0:
         verdict = NA
     elif has.any():
         verdict = FAILS + " (subcritical onset with hysteresis in some realisations)"
+    elif np.nanmax(wall) > tol:
+        # windows wider than tol but within the width the run length resolves: slow relaxation of a
+        # continuous onset and a narrow coexistence window cannot be told apart here
+        verdict = NA
     else:
         verdict = HOLDS
     rows.append({"claim": "the onset in f_o is supercritical (continuous)", "measured": meas, "verdict": verdict})
