@@ -93,7 +93,7 @@ def hopf_band(
 
 def _shifts(band: tuple[float, float], spacing: float, margin: float, floor: float) -> np.ndarray:
     lo, hi = max(band[0] - margin, floor), max(band[1] + margin, floor)
-    n = max(1, int(math.ceil((hi - lo) / spacing)) + 1)
+    n = max(1, math.ceil((hi - lo) / spacing) + 1)
     return np.linspace(lo, hi, n) if n > 1 else np.array([0.5 * (lo + hi)])
 
 
@@ -547,8 +547,7 @@ def _linear_critical_gain(tissue, D, cell, control, alpha_lo, alpha_max, tol, k,
 def _null_mode(lin: LatticeLinearisation) -> np.ndarray:
     M = lin.reduced()
     if M.shape[0] <= 64:
-        w, v = np.linalg.eigh(M.toarray())
-        x = v[:, -1]
+        x = np.linalg.eigh(M.toarray())[1][:, -1]
     else:
         _, v = sla.eigsh(M, k=1, which="LA", tol=1e-10)
         x = v[:, 0]

@@ -57,7 +57,7 @@ def register(app: typer.Typer) -> None:
             return emit_json(lin) if as_json else typer.echo(lin["summary"])
         args = {"L": L, "D": D, "nc": nc, "steps": steps, "dt": dt, "tol": tol, "k": k, "alpha_max": alpha_max,
                 "grid_step": grid_step, "p_th": p_th, "seed": seed}
-        lo = [a if a == a else 0.0 for a in lin["alpha_lin"]] if lin else [0.0] * realizations
+        lo = [a if np.isfinite(a) else 0.0 for a in lin["alpha_lin"]] if lin else [0.0] * realizations
         res = [realisation_task({**args, "m": m, **({"alpha_lo": lo[m]} if lin else {})}) for m in range(realizations)]
         ds = xr.concat(res, dim="realisation")
         ac = ds["alpha_c"].values

@@ -42,7 +42,12 @@ import numpy as np
 import xarray as xr
 
 from ..analysis.linear_stability import linear_critical_gain
-from ..analysis.phase_boundary import DEFAULT_P_TH, SettleOrOscillate, classify, critical_gain_bisection
+from ..analysis.phase_boundary import (
+    DEFAULT_P_TH,
+    SettleOrOscillate,
+    classify,
+    critical_gain_bisection,
+)
 from ..model.lattice_fixed_point import lattice_fixed_point
 from ..params import Constant, IntegrationParams, SimulationConfig, TissueParams
 from ..tissue import Tissue, member_rng, realise_tissue
@@ -157,8 +162,8 @@ def window_task(a: dict) -> xr.Dataset:
     r = linear_critical_gain(tis, D, alpha_max=float(a["alpha_max"]))
     lin = _linear_vars(r)
     step = float(a["ramp_step"])
-    n_below = int(round(float(a["below"]) / step))
-    n_above = int(round(float(a["above"]) / step))
+    n_below = round(float(a["below"]) / step)
+    n_above = round(float(a["above"]) / step)
     dalpha = step * np.arange(-n_below, n_above + 1)
     nan = np.full(dalpha.size, np.nan)
     if not math.isfinite(r.alpha_lin):  # not stabilised below alpha_max
