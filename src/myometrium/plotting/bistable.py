@@ -39,6 +39,9 @@ def plot_bistable(ds: xr.Dataset):
                         label=({"alpha_c": r"$\alpha_c$ (paper's initial state)",
                                 "alpha_off": r"$\alpha_{off}$"}[var] if m == 0 else None))
     ax.axvline(0.0, color="k", lw=0.8, ls="--", label=r"$\alpha_{lin}$")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(5))
     ax.set_xlabel(r"$\alpha - \alpha_{lin}$ (per realisation)")
     ax.set_ylabel(r"$f_o$")
     ax.set_title(f"D = {float(s['D']):g}, $n_c$ = {float(s['nc']):g}, L = {ds.attrs.get('L')}")
@@ -53,6 +56,9 @@ def plot_bistable(ds: xr.Dataset):
         bx.plot(nc, np.nanmean(w, axis=1), "o-", ms=3, color=col, label=f"D = {D:g}: " + r"$\alpha_{off}-\alpha_{lin}$")
         bx.plot(nc, np.nanmean(d["window_c"].values, axis=1), "s:", ms=3, mfc="none", color=col,
                 label=f"D = {D:g}: " + r"$\alpha_c-\alpha_{lin}$")
+        if "window_resolution" in d:
+            bx.plot(nc, np.nanmean(d["window_resolution"].values, axis=1), "_-", ms=10, lw=0.6, color=col, alpha=0.5,
+                    label=f"D = {D:g}: resolvable width")
     bx.axhline(float(ds.attrs.get("tol", 0.0)), color="0.5", lw=0.8, ls="--", label="bisection tol")
     bx.set_xlabel(r"$n_c$")
     bx.set_ylabel("window width")
