@@ -28,6 +28,14 @@ M = 10, the bisection runs the paper's T = 327,680 steps. The figure shows D = 1
 
 :func:`linear_task` / :func:`linear_sweep` give alpha_lin alone over the Fig. 2a grid.
 
+Measured (2026-12-18, the 2-core AMD machine): at L = 64, D = 1, n_c = 0.7, realisations 0-3 of
+the Fig. 2a seed, with the bisection at T = 20,000 steps and ramps of 10,000 steps per gain (not
+the paper profile's T), alpha_c - alpha_lin = 0.007-0.011 and alpha_off - alpha_lin = 0.010 (two
+ramp steps), below the resolvable width 0.015-0.019; on both ramps f_o falls continuously to 0
+(no jump). The quick profile (L = 20): widths 0.02-0.03 against resolvable widths 0.03-0.08. No
+window beyond the resolvable width was seen; where a window is below it, slow relaxation of a
+continuous onset and a narrow coexistence window are not told apart.
+
 References
 ----------
 Ferro, Somazzi & Sornette, Sec. 3.1 ("the transition is continuous", Fig. 2a-b); Eq. (1).

@@ -62,6 +62,7 @@ def plot_bistable(ds: xr.Dataset):
     bx.axhline(float(ds.attrs.get("tol", 0.0)), color="0.5", lw=0.8, ls="--", label="bisection tol")
     bx.set_xlabel(r"$n_c$")
     bx.set_ylabel("window width")
-    bx.legend(fontsize=6)
+    bx.legend(fontsize=6, loc="lower right")
+    bx.set_ylim(bottom=0.0)
     fig.tight_layout()
     return fig
