@@ -59,6 +59,9 @@ def _register() -> None:
     from . import explore as _explore
 
     _explore.register(app)
+    from . import stability as _stability
+
+    _stability.register(app)
 
 
 _register()
