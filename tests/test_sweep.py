@@ -1,11 +1,13 @@
 """The production sweep (kernels/sweep.py), whole members and bands of rows, gives the bits of the
 plain four-pass kernel (kernels/lattice.py, backend "members"); the backend registry's choices; and
-the Numba cache guard (myometrium._jitcache) drops machine code compiled from other sources.
+the Numba cache guard (myometrium._jitcache) drops machine code compiled from other sources; the
+generated sweep bodies (kernels/_sweep_bodies.py) are exactly their template's output.
 
 The kernels evaluate the same per-site expressions on the same inputs, so the results must agree bit
 for bit (assert_array_equal, no tolerance).
 """
 
+import ast
 import types
 
 import numpy as np
@@ -14,6 +16,7 @@ import pytest
 from myometrium import _jitcache, backends, engine
 from myometrium.engine import simulate
 from myometrium.errors import ParameterError, SimulationDiverged
+from myometrium.kernels import _sweep_template as SWT
 from myometrium.kernels import sweep as SW
 from myometrium.observers import MemoryRecorder
 from myometrium.params import (
@@ -238,3 +241,27 @@ def test_gain_table_is_the_schedules_at_half_steps():
     np.testing.assert_array_equal(tab, np.stack([ramp.alpha(t), other.alpha(t), ramp.alpha(t)]))
     assert tab.flags.c_contiguous and len(gains._unique) == 2
     assert gains.maximum(100) == pytest.approx(0.9)
+
+
+def test_sweep_bodies_are_the_template_output():
+    """kernels/_sweep_bodies.py is exactly what kernels/_sweep_template.py renders, so it is never
+    edited by hand (edit the template, run ``python -m myometrium.kernels._sweep_template``), and
+    says so in its first line. The bodies are the ones ``sweep`` runs."""
+    text = SWT.TARGET.read_text()
+    assert text == SWT.render(), "regenerate: python -m myometrium.kernels._sweep_template"
+    assert text.startswith("# GENERATED FILE, DO NOT EDIT: written by myometrium/kernels/_sweep_template.py")
+    assert SWT.main(["--check"]) == 0
+    for name in ("_sweep_step", "_sweep_step_flat", "_band_step"):
+        assert getattr(SW, name).py_func.__code__.co_filename == str(SWT.TARGET)
+
+
+def test_template_line_wrapping_changes_no_statement(monkeypatch):
+    """The generator breaks long lines only between a call's arguments: the rendered module parses
+    to the same syntax tree as the template's output with every line left whole, and every line
+    fits the line length."""
+    wrapped = SWT.render()
+    assert SWT.wrap("    f(aaaa, bbbb, cccc)", width=12) == "    f(aaaa,\n      bbbb,\n      cccc)"
+    monkeypatch.setattr(SWT, "wrap", lambda line, width=SWT.LINE: line)
+    whole = SWT.render()
+    assert wrapped != whole and max(len(s) for s in wrapped.splitlines()) <= SWT.LINE
+    assert ast.dump(ast.parse(wrapped)) == ast.dump(ast.parse(whole))

@@ -259,7 +259,6 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
                   rec_stride, recV, recMu, rec_mu_on, out):
     """Advance member ``b`` (packed buffer ``Pb``) by ``n`` steps; on divergence fill ``out`` =
     (step, flat site) and return the bad V value's index flag (1), else 0."""
-    m = L * L
     (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
      vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
     sigma = prm[P_SIGMA]
