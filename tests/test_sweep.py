@@ -265,3 +265,16 @@ def test_template_line_wrapping_changes_no_statement(monkeypatch):
     whole = SWT.render()
     assert wrapped != whole and max(len(s) for s in wrapped.splitlines()) <= SWT.LINE
     assert ast.dump(ast.parse(wrapped)) == ast.dump(ast.parse(whole))
+
+
+def test_bytecode_comparison_sees_statements_not_docstrings():
+    """The generator's --compare check: a docstring or comment edit keeps every body's bytecode, an
+    arithmetic edit (h/6 as h*(1/6), not the same double) changes all three."""
+    text = SWT.render()
+    ref = SWT.bytecode(text)
+    assert set(ref) == set(SWT.NAMES)
+    same = text.replace("# ---- stage 2 on", "# ---- the second stage on").replace(
+        "One RK4 step (stages", "An RK4 step (stages")
+    assert same != text and SWT.bytecode(same) == ref
+    changed = SWT.bytecode(text.replace("h6 = h / 6.0", "h6 = h * (1.0 / 6.0)"))
+    assert all(changed[n] != ref[n] for n in SWT.NAMES)

@@ -21,6 +21,13 @@ committed ``_sweep_bodies.py``, so that file is never edited by hand: edit this 
 
     python -m myometrium.kernels._sweep_template
 
+The rendered bodies compile to the bytecode of the hand-written bodies they replace (those of
+commit da841b7 in ``kernels/sweep.py``; docstrings and comments aside, which compile to nothing the
+kernels run), so Numba compiles the same kernels and every result keeps its bits.
+``python -m myometrium.kernels._sweep_template --compare OLD.py`` checks the bodies of the module
+file ``OLD.py`` (``git show REV:src/myometrium/kernels/sweep.py > OLD.py``) against the template's:
+run it before committing a change to the template that is meant to change no compiled code.
+
 Lines the template writes whole are wrapped at the project's line length by :func:`wrap`, at the
 commas between a call's (or a signature's) arguments, which changes no statement.
 
@@ -32,10 +39,13 @@ move together and the test can import it.
 from __future__ import annotations
 
 import sys
+import types
 from pathlib import Path
 
 #: Where the generated bodies go.
 TARGET = Path(__file__).with_name("_sweep_bodies.py")
+#: The bodies, in the order of the generated module.
+NAMES = ("_sweep_step", "_sweep_step_flat", "_band_step")
 #: Line length of the generated source (pyproject.toml, [tool.ruff]).
 LINE = 100
 
@@ -402,10 +412,25 @@ def render() -> str:
     return "".join(parts).rstrip("\n") + "\n"
 
 
+def bytecode(source: str) -> dict[str, tuple]:
+    """Per sweep body defined at the top of ``source``: its bytecode, names, local names and
+    constants, its docstring left out."""
+    top = compile(source, "<sweep bodies>", "exec")
+    return {c.co_name: (c.co_code, c.co_names, c.co_varnames, c.co_consts[1:])
+            for c in top.co_consts if isinstance(c, types.CodeType) and c.co_name in NAMES}
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Write :data:`TARGET` (``--check``: exit 1 if it differs from the template's output)."""
+    """Write :data:`TARGET`; ``--check``: exit 1 if it differs from the template's output;
+    ``--compare OLD.py``: exit 1 unless the bodies in OLD.py have the template's bytecode."""
     argv = sys.argv[1:] if argv is None else argv
     text = render()
+    if "--compare" in argv:
+        old = bytecode(Path(argv[argv.index("--compare") + 1]).read_text())
+        new = bytecode(text)
+        for name in NAMES:
+            print(f"{name}: {'same bytecode' if old.get(name) == new[name] else 'DIFFERENT'}")
+        return 0 if all(old.get(name) == new[name] for name in NAMES) else 1
     if "--check" in argv:
         same = TARGET.read_text() == text
         print(f"{TARGET.name}: {'up to date' if same else 'differs from the template'}")
