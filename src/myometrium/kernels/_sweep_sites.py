@@ -218,6 +218,7 @@ def _halo(R, o, L):
     R[o, 0] = R[o, L]
     R[o, L + 1] = R[o, 1]
 
+
 # ---- the flat view (tau = 0, whole members; _sweep_bodies._sweep_step_flat)
 @njit(inline="always")
 def _f4(x, Ri, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, b, alpha, h6, prm, VT, sq):
@@ -229,7 +230,6 @@ def _f4(x, Ri, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, b, alpha, h6, 
     Pf[oP + q] = pn
     Pf[oM + q] = mn
     return vn, mn
-
 
 
 # ---- bands of rows (_sweep_bodies._band_step)
