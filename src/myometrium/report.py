@@ -143,7 +143,9 @@ def _header(recs: Sequence[dict]) -> dict[str, str]:
         "profiles": ", ".join(profiles) or "-",
         "figures": f"{len(recs)} ({n_ok} ok, {len(recs) - n_ok} failed)",
         "wall": _fmt_s(total),
-        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "commit": ", ".join(sorted({str(r["commit"]) for r in recs if r.get("commit")})) or "not recorded",
+        "machine": ", ".join(sorted({str(r["machine"]) for r in recs if r.get("machine")}))
+        or f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
     }
 
 
@@ -160,6 +162,7 @@ def render_markdown(recs: Sequence[dict]) -> str:
         f"- Profile(s): {h['profiles']}",
         f"- Figures: {h['figures']}",
         f"- Compute wall time (sum over figures): {h['wall']}",
+        f"- Code: commit {h['commit']}",
         f"- Machine: {h['machine']}",
         f"- Claims: {c['holds']} hold, {c['does not hold']} do not hold, "
         f"{c['not measurable at this scale']} not measurable at this scale"
@@ -246,6 +249,7 @@ def render_html(recs: Sequence[dict]) -> str:
         f"<li>Profile(s): {e(h['profiles'])}</li>",
         f"<li>Figures: {e(h['figures'])}</li>",
         f"<li>Compute wall time (sum over figures): {e(h['wall'])}</li>",
+        f"<li>Code: commit {e(h['commit'])}</li>",
         f"<li>Machine: {e(h['machine'])}</li>",
         f"<li>Claims: {c['holds']} hold, {c['does not hold']} do not hold, "
         f"{c['not measurable at this scale']} not measurable at this scale"

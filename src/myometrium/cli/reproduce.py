@@ -183,6 +183,7 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
     """
     import xarray as xr
 
+    from .._provenance import machine_description, source_commit
     from ..runtime import get_logger
     from ..runtime.store import write_netcdf
 
@@ -200,6 +201,8 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
         else ("serial" if ctx.executor == "local" and ctx.workers <= 1 else ctx.executor),
         "workers": ctx.dask_local or ctx.workers,
         "version": _version(),
+        "commit": source_commit(),
+        "machine": machine_description(),
         "started": _now(),
     }
     log.info("figure %s (%s): compute, profile %s", spec.id, spec.title, profile.name)
