@@ -58,7 +58,7 @@ def _fake_run(real_run):
 @pytest.mark.parametrize("separate", [True, False])
 def test_oscillating_realisations_are_set_apart(tmp_path, monkeypatch, separate):
     monkeypatch.setattr(noise, "boundary_alpha", _fake_boundary)
-    monkeypatch.setattr(noise, "_run", _fake_run(noise._run))
+    monkeypatch.setattr(noise, "run", _fake_run(noise.run))
     ctx = RunContext(out=Path(tmp_path), executor="serial", progress=False)
     ds = noise.clusters_near_boundary(Profile("quick"), ctx, thresholds=(0.05,), separate_oscillating=separate)
     expect = np.array([[False, True, False, True], [False, False, True, False]])
