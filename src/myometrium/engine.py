@@ -41,6 +41,7 @@ from .errors import ParameterError, SimulationDiverged
 from .kernels.layout import N_SLOTS, PAD, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
 from .kernels.layout import STATUS_OK, ChunkArgs, RunArrays
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
+from .controllers import AbstractController, ScheduleGains
 from .model.equations import pack_params
 from .model.stability import check_dt
 from .observers import AbstractObserver, RunInfo
@@ -148,41 +149,7 @@ def _check_options(cfg: SimulationConfig, chunk, record_budget, backend) -> None
 
 
 # ----------------------------------------------------------------------------- 2. the gains
-class ScheduleGains:
-    """alpha(t) of each member at the half steps of a chunk, from open-loop schedules.
-
-    The engine asks :meth:`table` once per chunk for the (B, 2n + 1) gains of steps k0 .. k0 + n - 1
-    (row b: alpha at t = (k0 + j/2) dt, j = 0 .. 2n), so the RK4 stages see alpha at t, t + h/2 and
-    t + h. Members whose schedules are equal (frozen dataclasses compare by value) share one
-    evaluation. A closed-loop controller is an object with the same :meth:`table`, reading the
-    observers' state between chunks.
-    """
-
-    def __init__(self, schedules: Sequence[AbstractSchedule], dt: float):
-        self.dt = dt
-        groups: dict = {}
-        self._unique: list[AbstractSchedule] = []
-        self._index = np.empty(len(schedules), dtype=np.int64)
-        for i, s in enumerate(schedules):
-            try:
-                key = ("v", s, hash(s))
-            except TypeError:  # an unhashable user schedule: grouped by identity only
-                key = ("id", id(s), 0)
-            if key not in groups:
-                groups[key] = len(self._unique)
-                self._unique.append(s)
-            self._index[i] = groups[key]
-
-    def table(self, k0: int, n: int) -> np.ndarray:
-        """The (B, 2n + 1) C-contiguous gain table of steps k0 .. k0 + n - 1."""
-        t = (k0 + 0.5 * np.arange(2 * n + 1)) * self.dt
-        vals = np.stack([s.alpha(t) for s in self._unique])
-        return np.ascontiguousarray(vals[self._index])
-
-    def maximum(self, steps: int) -> float:
-        """The largest gain of any member over [0, steps dt], sampled at 2,049 times (the step bound's
-        input)."""
-        return max(float(np.max(s.alpha(np.linspace(0.0, steps * self.dt, 2049)))) for s in self._unique)
+# ScheduleGains (the open-loop controller) lives in .controllers and is re-exported here.
 
 
 # ----------------------------------------------------------------------------- 3. allocation
@@ -283,17 +250,22 @@ class _Progress:
     window: np.ndarray
 
 
-def _run_chunks(backend, run: RunArrays, ws, gains, feed: _ObserverFeed, until, batch: _Batch,
-                steps: int, t_eq: int, chunk: int, vmax: float, bar=None) -> _Progress:
+def _run_chunks(backend, run: RunArrays, ws, gains: AbstractController, feed: _ObserverFeed, until,
+                batch: _Batch, steps: int, t_eq: int, chunk: int, vmax: float, bar=None) -> _Progress:
     """Advance the batch chunk by chunk. Chunk boundaries are the multiples of ``chunk`` plus T_eq
-    (the analysis window starts on a boundary, where the reference V of the window sums is taken).
-    After each chunk: a diverged member raises SimulationDiverged, the observers get the chunk's
-    frames, and members ``until`` says are finished stop."""
+    (the analysis window starts on a boundary, where the reference V of the window sums is taken),
+    plus the multiples of the controller's stride when it has one. After each chunk: a diverged
+    member raises SimulationDiverged, the observers get the chunk's frames, the controller decides
+    (at a multiple of its stride), and members ``until`` says are finished stop."""
     B = len(batch.member_ids)
     prog = _Progress(np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64))
     active = run.active
     V, vref = _field(run, S_V), _field(run, S_VREF)
-    bounds = sorted(set(range(0, steps, chunk)) | {t_eq, steps})
+    stride = int(gains.stride)
+    cuts = set(range(0, steps, chunk)) | {t_eq, steps}
+    if stride:
+        cuts |= set(range(0, steps, stride))
+    bounds = sorted(cuts)
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         n = k1 - k0
         if n <= 0:
@@ -312,6 +284,8 @@ def _run_chunks(backend, run: RunArrays, ws, gains, feed: _ObserverFeed, until, 
         if acc_on:
             prog.window[active] += n
         feed.feed(k0, k1, active)
+        if stride and k1 % stride == 0:
+            gains.decide(k1, active)
         if until is not None:
             fin = until.finished()
             if fin is not None:
@@ -408,6 +382,7 @@ def simulate(
     p_th: float = DEFAULT_P_TH,
     backend: str = "auto",
     record_budget: int = RECORD_BUDGET,
+    controller: AbstractController | None = None,
 ) -> xr.Dataset:
     """Integrate Eq. (1) for a batch of members.
 
@@ -453,6 +428,12 @@ def simulate(
         frames. It depends on L and the stride only, not on the batch, so a member gives the same
         bits in any batch; a different budget changes the chunks, hence the round-off of the
         observers' chunk-wise sums and where ``until`` can stop a member.
+    controller : AbstractController, optional
+        What sets alpha(t) (:mod:`myometrium.controllers`). Default: the open-loop
+        :class:`~.controllers.ScheduleGains` of ``schedules``. A closed-loop controller gets the
+        members' schedules as its open-loop part, its observers are fed with the others (their
+        results are not merged), it decides at every multiple of its stride, and its
+        :meth:`~.controllers.AbstractController.result` is merged.
 
     Returns
     -------
@@ -470,17 +451,24 @@ def simulate(
     ip = cfg.integration
     _check_options(cfg, chunk, record_budget, backend)
     batch = _resolve(cfg, tissues, schedules, member_ids, noise_keys)
-    gains = ScheduleGains(batch.schedules, ip.dt)
+    info = RunInfo(
+        n_members=len(batch.member_ids), L=batch.L, dt=ip.dt, steps=ip.steps, t_eq=ip.t_eq,
+        controlled=np.stack([t.controlled for t in batch.tissues]),
+        n_p=np.stack([t.n_p for t in batch.tissues]), member_ids=tuple(batch.member_ids),
+    )
+    if controller is None:
+        gains: AbstractController = ScheduleGains(batch.schedules, ip.dt)
+    elif isinstance(controller, AbstractController):
+        gains = controller
+        gains.start(batch.schedules, ip.dt, info)
+    else:
+        raise ParameterError("controller", "an AbstractController instance", type(controller).__name__)
     n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in batch.tissues]))
     check_dt(ip.dt, cfg.cell, cfg.tissue.D, n_p_all, gains.maximum(ip.steps), cfg.control.gamma)
 
     obs = list(observers) + ([until] if until is not None else [])
-    info = RunInfo(
-        n_members=len(batch.member_ids), L=batch.L, dt=ip.dt, steps=ip.steps, t_eq=ip.t_eq,
-        controlled=np.stack([t.controlled for t in batch.tissues]),
-        n_p=np.stack([t.n_p for t in batch.tissues]),
-    )
-    feed = _ObserverFeed(obs, info, chunk, record_budget, batch.keys, cfg.noise.sigma_obs)
+    feed = _ObserverFeed(obs + list(gains.observers), info, chunk, record_budget, batch.keys,
+                         cfg.noise.sigma_obs)
     run = _allocate(cfg, batch, feed)
     nthreads = numba.get_num_threads()
     chosen = _backends.select(backend, batch.L, len(batch.member_ids), nthreads)
@@ -494,4 +482,10 @@ def simulate(
     finally:
         if bar is not None:
             bar.stop()
-    return _dataset(cfg, batch, run, info, prog, obs, p_th, time.perf_counter() - t0)
+    ds = _dataset(cfg, batch, run, info, prog, obs, p_th, time.perf_counter() - t0)
+    if controller is not None:
+        r = gains.result()
+        if "member" in r.dims:
+            r = r.assign_coords(member=np.asarray(batch.member_ids))
+        ds = ds.merge(r, compat="override")
+    return ds

@@ -47,6 +47,7 @@ class RunInfo:
     controlled: np.ndarray  # (B, L, L) bool
     n_p: np.ndarray  # (B, L, L) int
     k_start: int = 0  # global step the run starts from (0, or a resumed step)
+    member_ids: tuple[int, ...] | None = None  # global ids of the batch's members (None: 0 .. B-1)
 
 
 class AbstractObserver(ABC):

@@ -1,0 +1,131 @@
+"""The closed loop: controllers in the engine and the sentinel controller, against independent references.
+
+* the open-loop controller given explicitly gives the bits of the default run;
+* the sentinel's online metric and tau_K equal the offline analysis (rolling_metrics on a recording
+  of the same run's observed V, rolling_kendall; scipy.stats.kendalltau for the incremental count);
+* the pulses equal the offline rule (tau_K > theta, refractory time) replayed on the offline tau_K;
+* the engine applies the controller's alpha(t): the closed-loop run equals an open-loop run with the
+  alpha(t) it produced written out as a Tabulated schedule (the rate law is piecewise linear);
+* same bits whatever the batch split; bad input refused.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from myometrium.analysis.ews import rolling_kendall, rolling_metrics_from_recording
+from myometrium.analysis.sentinel import SentinelController, SentinelParams, pulse_offset
+from myometrium.controllers import ScheduleGains
+from myometrium.engine import simulate
+from myometrium.errors import ParameterError
+from myometrium.observers import MemoryRecorder, RunInfo
+from myometrium.params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    Tabulated,
+    TissueParams,
+)
+
+SCHED = BurnInRamp(alpha_start=1.0, alpha_stop=0.0, t_burn=20.0, t_ramp=400.0)
+P = SentinelParams(window=256, ews_stride=64, stride=64, W=6, theta=0.3, kappa=0.01, width=6.4,
+                   refractory=25.6)
+
+
+def _cfg(members=3, steps=5120, nc=0.5):
+    return SimulationConfig(tissue=TissueParams(L=8, nc=nc), noise=NoiseParams(sigma=0.05, sigma_obs=0.1),
+                            integration=IntegrationParams(steps=steps, equilibration=0), members=members,
+                            schedule=SCHED)
+
+
+@pytest.fixture(scope="module")
+def closed():
+    return simulate(_cfg(), controller=SentinelController(P), observers=[MemoryRecorder(("V_obs",))])
+
+
+def test_open_loop_controller_gives_the_default_bits():
+    cfg = _cfg(members=2, steps=1500)
+    a = simulate(cfg)
+    b = simulate(cfg, controller=ScheduleGains([SCHED, SCHED], cfg.integration.dt))
+    for v in ("V", "g", "mu", "power", "mu_bar"):
+        assert np.array_equal(a[v].values, b[v].values, equal_nan=True)
+
+
+def test_online_statistics_equal_the_offline_analysis(closed):
+    off = rolling_metrics_from_recording(closed, "rec_V_obs", window=P.window, stride=P.ews_stride)
+    m = off["ews"].sel(metric="avgpower", subset="controlled").values
+    assert np.array_equal(off["window_end_step"].values, closed["ctrl_window_end_step"].values)
+    np.testing.assert_array_equal(closed["ctrl_metric"].values, m)
+    tau_off = rolling_kendall(m, P.W)
+    np.testing.assert_array_equal(closed["ctrl_tau"].values, tau_off)
+    # the pulses: the rule replayed offline at every decision (a window ends on each decision here)
+    dt = 0.1
+    for b in range(closed.sizes["member"]):
+        last, expected = -np.inf, []
+        for e, k in enumerate(closed["ctrl_window_end_step"].values):
+            t = k * dt
+            if tau_off[b, e] > P.theta and t - last >= P.refractory - 1e-12:
+                expected.append(int(k))
+                last = t
+        got = closed["pulse_step"].values[closed["pulse_member"].values == b]
+        assert got.tolist() == expected
+    assert int(closed["n_pulses"].sum()) > 0  # the test exercises pulses
+
+
+def test_incremental_kendall_equals_scipy():
+    rng = np.random.default_rng(3)
+    y = rng.standard_normal((2, 40)).cumsum(axis=1)
+    c = SentinelController(SentinelParams(W=9))
+    info = RunInfo(n_members=2, L=2, dt=0.1, steps=10, t_eq=0, controlled=np.ones((2, 2, 2), bool),
+                   n_p=np.ones((2, 2, 2), int))
+    c.start([SCHED, SCHED], 0.1, info)
+    for e in range(40):
+        tau = c._push(y[:, e])
+        if e >= 8:
+            for b in range(2):
+                ref = scipy.stats.kendalltau(np.arange(9), y[b, e - 8: e + 1]).statistic
+                assert tau[b] == pytest.approx(ref, abs=1e-15)
+        else:
+            assert np.isnan(tau).all()
+
+
+def test_engine_applies_the_controllers_alpha(closed):
+    # alpha(t) of member 0: the ramp plus kappa clip(t - t*, 0, w) per pulse -- piecewise linear
+    dt = 0.1
+    ts = closed["pulse_time"].values[closed["pulse_member"].values == 0]
+    knots = np.unique(np.concatenate([[0.0, SCHED.t_burn, SCHED.t_burn + SCHED.t_ramp, 512.0], ts,
+                                      ts + P.width]))
+    vals = SCHED.alpha(knots) + sum(pulse_offset(knots - t, P) for t in ts)
+    open_ = simulate(_cfg(members=1), schedules=Tabulated(times=tuple(knots), values=tuple(vals)),
+                     member_ids=[0])
+    np.testing.assert_allclose(open_["V"].values[0], closed["V"].values[0], rtol=0, atol=1e-9)
+    # and alpha at the decisions is that piecewise-linear alpha
+    d = closed["decision_step"].values * dt
+    np.testing.assert_allclose(closed["ctrl_alpha"].values[0], np.interp(d, knots, vals), atol=1e-12)
+
+
+def test_same_bits_whatever_the_batch_split(closed):
+    parts = [simulate(_cfg(), member_ids=ids, controller=SentinelController(P)) for ids in ([0], [1, 2])]
+    for b, (part, i) in enumerate([(parts[0], 0), (parts[1], 0), (parts[1], 1)]):
+        for v in ("V", "mu", "ctrl_tau", "ctrl_metric", "ctrl_alpha"):
+            assert np.array_equal(part[v].values[i], closed[v].values[b], equal_nan=True), v
+        sel = part["pulse_member"].values == b
+        assert part["pulse_step"].values[sel].tolist() == \
+            closed["pulse_step"].values[closed["pulse_member"].values == b].tolist()
+
+
+@pytest.mark.parametrize("kw,name", [({"theta": 1.5}, "theta"), ({"theta": -1.01}, "theta"),
+                                     ({"kappa": -0.1}, "kappa"), ({"width": 0.0}, "width"),
+                                     ({"stride": 100}, "stride"), ({"law": "step"}, "law"),
+                                     ({"metric": "variance"}, "metric")])
+def test_bad_sentinel_parameters(kw, name):
+    with pytest.raises(ParameterError, match=name):
+        SentinelParams(**kw)
+
+
+def test_empty_subset_refused():
+    with pytest.raises(ParameterError, match="subset"):
+        simulate(_cfg(members=1, steps=600, nc=0.0), controller=SentinelController(P))
