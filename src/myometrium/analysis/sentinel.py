@@ -171,7 +171,8 @@ class SentinelController(AbstractController):
 
     Notes
     -----
-    :meth:`result` gives ``ctrl_metric`` and ``ctrl_tau`` (member, ctrl_window: the online metric
+    :meth:`result` gives ``ctrl_ews`` (member, ctrl_window, metric, subset: every rolling metric
+    the observer computed), ``ctrl_metric`` and ``ctrl_tau`` (member, ctrl_window: the online metric
     and tau_K at each window end, NaN before W windows), ``ctrl_alpha`` (member, decision: alpha
     at each decision step, the pulse fired there included), ``n_pulses`` (member) and every pulse
     as ``pulse_member`` (global member id), ``pulse_step``, ``pulse_time`` (pulse). All of it is a function of one
@@ -210,6 +211,7 @@ class SentinelController(AbstractController):
         self._n = 0  # values in the ring
         self._S = np.zeros(B, dtype=np.int64)  # concordant - discordant pairs of the ring
         self._metric: list[np.ndarray] = []
+        self._all: list[np.ndarray] = []  # every window's 4 x 3 metrics (the curves the statistic is one of)
         self._tau: list[np.ndarray] = []
         self._wend: list[int] = []
         self._alpha: list[np.ndarray] = []
@@ -248,6 +250,7 @@ class SentinelController(AbstractController):
             y = ews._out[self._seen][:, self._mi, self._si]
             tau = self._push(np.asarray(y, dtype=float))
             self._metric.append(y.copy())
+            self._all.append(np.array(ews._out[self._seen], copy=True))
             self._tau.append(tau)
             self._wend.append(int(ews._ends[self._seen]))
             self._seen += 1
@@ -296,6 +299,7 @@ class SentinelController(AbstractController):
         nw = len(self._wend)
         metric = np.stack(self._metric, axis=1) if nw else np.zeros((B, 0))
         tau = np.stack(self._tau, axis=1) if nw else np.zeros((B, 0))
+        curves = np.stack(self._all, axis=1) if nw else np.zeros((B, 0, len(METRICS), len(SUBSETS)))
         nd = len(self._dsteps)
         alpha = np.stack(self._alpha, axis=1) if nd else np.zeros((B, 0))
         rows = np.asarray(self._pulse_rows, dtype=np.int64).reshape(-1, 2)
@@ -306,6 +310,8 @@ class SentinelController(AbstractController):
             {
                 "ctrl_metric": (("member", "ctrl_window"), metric,
                                 {"long_name": f"online {self.params.metric}_{self.params.subset}"}),
+                "ctrl_ews": (("member", "ctrl_window", "metric", "subset"), curves,
+                             {"long_name": "online rolling EWS metrics (all metrics and subsets)"}),
                 "ctrl_tau": (("member", "ctrl_window"), tau,
                              {"long_name": "online Kendall tau_K over the last W windows", "W": self.params.W}),
                 "ctrl_alpha": (("member", "decision"), alpha, {"long_name": "alpha at each decision step"}),
@@ -315,7 +321,8 @@ class SentinelController(AbstractController):
                 "pulse_step": (("pulse",), rows[:, 0], {"long_name": "step of the pulse (t* / dt)"}),
                 "pulse_time": (("pulse",), rows[:, 0] * self.dt, {"long_name": "pulse time t*"}),
             },
-            coords={"ctrl_window_end_step": ("ctrl_window", wend),
+            coords={"ctrl_window_end_step": ("ctrl_window", wend), "metric": list(METRICS),
+                    "subset": list(SUBSETS),
                     "decision_step": ("decision", dsteps)},
         )
 

@@ -1,0 +1,98 @@
+"""Claims of Fig. CL1 (the sentinel with the loop closed): report rows from its Dataset.
+
+The paper states the closed loop as its future work (Sec. 4): a pulse fired when tau_K > theta
+"would allow us to test whether timely pulses can arrest or reverse the drift toward oscillations
+while quantifying the associated control costs", and the term trigger is "an active release of the
+brake". The rows here are those tests, measured.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.3, Sec. 4 (Discussion and "Limitations and future directions").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from .common import row
+
+__all__ = ["claims_CL1"]
+
+
+def _default(ds: xr.Dataset) -> int:
+    """Index of the default closed-loop variant (the first after the open loop)."""
+    return 1
+
+
+def claim_protection(ds: xr.Dataset) -> dict[str, str]:
+    """Closed loop (default sentinel): fewer transition members reach global oscillation than open,
+    or, where all still do, they reach it later (median time gained > 0)."""
+    claim = ("Timely pulses arrest the drift: with the loop closed fewer transition members reach "
+             "global oscillation, or later, than with it open (Sec. 4)")
+    fo = float(ds["frac_reached"].isel(variant=0))
+    fc = float(ds["frac_reached"].isel(variant=_default(ds)))
+    g = float(ds["time_gained"].isel(variant=_default(ds)))
+    n = int(ds.sizes["member"])
+    measured = f"reached: open {fo:.2f}, closed {fc:.2f} of {n}; median time gained {g:.4g}"
+    if fo == 0:
+        return row(claim, measured + " (the open loop never oscillates here)", None)
+    return row(claim, measured, fc < fo or (np.isfinite(g) and g > 0))
+
+
+def claim_false_alarms_fall_with_theta(ds: xr.Dataset) -> dict[str, str]:
+    """Among the variants that differ from the default in theta only, the fraction of null members
+    pulsed does not increase with theta, and the largest theta pulses fewer null members than the
+    smallest (strictly, unless both are 0)."""
+    claim = "Raising theta trades protection for fewer false pulses in the null ensemble"
+    d = _default(ds)
+    same = [i for i in range(1, ds.sizes["variant"])
+            if float(ds["kappa"][i]) == float(ds["kappa"][d]) and float(ds["width"][i]) == float(ds["width"][d])]
+    th = np.array([float(ds["theta"][i]) for i in same])
+    if th.size < 2:
+        return row(claim, "one theta only", None)
+    order = np.argsort(th)
+    fp = np.array([float(ds["false_pulse_frac"][same[i]]) for i in order])
+    fr = np.array([float(ds["frac_reached"][same[i]]) for i in order])
+    measured = "; ".join(f"theta={th[order][j]:g}: false {fp[j]:.2f}, reached {fr[j]:.2f}" for j in range(th.size))
+    ok = bool(np.all(np.diff(fp) <= 1e-12)) and (fp[-1] < fp[0] or fp[0] == 0)
+    return row(claim, measured, ok)
+
+
+def claim_effort_measured(ds: xr.Dataset) -> dict[str, str]:
+    """The control cost of the closed loop: the default sentinel's mean effort on the null ensemble
+    (where no pulse should be needed) stays within 10 % of the open loop's."""
+    claim = "False pulses cost little: null-ensemble effort closed vs open within 10 %"
+    eo = float(ds["effort_null"].isel(variant=0))
+    ec = float(ds["effort_null"].isel(variant=_default(ds)))
+    et_o = float(ds["effort_transition"].isel(variant=0))
+    et_c = float(ds["effort_transition"].isel(variant=_default(ds)))
+    measured = (f"int mu_bar dt, null: open {eo:.4g}, closed {ec:.4g}; transition: open {et_o:.4g}, "
+                f"closed {et_c:.4g}")
+    if not (np.isfinite(eo) and eo > 0):
+        return row(claim, measured, None)
+    return row(claim, measured, abs(ec - eo) <= 0.1 * eo)
+
+
+def claim_term_not_blocked(ds: xr.Dataset) -> dict[str, str]:
+    """Term: with control withdrawn fast, every member reaches global oscillation with the loop
+    closed as with it open (the sentinel does not block labour)."""
+    claim = ("The sentinel does not block labour: a fast withdrawal of control gives global "
+             "oscillation with the loop closed (Sec. 4, the active release of the brake)")
+    ro = ds["term_reached"].sel(loop="open").values
+    rc = ds["term_reached"].sel(loop="closed").values
+    o = ds["term_onset_time"].sel(loop="open").values
+    c = ds["term_onset_time"].sel(loop="closed").values
+    delay = np.nanmedian(c - o) if np.isfinite(c - o).any() else np.nan
+    pulses = float(ds["term_n_pulses"].sel(loop="closed").mean())
+    measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f}; median delay of onset "
+                f"{delay:.4g} time units; {pulses:.2f} pulses per member")
+    if not ro.any():
+        return row(claim, measured + " (no onset even with the loop open)", None)
+    return row(claim, measured, bool(rc.mean() >= ro.mean()))
+
+
+def claims_CL1(ds: xr.Dataset) -> list[dict[str, str]]:
+    """All claims of Fig. CL1."""
+    return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_effort_measured(ds),
+            claim_term_not_blocked(ds)]

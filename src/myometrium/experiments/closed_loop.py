@@ -1,0 +1,341 @@
+"""Fig. CL1: the sentinel with the loop closed -- protection, false pulses, effort, and term.
+
+The paper evaluates the sentinel's detection only and outlines the actuation channel for future
+work (Sec. 4): d alpha / dt = -r + kappa u(t), a pulse u fired when tau_K > theta. Here the loop is
+closed (:class:`myometrium.analysis.sentinel.SentinelController`) and measured on three ensembles of
+one n_c (D = 1, process noise sigma, observed V with sigma_V):
+
+**Protection** -- the transition ensemble of Fig. 5 (alpha ramped from alpha_c + 0.2 at the SI's
+rate), continued past alpha_c by ``overshoot`` so that the open loop does reach global oscillation;
+the **null** ensemble the same ramp 0.4 higher (the Fig. 5 null class, as far). Each member runs
+with the loop open and with the loop closed at each sentinel variant (theta, kappa, w varied one at
+a time around the defaults). Open and closed runs of a member share its tissue and noise (common
+random numbers), so the time gained is a per-member difference.
+
+**Term** -- control withdrawn on purpose: alpha held at alpha_c + 0.2, then dropped to 0 at
+``term_factor`` times the SI's rate (the fast release of the brake that the paper's
+robustness-flexibility argument makes the trigger of labour), loop open and closed (default
+sentinel). The claim: labour still happens with the loop closed.
+
+Measured per member: whether and when the tissue reaches **global oscillation** (the rolling
+avgpower over all cells above ``p_osc``; the observed floor is sigma_V^2 = 0.01 plus the process
+noise's share, developed waves give 0.05 .. 0.5 depending on L and N_win), the pulses (count and
+decision steps), and the control effort int_0^T mu_bar dt (Eq. 6's mu_bar over the whole run,
+times T). The open loop runs the same sentinel with kappa = 0: it computes the same statistic and
+records where it *would* have fired, at the same cost.
+
+Profiles follow Fig. 5 (:func:`myometrium.experiments.ews.setup_for`): the sentinel's time constants
+scale with the profile's window and stride (w = Delta dt, refractory = N_win dt, kappa = lift / w
+with lift 0.05), and its look-back W = 24 windows at every profile.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.3 (sentinel), Sec. 4 (actuation channel, "Limitations and future
+directions"), Fig. 5.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from ..analysis.sentinel import SentinelController, SentinelParams
+from ..errors import ParameterError
+from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from .base import FigureSpec, Profile, RunContext, lazy, run
+
+__all__ = ["FIGURES", "LoopSetup", "MemberArgs", "compute", "run_member", "setup_for", "summarise"]
+
+CLASSES = ("transition", "null")
+#: master seeds: transition, null, term (member k of a class is member k of that seed, open or closed)
+SEEDS = {"transition": 23_000, "null": 23_001, "term": 23_002}
+
+
+@dataclass(frozen=True)
+class LoopSetup:
+    """One profile of the closed-loop experiment (module docstring).
+
+    Attributes
+    ----------
+    L, D, nc : lattice, coupling, controlled fraction. members : per class and loop setting.
+    dt, n_burn, n_ramp : as Fig. 5 (the SI's ramp spans 0.2 in n_ramp steps: r = 0.2 / (n_ramp dt)).
+    overshoot : how far past alpha_c the transition ramp goes (0.1: half the SI span again).
+    window, stride : N_win and Delta of the sentinel's rolling windows.
+    sigma, sigma_obs : process and observation noise.
+    W, theta, lift : the sentinel's look-back (windows), default threshold and pulse lift kappa w.
+    thetas, kappa_factors, width_factors : the variants, one parameter at a time around the defaults.
+    p_osc : the global-oscillation threshold on the rolling avgpower over all cells (windows that
+        start in the burn-in, where the initial state relaxes, are not searched).
+    term_factor, term_hold : the term withdrawal's rate in units of the SI's rate, and the steps alpha
+        is held at alpha_c + 0.2 before it.
+    """
+
+    L: int = 64
+    D: float = 1.0
+    nc: float = 0.5
+    members: int = 100
+    dt: float = 0.1
+    n_burn: int = 2_000
+    n_ramp: int = 40_000
+    overshoot: float = 0.1
+    window: int = 4_096
+    stride: int = 512
+    sigma: float = 0.05
+    sigma_obs: float = 0.1
+    W: int = 24
+    theta: float = 0.5
+    lift: float = 0.05
+    thetas: tuple[float, ...] = (0.3, 0.5, 0.7)
+    kappa_factors: tuple[float, ...] = (0.5, 1.0, 2.0)
+    width_factors: tuple[float, ...] = (0.5, 1.0, 2.0)
+    p_osc: float = 0.03
+    term_factor: float = 20.0
+    term_hold: int = 16_384
+
+    @property
+    def rate(self) -> float:
+        return 0.2 / (self.n_ramp * self.dt)
+
+    @property
+    def ramp_steps(self) -> int:
+        """Steps of the transition ramp from alpha_c + 0.2 to alpha_c - overshoot at the SI's rate."""
+        return int(round(self.n_ramp * (0.2 + self.overshoot) / 0.2))
+
+    @property
+    def steps(self) -> int:
+        s = self.n_burn + self.ramp_steps
+        return -(-s // self.stride) * self.stride
+
+    def sentinel(self, theta: float | None = None, kappa_factor: float = 1.0, width_factor: float = 1.0
+                 ) -> SentinelParams:
+        w0 = self.stride * self.dt
+        return SentinelParams(theta=self.theta if theta is None else float(theta),
+                              kappa=kappa_factor * self.lift / w0, width=width_factor * w0,
+                              refractory=self.window * self.dt, W=self.W, window=self.window,
+                              ews_stride=self.stride, stride=self.stride)
+
+    def variants(self) -> list[tuple[str, SentinelParams]]:
+        """("open", kappa = 0) then the closed-loop variants, default first, no duplicates."""
+        out = [("open", dataclasses.replace(self.sentinel(), kappa=0.0))]
+        seen = set()
+        cands = [(None, 1.0, 1.0)] + [(t, 1.0, 1.0) for t in self.thetas] + \
+            [(None, k, 1.0) for k in self.kappa_factors] + [(None, 1.0, w) for w in self.width_factors]
+        for t, k, w in cands:
+            p = self.sentinel(t, k, w)
+            if p in seen:
+                continue
+            seen.add(p)
+            out.append((f"theta={p.theta:g} kappa={p.kappa:.3g} w={p.width:g}", p))
+        return out
+
+
+def setup_for(profile: Profile) -> LoopSetup:
+    """The :class:`LoopSetup` of a profile: Fig. 5's scales, one n_c."""
+    return profile.pick(
+        tiny=LoopSetup(L=8, nc=0.7, members=4, n_burn=500, n_ramp=1_500, window=256, stride=64, W=8,
+                       thetas=(0.3,), kappa_factors=(), width_factors=(), term_hold=1_024),
+        quick=LoopSetup(L=16, nc=0.7, members=8, n_burn=500, n_ramp=10_000, window=1_024, stride=128,
+                        thetas=(0.3, 0.7), kappa_factors=(2.0,), width_factors=(), term_hold=4_096),
+        paper=LoopSetup(),
+    )
+
+
+@dataclass(frozen=True)
+class MemberArgs:
+    """One member of one ensemble with one sentinel setting (the task's arguments, its store key)."""
+
+    L: int
+    D: float
+    nc: float
+    schedule: BurnInRamp
+    steps: int
+    dt: float
+    sigma: float
+    sigma_obs: float
+    sentinel: SentinelParams
+    p_osc: float
+    settle: int
+    seed: int
+    member: int
+
+
+def run_member(args: MemberArgs) -> xr.Dataset:
+    """Simulate one member with the sentinel in the loop (kappa = 0: open) and summarise it.
+
+    Returns
+    -------
+    xarray.Dataset (member = 1)
+        ``reached`` (global oscillation), ``onset_time`` (first window end with avgpower_all >
+        p_osc; NaN if never), ``n_pulses``, ``effort`` (int mu_bar dt), ``pulse_on`` and ``alpha``
+        (member, decision), ``tau`` and ``power_all`` (member, ctrl_window); timing in attrs.
+    """
+    from ..engine import simulate
+
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=args.L, D=args.D, nc=args.nc),
+        noise=NoiseParams(sigma=args.sigma, sigma_obs=args.sigma_obs),
+        integration=IntegrationParams(dt=args.dt, steps=args.steps, equilibration=0),
+        schedule=args.schedule, seed=args.seed, members=1,
+    )
+    t0 = time.perf_counter()
+    ds = simulate(cfg, member_ids=[args.member], controller=SentinelController(args.sentinel))
+    wall = time.perf_counter() - t0
+    return _summary(ds, args.p_osc, args.settle, args.dt, wall)
+
+
+def _summary(ds: xr.Dataset, p_osc: float, settle: int, dt: float, wall: float) -> xr.Dataset:
+    pa = ds["ctrl_ews"].sel(metric="avgpower", subset="all").values  # (B, windows)
+    ends = ds["ctrl_window_end_step"].values
+    window = int(ds["ctrl_window_end_step"].values[0]) if ends.size else 0  # the first window ends at N_win
+    # windows that start before `settle` steps see the initial state's relaxation, not oscillation
+    above = (pa > p_osc) & (ends - window + 1 >= settle)[None, :]
+    reached = above.any(axis=1)
+    first = np.where(reached, above.argmax(axis=1), 0)
+    onset = np.where(reached, ends[first] * dt, np.nan)
+    dsteps = ds["decision_step"].values
+    B = ds.sizes["member"]
+    pulse_on = np.zeros((B, dsteps.size), dtype=bool)
+    pos = {m: i for i, m in enumerate(ds["member"].values)}
+    for m, k in zip(ds["pulse_member"].values, ds["pulse_step"].values):
+        pulse_on[pos[int(m)], int(np.searchsorted(dsteps, k))] = True
+    T = ds["window_steps"].values * dt
+    out = xr.Dataset(
+        {
+            "reached": (("member",), reached),
+            "onset_time": (("member",), onset),
+            "n_pulses": (("member",), ds["n_pulses"].values),
+            "effort": (("member",), ds["mu_bar"].values * T),
+            "pulse_on": (("member", "decision"), pulse_on),
+            "alpha": (("member", "decision"), ds["ctrl_alpha"].values),
+            "tau": (("member", "ctrl_window"), ds["ctrl_tau"].values),
+            "power_all": (("member", "ctrl_window"), pa),
+        },
+        coords={"member": ds["member"].values, "decision_step": ("decision", dsteps),
+                "ctrl_window_end_step": ("ctrl_window", ends)},
+        attrs={"sim_wall_s": wall, "site_steps": int(ds.attrs["site_steps"])},
+    )
+    return out
+
+
+def _tasks(setup: LoopSetup, ac: float):
+    from ..runtime import Task
+
+    dt = setup.dt
+    ramp = {cls: BurnInRamp(alpha_start=round(ac + 0.2 + off, 12),
+                            alpha_stop=round(ac - setup.overshoot + off, 12),
+                            t_burn=setup.n_burn * dt, t_ramp=setup.ramp_steps * dt)
+            for cls, off in (("transition", 0.0), ("null", 0.4))}
+    a0 = round(ac + 0.2, 12)
+    term = BurnInRamp(alpha_start=a0, alpha_stop=0.0, t_burn=setup.term_hold * dt,
+                      t_ramp=a0 / (setup.term_factor * setup.rate))
+    # after the drop, alpha = 0 is held for four windows: time for the oscillation to show
+    term_steps = -(-(setup.term_hold + int(np.ceil(term.t_ramp / dt)) + 4 * setup.window) // setup.stride) \
+        * setup.stride
+    common = dict(L=setup.L, D=setup.D, nc=float(setup.nc), dt=dt, sigma=setup.sigma,
+                  sigma_obs=setup.sigma_obs, p_osc=setup.p_osc, settle=setup.n_burn)
+    variants = setup.variants()
+    prot = []
+    for name, sp in variants:
+        for cls in CLASSES:
+            for k in range(setup.members):
+                a = MemberArgs(schedule=ramp[cls], steps=setup.steps, sentinel=sp, seed=SEEDS[cls], member=k,
+                               **common)
+                prot.append(Task(run_member, a, name=f"closed-loop {name} {cls} #{k}"))
+    term_tasks = []
+    for name, sp in variants[:2]:  # open, default closed
+        for k in range(setup.members):
+            a = MemberArgs(schedule=term, steps=term_steps, sentinel=sp, seed=SEEDS["term"], member=k, **common)
+            term_tasks.append(Task(run_member, a, name=f"term {name} #{k}"))
+    return variants, prot, term_tasks, term
+
+
+def summarise(prot: xr.Dataset, t_end: float) -> dict[str, np.ndarray]:
+    """Per-variant summaries of the protection data (variant, cls, member, ...).
+
+    ``time_gained``: median over the members that oscillate with the loop open of the onset with the
+    loop closed minus the onset with it open; a member that never oscillates with the loop closed
+    counts with the run's end ``t_end`` (so the median is a lower bound where that happens)."""
+    tr = prot.sel(cls="transition")
+    nu = prot.sel(cls="null")
+    open_onset = tr["onset_time"].isel(variant=0)
+    gained = tr["onset_time"].fillna(t_end) - open_onset
+    return {
+        "frac_reached": tr["reached"].mean("member"),
+        "time_gained": gained.where(np.isfinite(open_onset)).median("member"),
+        "pulses_transition": tr["n_pulses"].mean("member"),
+        "false_pulse_frac": (nu["n_pulses"] > 0).mean("member"),
+        "false_pulses": nu["n_pulses"].mean("member"),
+        "effort_transition": tr["effort"].mean("member"),
+        "effort_null": nu["effort"].mean("member"),
+    }
+
+
+def compute(profile: Profile, ctx: RunContext, setup: LoopSetup | None = None) -> xr.Dataset:
+    """Fig. CL1 data: protection (transition and null, loop open and closed per variant) and term."""
+    from .ews import resolve_alpha_c
+
+    setup = setup if setup is not None else setup_for(profile)
+    ac = resolve_alpha_c(profile, ctx, (setup.nc,), D=setup.D)[setup.nc]
+    return ensembles(setup, ac, ctx, label=f"closed loop ({profile.name})", profile=profile.name)
+
+
+def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed loop",
+              profile: str = "") -> xr.Dataset:
+    """Run (or read back) the protection and term ensembles of ``setup`` at alpha_c = ``ac``."""
+    if not setup.variants()[1:]:
+        raise ParameterError("variants", "at least one closed-loop setting", 0)
+    variants, prot_tasks, term_tasks, term = _tasks(setup, ac)
+    res = run(prot_tasks + term_tasks, ctx, label)
+    M = setup.members
+    n = len(prot_tasks)
+    blocks = []
+    i = 0
+    for _ in variants:
+        per_cls = []
+        for _cls in CLASSES:
+            per_cls.append(xr.concat(res[i: i + M], dim="member"))
+            i += M
+        blocks.append(xr.concat(per_cls, dim="cls"))
+    prot = xr.concat(blocks, dim="variant").assign_coords(
+        variant=[v for v, _ in variants], cls=list(CLASSES),
+        theta=("variant", [p.theta for _, p in variants]), kappa=("variant", [p.kappa for _, p in variants]),
+        width=("variant", [p.width for _, p in variants]))
+    termd = xr.concat([xr.concat(res[n + j * M: n + (j + 1) * M], dim="member") for j in range(2)], dim="loop")
+    termd = termd.assign_coords(loop=["open", "closed"]).rename(
+        {"decision": "term_decision", "ctrl_window": "term_window", "decision_step": "term_decision_step",
+         "ctrl_window_end_step": "term_window_end_step"})
+    termd = termd.rename({v: f"term_{v}" for v in termd.data_vars})
+    out = xr.merge([prot, termd], compat="override", combine_attrs="drop")
+    for k, v in summarise(prot, setup.steps * setup.dt).items():
+        out[k] = v
+    wall = sum(float(r.attrs.get("sim_wall_s", 0.0)) for r in res)
+    out.attrs = {
+        "profile": profile, "alpha_c": float(ac), "L": setup.L, "D": setup.D, "nc": setup.nc,
+        "members": M, "dt": setup.dt, "rate": setup.rate, "overshoot": setup.overshoot,
+        "window_steps": setup.window, "stride_steps": setup.stride, "W": setup.W, "p_osc": setup.p_osc,
+        "sigma": setup.sigma, "sigma_obs": setup.sigma_obs, "term_rate": setup.term_factor * setup.rate,
+        "term_t_withdraw": term.t_burn, "refractory": setup.window * setup.dt,
+        "task_sim_wall_s_total": wall,
+    }
+    return out
+
+
+def _compute(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    return compute(profile, ctx)
+
+
+FIGURES = {
+    "CL1": FigureSpec(
+        id="CL1",
+        title="Closed-loop sentinel: protection, false pulses and effort vs theta, kappa, w; term labour "
+              "with the loop closed (Sec. 4)",
+        compute=_compute,
+        plot=lazy("plotting.closed_loop", "plot_closed_loop"),
+        claims=lazy("claims.closed_loop", "claims_CL1"),
+        depends=("2a",),
+    ),
+}

@@ -1,0 +1,69 @@
+"""Fig. CL1: the sentinel with the loop closed (claims in :mod:`myometrium.claims.closed_loop`).
+
+Four panels: (a) alpha(t) of the transition members, loop open and closed (default sentinel), with
+the pulses marked; (b) the trade-off of every closed-loop variant: fraction of transition members
+reaching global oscillation against the fraction of null members pulsed (marker area: mean
+effort), the open loop as a reference; (c) mean control effort per variant and class;
+(d) term: onset time of global oscillation with the loop closed against open, per member.
+
+References
+----------
+Ferro, Somazzi & Sornette, Sec. 3.3 and Sec. 4.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from .common import OKABE_ITO, new_figure, style
+
+__all__ = ["plot_closed_loop"]
+
+
+def plot_closed_loop(ds: xr.Dataset):
+    """The four panels of Fig. CL1 from :func:`myometrium.experiments.closed_loop.compute`."""
+    dt = float(ds.attrs["dt"])
+    with style():
+        fig, axes = new_figure(2, 2, width=3.4, height=2.6)
+        ax = axes.ravel()
+        t = ds["decision_step"].values * dt
+        for j, (v, label) in enumerate(((0, "open"), (1, "closed"))):
+            al = ds["alpha"].sel(cls="transition").isel(variant=v).values
+            for m in range(al.shape[0]):
+                ax[0].plot(t, al[m], color=OKABE_ITO[j], lw=0.7, alpha=0.6, label=label if m == 0 else None)
+            if v:
+                on = ds["pulse_on"].sel(cls="transition").isel(variant=v).values
+                mm, dd = np.nonzero(on)
+                ax[0].plot(t[dd], al[mm, dd], "v", color=OKABE_ITO[1], ms=3, label="pulse")
+        ax[0].axhline(float(ds.attrs["alpha_c"]), color="0.5", ls=":", lw=0.8)
+        ax[0].set(xlabel="t", ylabel="$\\alpha$", title="(a) transition: $\\alpha(t)$")
+        ax[0].legend(loc="upper right")
+        fr = ds["frac_reached"].values
+        fp = ds["false_pulse_frac"].values
+        eff = ds["effort_transition"].values
+        size = 20 + 200 * eff / max(float(np.nanmax(eff)), 1e-30)
+        ax[1].scatter(fp[1:], fr[1:], s=size[1:], color=OKABE_ITO[1], alpha=0.7, label="closed")
+        ax[1].scatter(fp[:1], fr[:1], s=size[:1], color=OKABE_ITO[0], marker="s", label="open")
+        for i in range(1, fr.size):
+            ax[1].annotate(f"{i}", (fp[i], fr[i]), fontsize=6)
+        ax[1].set(xlabel="null members pulsed (false alarms)", ylabel="transition members oscillating",
+                  xlim=(-0.05, 1.05), ylim=(-0.05, 1.05), title="(b) protection vs false alarms")
+        ax[1].legend(loc="lower right")
+        x = np.arange(fr.size)
+        ax[2].bar(x - 0.2, ds["effort_transition"].values, 0.4, label="transition", color=OKABE_ITO[1])
+        ax[2].bar(x + 0.2, ds["effort_null"].values, 0.4, label="null", color=OKABE_ITO[0])
+        ax[2].set_xticks(x, ["open"] + [str(i) for i in range(1, fr.size)])
+        ax[2].set(xlabel="variant", ylabel="$\\int \\bar\\mu\\,dt$", title="(c) control effort")
+        ax[2].legend()
+        o = ds["term_onset_time"].sel(loop="open").values
+        c = ds["term_onset_time"].sel(loop="closed").values
+        tmax = float(ds["term_decision_step"].values[-1] * dt)
+        ax[3].plot(np.nan_to_num(o, nan=tmax), np.nan_to_num(c, nan=tmax), "o", mfc="none", color=OKABE_ITO[2])
+        lo = float(np.nanmin(np.concatenate([o, c, [tmax]])))
+        ax[3].plot([lo, tmax], [lo, tmax], color="0.6", ls=":", lw=0.8)
+        ax[3].axvline(float(ds.attrs["term_t_withdraw"]), color="0.7", lw=0.8)
+        ax[3].set(xlabel="onset, loop open", ylabel="onset, loop closed",
+                  title="(d) term: withdrawal still gives labour")
+        fig.tight_layout()
+    return fig
