@@ -129,3 +129,83 @@ def test_bad_sentinel_parameters(kw, name):
 def test_empty_subset_refused():
     with pytest.raises(ParameterError, match="subset"):
         simulate(_cfg(members=1, steps=600, nc=0.0), controller=SentinelController(P))
+
+
+# ----------------------------------------------------------------------------- experiment and CLI
+TINY = dict(L=8, nc=0.7, members=2, n_burn=500, n_ramp=1_500, window=256, stride=64, W=8,
+            thetas=(0.3,), kappa_factors=(), width_factors=())
+
+
+@pytest.fixture(scope="module")
+def cl1(tmp_path_factory):
+    from myometrium.experiments.base import RunContext
+    from myometrium.experiments.closed_loop import LoopSetup, ensembles
+
+    ctx = RunContext(out=tmp_path_factory.mktemp("cl1"), workers=1, executor="serial", progress=False)
+    return LoopSetup(**TINY), ensembles(LoopSetup(**TINY), 0.125, ctx)
+
+
+def test_closed_loop_experiment_records(cl1):
+    setup, ds = cl1
+    dt = setup.dt
+    assert list(ds["variant"].values)[0] == "open" and ds.sizes["variant"] == 3
+    # the open loop (kappa = 0) follows its schedule exactly: the transition ramp of alpha_c = 0.125
+    ramp = BurnInRamp(alpha_start=0.325, alpha_stop=0.025, t_burn=setup.n_burn * dt,
+                      t_ramp=setup.ramp_steps * dt)
+    t = ds["decision_step"].values * dt
+    np.testing.assert_allclose(ds["alpha"].sel(cls="transition").isel(variant=0).values,
+                               np.broadcast_to(ramp.alpha(t), (2, t.size)), rtol=0, atol=1e-12)
+    # closed: alpha = schedule + kappa w per completed pulse (rate law)
+    for v in (1, 2):
+        p = SentinelParams(**{**setup.sentinel(float(ds["theta"][v])).to_dict()})
+        on = ds["pulse_on"].sel(cls="transition").isel(variant=v).values
+        assert (on.sum(axis=1) == ds["n_pulses"].sel(cls="transition").isel(variant=v).values).all()
+        al = ds["alpha"].sel(cls="transition").isel(variant=v).values
+        for m in range(2):
+            exp = ramp.alpha(t) + sum(pulse_offset(t - t[d], p) for d in np.flatnonzero(on[m]))
+            np.testing.assert_allclose(al[m], exp, rtol=0, atol=1e-12)
+    # the summaries are those of the per-member records
+    assert float(ds["false_pulse_frac"][1]) == float((ds["n_pulses"].sel(cls="null").isel(variant=1) > 0).mean())
+
+
+def test_closed_loop_claims_rows(cl1):
+    from myometrium.claims.closed_loop import claims_CL1
+    from myometrium.claims.common import FAILS, HOLDS, NA
+
+    rows = claims_CL1(cl1[1])
+    assert len(rows) == 4 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+
+
+def _cli(args, capsys):
+    from myometrium.cli import main
+
+    rc = main(["closed-loop", *args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.mark.parametrize("bad", [["--theta", "1.5"], ["--theta", "-2"], ["--kappa", "-1"], ["--width", "0"],
+                                 ["--decision-stride", "100"], ["--nc", "0", "--subset", "controlled"]])
+def test_cli_bad_input_one_line_exit_2_nothing_written(bad, tmp_path, capsys):
+    out = tmp_path / "o"
+    args = ["--nc", "0.5", "--L", "8", "--alpha-c", "0.1", "--out", str(out), "--json", *bad]
+    if bad[0] == "--nc":
+        args = args[2:]
+    rc, so, se = _cli(args, capsys)
+    assert rc == 2 and so == "" and len(se.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_cli_closed_loop_json(tmp_path, capsys):
+    import json
+
+    rc, so, _ = _cli(["--nc", "0.7", "--L", "8", "--members", "1", "--alpha-c", "0.125", "--n-win", "256",
+                      "--stride", "64", "--n-burn", "500", "--n-ramp", "1500", "--W", "8", "--theta", "0.3",
+                      "--json", "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    res = json.loads(so)
+    assert (tmp_path / "closed_loop.nc").exists()
+    for loop in ("open", "closed"):
+        r = res[loop]
+        assert len(r["n_pulses_transition"]) == 1 and len(r["term_onset_time"]) == 1
+        assert len(r["pulse_times_transition"][0]) == r["n_pulses_transition"][0]
+    assert res["sentinel"]["theta"] == 0.3 and res["sentinel"]["kappa"] == pytest.approx(0.05 / 6.4)

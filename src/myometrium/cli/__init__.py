@@ -53,6 +53,9 @@ def _register() -> None:
     from . import ehg as _ehg
 
     _ehg.register(app)
+    from . import closed_loop as _closed_loop
+
+    _closed_loop.register(app)
 
 
 _register()

@@ -18,6 +18,7 @@ MODULES = (
     "slow_passage",
     "ews",
     "ehg",
+    "closed_loop",
 )
 
 

@@ -48,7 +48,8 @@ from ..errors import ParameterError
 from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
 from .base import FigureSpec, Profile, RunContext, lazy, run
 
-__all__ = ["FIGURES", "LoopSetup", "MemberArgs", "compute", "run_member", "setup_for", "summarise"]
+__all__ = ["FIGURES", "LoopSetup", "MemberArgs", "check", "compute", "ensembles", "run_member", "setup_for",
+           "summarise"]
 
 CLASSES = ("transition", "null")
 #: master seeds: transition, null, term (member k of a class is member k of that seed, open or closed)
@@ -70,8 +71,11 @@ class LoopSetup:
     thetas, kappa_factors, width_factors : the variants, one parameter at a time around the defaults.
     p_osc : the global-oscillation threshold on the rolling avgpower over all cells (windows that
         start in the burn-in, where the initial state relaxes, are not searched).
-    term_factor, term_hold : the term withdrawal's rate in units of the SI's rate, and the steps alpha
-        is held at alpha_c + 0.2 before it.
+    term_factor : the term withdrawal's rate in units of the SI's rate; alpha is held at
+        alpha_c + 0.2 for :attr:`term_hold` steps before it.
+    kappa0, width0 : the default pulse height and width (None: lift / (Delta dt) and Delta dt).
+    decision_stride : steps between the sentinel's decisions (None: Delta).
+    metric, subset : the sentinel's statistic.
     """
 
     L: int = 64
@@ -94,7 +98,17 @@ class LoopSetup:
     width_factors: tuple[float, ...] = (0.5, 1.0, 2.0)
     p_osc: float = 0.03
     term_factor: float = 20.0
-    term_hold: int = 16_384
+    kappa0: float | None = None
+    width0: float | None = None
+    decision_stride: int | None = None
+    metric: str = "avgpower"
+    subset: str = "controlled"
+
+    @property
+    def term_hold(self) -> int:
+        """Steps at alpha_c + 0.2 before the term withdrawal: four windows (the sentinel's statistic
+        settles on the quiescent state first)."""
+        return 4 * self.window
 
     @property
     def rate(self) -> float:
@@ -112,11 +126,14 @@ class LoopSetup:
 
     def sentinel(self, theta: float | None = None, kappa_factor: float = 1.0, width_factor: float = 1.0
                  ) -> SentinelParams:
-        w0 = self.stride * self.dt
+        w0 = self.stride * self.dt if self.width0 is None else self.width0
+        k0 = self.lift / (self.stride * self.dt) if self.kappa0 is None else self.kappa0
         return SentinelParams(theta=self.theta if theta is None else float(theta),
-                              kappa=kappa_factor * self.lift / w0, width=width_factor * w0,
+                              kappa=kappa_factor * k0, width=width_factor * w0,
                               refractory=self.window * self.dt, W=self.W, window=self.window,
-                              ews_stride=self.stride, stride=self.stride)
+                              ews_stride=self.stride,
+                              stride=self.stride if self.decision_stride is None else self.decision_stride,
+                              metric=self.metric, subset=self.subset)
 
     def variants(self) -> list[tuple[str, SentinelParams]]:
         """("open", kappa = 0) then the closed-loop variants, default first, no duplicates."""
@@ -137,9 +154,9 @@ def setup_for(profile: Profile) -> LoopSetup:
     """The :class:`LoopSetup` of a profile: Fig. 5's scales, one n_c."""
     return profile.pick(
         tiny=LoopSetup(L=8, nc=0.7, members=4, n_burn=500, n_ramp=1_500, window=256, stride=64, W=8,
-                       thetas=(0.3,), kappa_factors=(), width_factors=(), term_hold=1_024),
+                       thetas=(0.3,), kappa_factors=(), width_factors=()),
         quick=LoopSetup(L=16, nc=0.7, members=8, n_burn=500, n_ramp=10_000, window=1_024, stride=128,
-                        thetas=(0.3, 0.7), kappa_factors=(2.0,), width_factors=(), term_hold=4_096),
+                        thetas=(0.3, 0.7), kappa_factors=(2.0,), width_factors=()),
         paper=LoopSetup(),
     )
 
@@ -221,6 +238,26 @@ def _summary(ds: xr.Dataset, p_osc: float, settle: int, dt: float, wall: float) 
     return out
 
 
+def check(setup: LoopSetup) -> None:
+    """Refuse, before anything runs, a setup whose sentinel parameters are invalid or whose chosen
+    subset is empty in a member's realisation (ParameterError)."""
+    from ..tissue import member_rng, realise_tissue
+
+    if not setup.variants()[1:]:
+        raise ParameterError("variants", "at least one closed-loop setting", 0)
+    tp = TissueParams(L=setup.L, D=setup.D, nc=setup.nc)
+    if setup.subset == "all":
+        return
+    for seed in SEEDS.values():
+        for k in range(setup.members):
+            c = realise_tissue(tp, member_rng(seed, k, 0)).controlled
+            n = int(c.sum()) if setup.subset == "controlled" else int((~c).sum())
+            if n == 0:
+                raise ParameterError("subset", f"a set of cells that is not empty in every member (member {k} "
+                                     f"of seed {seed} has no {setup.subset} cells at n_c = {setup.nc:g})",
+                                     setup.subset)
+
+
 def _tasks(setup: LoopSetup, ac: float):
     from ..runtime import Task
 
@@ -286,8 +323,7 @@ def compute(profile: Profile, ctx: RunContext, setup: LoopSetup | None = None) -
 def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed loop",
               profile: str = "") -> xr.Dataset:
     """Run (or read back) the protection and term ensembles of ``setup`` at alpha_c = ``ac``."""
-    if not setup.variants()[1:]:
-        raise ParameterError("variants", "at least one closed-loop setting", 0)
+    check(setup)
     variants, prot_tasks, term_tasks, term = _tasks(setup, ac)
     res = run(prot_tasks + term_tasks, ctx, label)
     M = setup.members
