@@ -56,6 +56,9 @@ def _register() -> None:
     from . import closed_loop as _closed_loop
 
     _closed_loop.register(app)
+    from . import optimal_gain as _optimal_gain
+
+    _optimal_gain.register(app)
 
 
 _register()
