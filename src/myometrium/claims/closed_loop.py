@@ -17,7 +17,7 @@ import xarray as xr
 
 from .common import row
 
-__all__ = ["claims_CL1"]
+__all__ = ["claims_CL1", "claims_CL2"]
 
 
 def _default(ds: xr.Dataset) -> int:
@@ -96,3 +96,50 @@ def claims_CL1(ds: xr.Dataset) -> list[dict[str, str]]:
     """All claims of Fig. CL1."""
     return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_effort_measured(ds),
             claim_term_not_blocked(ds)]
+
+
+def _coarse(ds: xr.Dataset) -> bool:
+    """An alpha grid of fewer than 5 points or steps above 0.1 cannot resolve alpha* - alpha_c."""
+    a = np.asarray(ds["alpha"].values, float)
+    return a.size < 5 or float(np.max(np.diff(a))) > 0.1 + 1e-9
+
+
+def claim_hovers_right_of_boundary(ds: xr.Dataset) -> dict[str, str]:
+    """"The controller operates near its own stability boundary": for every n_c with a boundary and
+    every lambda, alpha* >= alpha_c (to the right of the boundary), and at the smallest lambda
+    alpha* - alpha_c is at most 0.15 (within three grid steps of 0.05) for most n_c."""
+    claim = ("The cost-optimal controller hovers just to the right of the boundary: alpha* >= alpha_c, "
+             "close to it at a low price of power (Sec. 4)")
+    d = np.asarray(ds["distance"].values, float)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return row(claim, "no n_c with a boundary", None)
+    if _coarse(ds):
+        return row(claim, f"alpha grid {ds['alpha'].values.tolist()} too coarse to place alpha*", None)
+    lam = ds["lambda"].values
+    right = bool((d[ok] >= -1e-9).all())
+    near = d[0][np.isfinite(d[0])]
+    frac_near = float((near <= 0.15 + 1e-9).mean()) if near.size else float("nan")
+    med = [float(np.nanmedian(d[i])) for i in range(d.shape[0])]
+    measured = ("median alpha* - alpha_c over n_c: " + ", ".join(f"lambda={lam[i]:g}: {med[i]:+.3f}" for i in range(len(lam)))
+                + f"; right of the boundary everywhere: {right}; within 0.15 at lambda={lam[0]:g}: {frac_near:.2f} of n_c")
+    return row(claim, measured, right and frac_near > 0.5)
+
+
+def claim_distance_grows_with_lambda(ds: xr.Dataset) -> dict[str, str]:
+    """A higher price of oscillatory power moves alpha* away from the boundary: the median distance
+    over n_c does not decrease with lambda, and rises from the smallest to the largest lambda."""
+    claim = "alpha* - alpha_c grows with the price lambda of oscillatory power"
+    d = np.asarray(ds["distance"].values, float)
+    if not np.isfinite(d).any() or d.shape[0] < 2:
+        return row(claim, "no distance measured", None)
+    if _coarse(ds):
+        return row(claim, f"alpha grid {ds['alpha'].values.tolist()} too coarse to place alpha*", None)
+    med = np.array([np.nanmedian(d[i]) for i in range(d.shape[0])])
+    measured = "median distance: " + ", ".join(f"{x:+.3f}" for x in med)
+    return row(claim, measured, bool(np.all(np.diff(med) >= -1e-9) and med[-1] > med[0]))
+
+
+def claims_CL2(ds: xr.Dataset) -> list[dict[str, str]]:
+    """All claims of Fig. CL2."""
+    return [claim_hovers_right_of_boundary(ds), claim_distance_grows_with_lambda(ds)]

@@ -19,6 +19,7 @@ MODULES = (
     "ews",
     "ehg",
     "closed_loop",
+    "optimal_gain",
 )
 
 

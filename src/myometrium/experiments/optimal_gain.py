@@ -20,9 +20,9 @@ import xarray as xr
 
 from ..analysis.cost import cost, grid_minimiser
 from ..errors import ParameterError
-from .base import run
+from .base import FigureSpec, lazy, run
 
-__all__ = ["cost_map", "cost_task", "optimum"]
+__all__ = ["FIGURES", "LAMBDAS", "compute", "cost_map", "cost_task", "optimum"]
 
 
 def cost_task(a: dict) -> xr.Dataset:
@@ -90,3 +90,46 @@ def optimum(ds: xr.Dataset, lambdas, alpha_c: dict[float, float] | None = None) 
         out["alpha_c"] = (("nc",), ac)
         out["distance"] = (("lambda", "nc"), star - ac[None, :], {"long_name": "alpha* - alpha_c"})
     return out
+
+
+#: prices of oscillatory power of the figure (effort units per unit of mean per-cell power)
+LAMBDAS = (0.3, 1.0, 3.0, 10.0)
+
+
+def compute(profile, ctx) -> xr.Dataset:
+    """Fig. CL2 data: J over the Fig. 2c grid of ``profile``, alpha*(n_c; lambda) for
+    :data:`LAMBDAS`, and the distance to the phase boundary alpha_c(n_c) (linear in n_c between the
+    boundary's grid points; NaN outside it)."""
+    from .noise import boundary_alpha, scale
+
+    sc = scale(profile)
+    cm = cost_map(ctx, ncs=sc.nc_grid, alphas=sc.alpha_grid, L=sc.L, D=sc.D, sigma=sc.sigma,
+                  steps=sc.steps_effort, M=sc.M_effort, dt=sc.dt, seed=sc.seed, label="cost map")
+    bd = boundary_alpha(profile, ctx)
+    ncb = bd["nc_boundary"].values.astype(float)
+    acb = bd["alpha_c_mean"].values.astype(float)
+    ok = np.isfinite(acb)
+    ac = {}
+    for nc in sc.nc_grid:
+        inside = ok.any() and ncb[ok].min() - 1e-9 <= nc <= ncb[ok].max() + 1e-9
+        ac[float(nc)] = float(np.interp(nc, ncb[ok], acb[ok])) if inside else float("nan")
+    out = optimum(cm, LAMBDAS, ac)
+    out.attrs.update(profile=profile.name)
+    return out
+
+
+def _compute(profile, ctx) -> xr.Dataset:
+    return compute(profile, ctx)
+
+
+FIGURES = {
+    "CL2": FigureSpec(
+        id="CL2",
+        title="Cost-optimal gain alpha*(n_c; lambda) of J = lambda * power + mu_bar beside the phase boundary "
+              "(Sec. 4)",
+        compute=_compute,
+        plot=lazy("plotting.closed_loop", "plot_optimal_gain"),
+        claims=lazy("claims.closed_loop", "claims_CL2"),
+        depends=("2a",),
+    ),
+}

@@ -18,7 +18,7 @@ import xarray as xr
 
 from .common import OKABE_ITO, new_figure, style
 
-__all__ = ["plot_closed_loop"]
+__all__ = ["plot_closed_loop", "plot_optimal_gain"]
 
 
 def plot_closed_loop(ds: xr.Dataset):
@@ -65,5 +65,31 @@ def plot_closed_loop(ds: xr.Dataset):
         ax[3].axvline(float(ds.attrs["term_t_withdraw"]), color="0.7", lw=0.8)
         ax[3].set(xlabel="onset, loop open", ylabel="onset, loop closed",
                   title="(d) term: withdrawal still gives labour")
+        fig.tight_layout()
+    return fig
+
+
+def plot_optimal_gain(ds: xr.Dataset):
+    """Fig. CL2 from :func:`myometrium.experiments.optimal_gain.compute`: (a) alpha*(n_c; lambda) over
+    the phase boundary alpha_c(n_c); (b) the distance alpha* - alpha_c against lambda, per n_c."""
+    with style():
+        fig, axes = new_figure(1, 2, width=3.4, height=2.6)
+        ncs = ds["nc"].values
+        lams = ds["lambda"].values
+        for i, lam in enumerate(lams):
+            axes[0].plot(ncs, ds["alpha_star"].values[i], "o-", color=OKABE_ITO[(i + 1) % 8], mfc="none",
+                         label=f"$\\lambda$={lam:g}")
+        axes[0].plot(ncs, ds["alpha_c"].values, "k--", label="$\\alpha_c(n_c)$")
+        axes[0].set(xlabel="$n_c$", ylabel="$\\alpha$", title="(a) cost-optimal gain $\\alpha^*$")
+        axes[0].legend(fontsize=7)
+        for k, nc in enumerate(ncs):
+            d = ds["distance"].values[:, k]
+            if np.isfinite(d).any():
+                axes[1].plot(lams, d, "o-", lw=0.8, ms=3, color=str(0.15 + 0.7 * k / max(len(ncs) - 1, 1)),
+                             label=f"$n_c$={nc:g}" if k in (0, len(ncs) - 1) else None)
+        axes[1].axhline(0.0, color="0.6", ls=":", lw=0.8)
+        axes[1].set_xscale("log")
+        axes[1].set(xlabel="$\\lambda$", ylabel="$\\alpha^* - \\alpha_c$", title="(b) distance to the boundary")
+        axes[1].legend(fontsize=7)
         fig.tight_layout()
     return fig
