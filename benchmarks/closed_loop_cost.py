@@ -31,7 +31,13 @@ def main() -> None:
     from myometrium.analysis.ews import RollingEWS
     from myometrium.analysis.sentinel import SentinelController, SentinelParams
     from myometrium.engine import simulate
-    from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+    from myometrium.params import (
+        BurnInRamp,
+        IntegrationParams,
+        NoiseParams,
+        SimulationConfig,
+        TissueParams,
+    )
 
     sched = BurnInRamp(alpha_start=0.6, alpha_stop=0.4, t_burn=a.n_burn * 0.1, t_ramp=a.n_ramp * 0.1)
     cfg = SimulationConfig(tissue=TissueParams(L=a.L, D=1.0, nc=0.7), noise=NoiseParams(sigma=0.05, sigma_obs=0.1),

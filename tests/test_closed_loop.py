@@ -157,7 +157,7 @@ def test_closed_loop_experiment_records(cl1):
                                np.broadcast_to(ramp.alpha(t), (2, t.size)), rtol=0, atol=1e-12)
     # closed: alpha = schedule + kappa w per completed pulse (rate law)
     for v in (1, 2):
-        p = SentinelParams(**{**setup.sentinel(float(ds["theta"][v])).to_dict()})
+        p = SentinelParams(**setup.sentinel(float(ds["theta"][v])).to_dict())
         on = ds["pulse_on"].sel(cls="transition").isel(variant=v).values
         assert (on.sum(axis=1) == ds["n_pulses"].sel(cls="transition").isel(variant=v).values).all()
         al = ds["alpha"].sel(cls="transition").isel(variant=v).values
@@ -209,3 +209,16 @@ def test_cli_closed_loop_json(tmp_path, capsys):
         assert len(r["n_pulses_transition"]) == 1 and len(r["term_onset_time"]) == 1
         assert len(r["pulse_times_transition"][0]) == r["n_pulses_transition"][0]
     assert res["sentinel"]["theta"] == 0.3 and res["sentinel"]["kappa"] == pytest.approx(0.05 / 6.4)
+
+
+def test_exponential_law_alpha():
+    import dataclasses
+
+    p = dataclasses.replace(P, law="exp", delta_alpha=0.08, tau_p=30.0)
+    ds = simulate(_cfg(members=2, steps=3072), controller=SentinelController(p))
+    t = ds["decision_step"].values * 0.1
+    assert int(ds["n_pulses"].sum()) > 0
+    for b in range(2):
+        ts = ds["pulse_time"].values[ds["pulse_member"].values == b]
+        exp = SCHED.alpha(t) + sum(np.where(t >= s, 0.08 * np.exp(-(t - s) / 30.0), 0.0) for s in ts)
+        np.testing.assert_allclose(ds["ctrl_alpha"].values[b], exp, rtol=0, atol=1e-12)

@@ -4,7 +4,8 @@ Four panels: (a) alpha(t) of the transition members, loop open and closed (defau
 the pulses marked; (b) the trade-off of every closed-loop variant: fraction of transition members
 reaching global oscillation against the fraction of null members pulsed (marker area: mean
 effort), the open loop as a reference; (c) mean control effort per variant and class;
-(d) term: onset time of global oscillation with the loop closed against open, per member.
+(d) term: onset time of global oscillation with the loop closed against open, per member (a
+member that never oscillates is drawn at the run's end).
 
 References
 ----------
@@ -31,7 +32,10 @@ def plot_closed_loop(ds: xr.Dataset):
         for j, (v, label) in enumerate(((0, "open"), (1, "closed"))):
             al = ds["alpha"].sel(cls="transition").isel(variant=v).values
             for m in range(al.shape[0]):
-                ax[0].plot(t, al[m], color=OKABE_ITO[j], lw=0.7, alpha=0.6, label=label if m == 0 else None)
+                # the open loop (one schedule for all members) is drawn on top, dashed
+                ax[0].plot(t, al[m], color="k" if v == 0 else OKABE_ITO[1], lw=0.9 if v == 0 else 0.7,
+                           ls="--" if v == 0 else "-", alpha=1.0 if v == 0 else 0.6, zorder=3 if v == 0 else 2,
+                           label=label if m == 0 else None)
             if v:
                 on = ds["pulse_on"].sel(cls="transition").isel(variant=v).values
                 mm, dd = np.nonzero(on)
