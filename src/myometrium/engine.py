@@ -36,12 +36,12 @@ import xarray as xr
 
 from . import __version__
 from . import backends as _backends
+from .controllers import AbstractController, ScheduleGains
 from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
 from .kernels.layout import N_SLOTS, PAD, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
 from .kernels.layout import STATUS_OK, ChunkArgs, RunArrays
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
-from .controllers import AbstractController, ScheduleGains
 from .model.equations import pack_params
 from .model.stability import check_dt
 from .observers import AbstractObserver, RunInfo
