@@ -70,3 +70,28 @@ def test_cli_optimal_gain_bad_input(bad, tmp_path, capsys):
     rc = main(args)
     cap = capsys.readouterr()
     assert rc == 2 and cap.out == "" and len(cap.err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def test_claims_cl2_on_a_constructed_optimum():
+    import xarray as xr
+
+    from myometrium.claims.closed_loop import claims_CL2
+    from myometrium.claims.common import FAILS, HOLDS
+    from myometrium.experiments.optimal_gain import optimum
+
+    # J minimised 0.1 above a boundary alpha_c(n_c) = 0.5 - 0.3 n_c (power falls off right of it);
+    # the n_c whose alpha_c (0.95) lies beyond the grid is left out of the verdict
+    als = np.round(np.arange(0.0, 0.81, 0.05), 10)
+    ncs = np.array([0.2, 0.5, 0.8, -1.5])  # the last: alpha_c = 0.95
+    ac = 0.5 - 0.3 * ncs
+    P = np.where(als[None, :] < ac[:, None] + 0.1, 1.0, 0.0)
+    mu = 0.01 * als[None, :] * np.ones((ncs.size, 1))
+    ds = xr.Dataset({"power": (("nc", "alpha", "realisation"), P[..., None]),
+                     "mu_bar": (("nc", "alpha", "realisation"), mu[..., None])},
+                    coords={"nc": ncs, "alpha": als})
+    out = optimum(ds, [1.0, 2.0], dict(zip(ncs.tolist(), ac.tolist())))
+    d = out["distance"].values
+    assert np.all(d[:, :3] >= 0.1 - 1e-9) and np.all(d[:, :3] <= 0.15 + 1e-9)
+    rows = claims_CL2(out)
+    assert rows[0]["verdict"] == HOLDS  # right of the boundary, within 0.15
+    assert rows[1]["verdict"] == FAILS  # the distance does not grow with lambda here

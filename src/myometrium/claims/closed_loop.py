@@ -104,16 +104,26 @@ def _coarse(ds: xr.Dataset) -> bool:
     return a.size < 5 or float(np.max(np.diff(a))) > 0.1 + 1e-9
 
 
+def _placeable(ds: xr.Dataset) -> np.ndarray:
+    """alpha* - alpha_c (lambda, nc), NaN where alpha_c lies beyond the grid's last interval (no grid
+    point to its right: alpha* cannot be placed right of that boundary)."""
+    a = np.asarray(ds["alpha"].values, float)
+    ac = np.asarray(ds["alpha_c"].values, float)
+    d = np.array(ds["distance"].values, dtype=float, copy=True)
+    d[:, ~(ac < a[-2])] = np.nan
+    return d
+
+
 def claim_hovers_right_of_boundary(ds: xr.Dataset) -> dict[str, str]:
-    """"The controller operates near its own stability boundary": for every n_c with a boundary and
-    every lambda, alpha* >= alpha_c (to the right of the boundary), and at the smallest lambda
+    """"The controller operates near its own stability boundary": for every n_c with a boundary inside
+    the alpha grid and every lambda, alpha* >= alpha_c (to the right of the boundary), and at the smallest lambda
     alpha* - alpha_c is at most 0.15 (within three grid steps of 0.05) for most n_c."""
     claim = ("The cost-optimal controller hovers just to the right of the boundary: alpha* >= alpha_c, "
              "close to it at a low price of power (Sec. 4)")
-    d = np.asarray(ds["distance"].values, float)
+    d = _placeable(ds)
     ok = np.isfinite(d)
     if not ok.any():
-        return row(claim, "no n_c with a boundary", None)
+        return row(claim, "no n_c with a boundary inside the alpha grid", None)
     if _coarse(ds):
         return row(claim, f"alpha grid {ds['alpha'].values.tolist()} too coarse to place alpha*", None)
     lam = ds["lambda"].values
@@ -130,7 +140,7 @@ def claim_distance_grows_with_lambda(ds: xr.Dataset) -> dict[str, str]:
     """A higher price of oscillatory power moves alpha* away from the boundary: the median distance
     over n_c does not decrease with lambda, and rises from the smallest to the largest lambda."""
     claim = "alpha* - alpha_c grows with the price lambda of oscillatory power"
-    d = np.asarray(ds["distance"].values, float)
+    d = _placeable(ds)
     if not np.isfinite(d).any() or d.shape[0] < 2:
         return row(claim, "no distance measured", None)
     if _coarse(ds):
