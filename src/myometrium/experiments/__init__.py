@@ -19,6 +19,8 @@ MODULES = (
     "ews",
     "ehg",
     "bistable",
+    "closed_loop",
+    "optimal_gain",
 )
 
 
