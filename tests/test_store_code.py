@@ -142,7 +142,7 @@ def test_store_refuses_a_result_made_by_other_code(tmp_path):
     assert again["tasks"] == {"computed": 0, "cached": 1} and again["key"] == mine
 
     # a module the task does not reach (the figure's drawing): reused
-    edit("plotting/noise.py", "HOLDS, FAILS, NA = ", "_UNUSED = 0\nHOLDS, FAILS, NA = ")
+    edit("plotting/noise.py", "\ndef plot_2d(", "\n_UNUSED = 0\n\n\ndef plot_2d(")
     plot_edit, _ = run()
     assert plot_edit["tasks"] == {"computed": 0, "cached": 1} and plot_edit["key"] == mine
 
