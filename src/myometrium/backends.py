@@ -12,14 +12,19 @@ built once) and the chunk's arguments (:class:`.kernels.layout.ChunkArgs`).
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import os
 from abc import ABC, abstractmethod
 
+from .errors import ParameterError
 from .kernels import cell as C
 from .kernels import lattice as K
 from .kernels import sweep as SW
 from .kernels.layout import ChunkArgs, RunArrays
 
-__all__ = ["AbstractBackend", "REGISTRY", "ROWS_MIN_L", "names", "select"]
+__all__ = ["AbstractBackend", "CUDA_MIN_SITES", "REGISTRY", "ROWS_MIN_L", "cuda_unavailable", "names",
+           "select"]
 
 #: Smallest L at which ``"auto"`` splits the rows of one member across threads ("sweep-rows").
 #: Per step the bands pay two parallel-region launches and the copy of the rows they defer, which
@@ -27,6 +32,12 @@ __all__ = ["AbstractBackend", "REGISTRY", "ROWS_MIN_L", "names", "select"]
 #: (Intel Skylake-SP, 512-bit code) measured 0.61x at L = 32, 0.80x at 48, 1.1-1.2x at 64 and
 #: 1.3-1.7x from 128 to 512 (BENCHMARKS.md).
 ROWS_MIN_L = 64
+
+#: Fewest sites of a batch (members x L^2) for which ``"auto"`` takes the GPU, where one is present.
+#: A step on the device is four kernel launches (~5 us each) whatever the batch, against ~5 ns per
+#: site-step on one CPU core: below ~2**18 sites (64 members at L = 64) the launches cost as much
+#: as the CPU's whole step, and the batch does not fill the device.
+CUDA_MIN_SITES = 1 << 18
 
 
 class AbstractBackend(ABC):
@@ -109,6 +120,59 @@ class Sweep(AbstractBackend):
         kernel(run, chunk, rings)
 
 
+@functools.cache
+def cuda_unavailable() -> str | None:
+    """Why the ``"cuda"`` backend cannot run here (None where it can): the optional ``numba-cuda``
+    package (``pip install 'myometrium[cuda]'``) and a CUDA GPU, or Numba's CUDA simulator
+    (``NUMBA_ENABLE_CUDASIM=1``). ``numba.cuda`` is imported only where the package is installed."""
+    if importlib.util.find_spec("numba_cuda") is None:
+        return "the numba-cuda package is not installed (pip install 'myometrium[cuda]')"
+    from numba import cuda
+
+    if os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0"):
+        return None
+    try:
+        ok = cuda.is_available()
+    except Exception as e:  # a driver that fails to load  # noqa: BLE001
+        return f"no usable CUDA driver ({type(e).__name__}: {e})"
+    return None if ok else "no CUDA GPU or driver found"
+
+
+@functools.cache
+def _real_gpu() -> bool:
+    """A CUDA GPU is present (not the simulator): asked only of ``"auto"`` (cheap where numba-cuda is
+    absent)."""
+    if os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0"):
+        return False
+    return cuda_unavailable() is None
+
+
+class Cuda(AbstractBackend):
+    """One GPU thread per site and member (:mod:`.kernels.cuda`, Numba-CUDA): the same RK4 stages,
+    drift, delay buffer and noise as the CPU kernels, state and window sums on the device, results
+    copied back at chunk ends. ``"auto"`` takes it only with a real GPU and a batch of at least
+    :data:`CUDA_MIN_SITES` sites; named without numba-cuda or a GPU it raises ParameterError."""
+
+    name = "cuda"
+
+    def runs(self, L):
+        return True
+
+    def chosen(self, L, members, nthreads):
+        return members * L * L >= CUDA_MIN_SITES and _real_gpu()
+
+    def workspace(self, run, nthreads):
+        why = cuda_unavailable()
+        if why is not None:
+            raise ParameterError("backend", f"'cuda' only where it can run: {why}", "cuda")
+        from .kernels.cuda import DeviceRun
+
+        return (DeviceRun(run),)
+
+    def advance(self, run, chunk, ws):
+        ws[0].advance(run, chunk)
+
+
 class Members(AbstractBackend):
     """The plain four-pass kernel (:func:`.kernels.lattice.advance_members`): runs every L, the
     compiled oracle of the sweep and the kernel of L = 2, 3."""
@@ -126,13 +190,18 @@ class Members(AbstractBackend):
 
 
 #: The backends in the order ``"auto"`` asks them (:meth:`AbstractBackend.chosen`).
-REGISTRY: dict[str, AbstractBackend] = {b.name: b for b in (Cells(), SweepRows(), Sweep(), Members())}
+REGISTRY: dict[str, AbstractBackend] = {
+    b.name: b for b in (Cells(), Cuda(), SweepRows(), Sweep(), Members())}
 _FALLBACK = "members"
 
 
+#: ``"cpu"``: ``"auto"``'s rules among the CPU backends only (``--device cpu``).
+CPU_ONLY = "cpu"
+
+
 def names() -> tuple[str, ...]:
-    """The values ``simulate(backend=...)`` accepts: ``"auto"`` and every registered name."""
-    return ("auto", *REGISTRY)
+    """The values ``simulate(backend=...)`` accepts: ``"auto"``, ``"cpu"`` and every registered name."""
+    return ("auto", CPU_ONLY, *REGISTRY)
 
 
 def select(name: str, L: int, members: int, nthreads: int) -> AbstractBackend:
@@ -140,7 +209,8 @@ def select(name: str, L: int, members: int, nthreads: int) -> AbstractBackend:
     cannot run size L (the sweep below MIN_L, the cell kernel beyond L = 1) gives way to the plain
     kernel, which runs every L: the results are the same bits either way. ``name`` must be one of
     :func:`names` (the engine validates it)."""
-    if name == "auto":
-        return next(b for b in REGISTRY.values() if b.chosen(L, members, nthreads))
+    if name in ("auto", CPU_ONLY):
+        return next(b for b in REGISTRY.values()
+                    if not (name == CPU_ONLY and b.name == "cuda") and b.chosen(L, members, nthreads))
     b = REGISTRY[name]
     return b if b.runs(L) else REGISTRY[_FALLBACK]

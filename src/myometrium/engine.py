@@ -438,15 +438,18 @@ def simulate(
         Show a rich progress bar.
     p_th : float
         Oscillation threshold used for ``f_o`` in the output (``power`` is returned too).
-    backend : {"auto", "cells", "sweep-rows", "sweep", "members"}
+    backend : {"auto", "cpu", "cells", "cuda", "sweep-rows", "sweep", "members"}
         Which kernel runs the batch (:mod:`myometrium.backends`; every one gives the same bits).
         ``"auto"`` takes, in this order: ``"cells"`` for L = 1 (isolated cells in registers,
-        :mod:`.kernels.cell`); ``"sweep-rows"`` for fewer members than threads at L >=
+        :mod:`.kernels.cell`); ``"cuda"`` (:mod:`.kernels.cuda`) only where a CUDA GPU and the
+        optional numba-cuda package are present and the batch has at least
+        ``backends.CUDA_MIN_SITES`` sites (named without them it raises ParameterError);
+        ``"sweep-rows"`` for fewer members than threads at L >=
         ``backends.ROWS_MIN_L`` (the rows of one member in bands, one band per thread);
         ``"sweep"`` for L >= 4 (whole members on separate threads, all four RK4 stages in one pass
         over the rows, :mod:`.kernels.sweep`); else ``"members"`` (the plain four-pass kernel,
-        :mod:`.kernels.lattice`, the compiled oracle). A named backend that cannot run L gives way
-        to ``"members"``.
+        :mod:`.kernels.lattice`, the compiled oracle). ``"cpu"`` is ``"auto"`` without the GPU.
+        A named backend that cannot run L gives way to ``"members"``.
     record_budget : int
         Bytes that one member's frames of one recorded field may take in one chunk (see
         :data:`RECORD_BUDGET`): with observers the chunk holds at most ``record_budget // (8 L^2)``

@@ -27,6 +27,9 @@ from .common import emit_json, put_in_place, remove_path, scratch_path, write_da
 
 Opt = typer.Option
 
+#: Values of ``--device``: the engine's backend names that pick the hardware (myometrium.backends).
+DEVICES = ("auto", "cpu", "cuda")
+
 
 def build_config(
     config: Path | None,
@@ -77,6 +80,7 @@ def register(app: typer.Typer) -> None:
         record: Annotated[str | None, Opt("--record", help="fields to stream to --record-out while the run goes, comma-separated, from V, V_obs (V with --sigma-obs), mu")] = None,
         record_stride: Annotated[int, Opt("--record-stride", help="record every N-th step (>= 1)")] = 1,
         record_out: Annotated[Path | None, Opt("--record-out", help="Zarr store (.zarr) of the recorded fields (member, time, y, x)")] = None,
+        device: Annotated[str, Opt("--device", help="auto (the GPU only where present and the batch is large), cpu, or cuda (numba-cuda and a CUDA GPU)")] = "auto",
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Simulate the lattice of Eq. (1) and report f_o and the control effort.
@@ -94,6 +98,8 @@ def register(app: typer.Typer) -> None:
             "integration": {"dt": dt, "steps": steps, "equilibration": equilibration},
         }
         cfg = build_config(config, overrides, seed, members)
+        if device not in DEVICES:
+            raise ParameterError("--device", "one of " + ", ".join(DEVICES), device)
         if ramp and downup:
             raise ParameterError("--ramp/--downup", "given at most one of the two", "both")
         if ramp:
@@ -115,7 +121,7 @@ def register(app: typer.Typer) -> None:
             observers.append(ZarrRecorder(scratch, fields, record_stride))
         try:
             ds = simulate(cfg, observers=observers, progress=not as_json and sys.stderr.isatty(),
-                          p_th=p_th)
+                          p_th=p_th, backend=device)
             if scratch is not None:
                 _finish_recording(scratch, record_out, ds)
         finally:
@@ -148,12 +154,21 @@ def register(app: typer.Typer) -> None:
         quick: Annotated[bool, Opt("--quick", help="fewer steps per case (smoke test)")] = False,
         rounds: Annotated[int, Opt("--rounds", help="rounds of timings; each rate is the best over "
                                    "them (>= 1)")] = 3,
+        device: Annotated[str, Opt("--device", help="cpu (the engine beside the NumPy reference) or cuda (the GPU backend beside the CPU backend and the device's bandwidth bound)")] = "cpu",
     ) -> None:
         """Measure site-steps per second of the engine and of the NumPy reference, side by side.
 
         Every case, scaling point and breakdown entry is timed once a round, the rounds one after
-        the other, so that the repeats of one case are spread over the run."""
+        the other, so that the repeats of one case are spread over the run. With --device cuda:
+        the GPU backend at L = 64 (16, 256, 1,024 members) and L = 256 beside the CPU backend, and
+        the device's memory-bandwidth bound for the kernel's bytes per site-step."""
         from ..bench import run_benchmarks
+
+        if device not in ("cpu", "cuda"):
+            raise ParameterError("--device", "cpu or cuda", device)
+        if device == "cuda":
+            _bench_cuda(quick, rounds, as_json)
+            return
 
         res = run_benchmarks(quick=quick, rounds=rounds, progress=not as_json)
         if as_json:
@@ -185,6 +200,27 @@ def register(app: typer.Typer) -> None:
                 value = "-" if t["measured"] is None else f"{t['measured']:.3g}"
                 typer.echo(f"  {key:<42} {value:>9} {t['op']} {t['target']:.3g}: {verdict}")
             typer.echo(json.dumps(res["machine"]))
+
+
+def _bench_cuda(quick: bool, rounds: int, as_json: bool) -> None:
+    from ..bench_cuda import run_cuda_benchmarks
+
+    res = run_cuda_benchmarks(quick=quick, rounds=rounds)
+    if as_json:
+        emit_json(res)
+        return
+    for c in res["cases"]:
+        frac = c.get("fraction_of_bandwidth_bound")
+        typer.echo(f"{c['name']:<12} (L={c['L']}, {c['members']} members) cuda {c['cuda_site_steps_per_s']:.3g}  cpu {c['cpu_site_steps_per_s']:.3g}"
+                   f"  speedup {c['speedup']:.2f}"
+                   + ("" if frac is None else f"  ({frac:.2f} of the bandwidth bound)"))
+    typer.echo(f"kernel bytes per site-step: {res['bytes_per_site_step']}")
+    if "device" in res:
+        d = res["device"]
+        typer.echo(f"{d['name']}: copy bandwidth {d['copy_bytes_per_s']:.3g} B/s -> bound "
+                   f"{res['bandwidth_bound_site_steps_per_s']:.3g} site-steps/s")
+    else:
+        typer.echo("Numba's CUDA simulator: rates say nothing about a GPU")
 
 
 def _record_fields(record: str | None, stride: int, path: Path | None) -> tuple[str, ...]:

@@ -173,30 +173,35 @@ def _lagrange4(f0, f1, f2, f3, s):
     )
 
 
+@njit(inline="always")
+def delay_nodes(k, tau_steps, c, m):
+    """Where V(t_k - tau + c h) is read from a ring buffer of m stored steps: (initial, i0, i1, i2,
+    i3, u). ``initial``: t - tau + c h <= 0, the constant initial history (slot 0) is the value;
+    else the cubic through the slots i0..i3 (steps j0..j0 + 3) at abscissa u."""
+    s = k - tau_steps + c  # fractional step index of the delayed time (<= k since tau >= h)
+    if s <= 0.0:
+        return True, 0, 0, 0, 0, 0.0
+    j0 = int(math.floor(s)) - 1
+    j0 = max(j0, 0)  # keep the stencil on t >= 0 (the solution has a derivative jump at t = 0)
+    if j0 + 3 > k:
+        j0 = k - 3
+    return False, j0 % m, (j0 + 1) % m, (j0 + 2) % m, (j0 + 3) % m, s - j0
+
+
 @njit(cache=True)
 def _fill_delayed(rd, hist, k, tau_steps, c, y0, y1):
     """rd[y, x] = V(t_k - tau + c h) for rows [y0, y1), by cubic interpolation on stored steps.
 
     hist[j % m, y * L + x] holds V after step j for the last m steps (constant initial history for
     j < 0)."""
-    m = hist.shape[0]
     L = rd.shape[1]
-    s = k - tau_steps + c  # fractional step index of the delayed time (<= k since tau >= h)
-    if s <= 0.0:
+    initial, i0, i1, i2, i3, u = delay_nodes(k, tau_steps, c, hist.shape[0])
+    if initial:
         # constant initial history: exact, no interpolation across the kink at t = 0
         for y in range(y0, y1):
             for x in range(L):
                 rd[y, x] = hist[0, y * L + x]
         return
-    j0 = int(math.floor(s)) - 1
-    j0 = max(j0, 0)  # keep the stencil on t >= 0 (the solution has a derivative jump at t = 0)
-    if j0 + 3 > k:
-        j0 = k - 3
-    u = s - j0
-    i0 = j0 % m
-    i1 = (j0 + 1) % m
-    i2 = (j0 + 2) % m
-    i3 = (j0 + 3) % m
     for y in range(y0, y1):
         for x in range(L):
             q = y * L + x

@@ -133,8 +133,12 @@ def _frexp1(typingctx, x):
 def words(key, stream, step, pair):
     """The two 32-bit words (as int64 in [0, 2**32)) of ``pair`` at (key, stream, step)."""
     s = step_seed(key, stream, step)
-    slo = int(s & _LO32)
-    shi = int(s >> uint64(32))
+    return words_seeded(int(s & _LO32), int(s >> uint64(32)), pair)
+
+
+@njit(inline="always", cache=True)
+def words_seeded(slo, shi, pair):
+    """The two 32-bit words (as int64 in [0, 2**32)) of ``pair`` under the seed halves (slo, shi)."""
     w1 = _word(2 * pair, slo, shi)
     w2 = _word(2 * pair + 1, slo, shi)
     return _field(w1, 0, 0xFFFFFFFF)[1], _field(w2, 0, 0xFFFFFFFF)[1]
@@ -188,7 +192,7 @@ def _box_muller32(w1, w2):
 def _box_muller32f(w1, w2):
     """The two samples of :func:`_box_muller32` as float32 (widening to float64 is exact)."""
     u1 = (_field(w1, 8, 0xFFFFFF)[0] + (_field(w1, 0, 0xFF)[0] + _HALF) * _INV256) * _TWO_M24
-    rad = np.sqrt(max(_MINUS_TWO * _ln32(u1), _ZERO))
+    rad = math.sqrt(max(_MINUS_TWO * _ln32(u1), _ZERO))  # math.sqrt: compiles for the CPU and CUDA targets
     q = _field(w2, 30, 3)[0]
     x = _field(w2, 0, 0x3FFFFFFF)[0] * _HALF_PI_30
     z = x * x
