@@ -63,7 +63,9 @@ def test_device_words_bit_equal_and_samples_match_cpu():
                               for q in range((n + 1) // 2)], dtype=np.int64)
         np.testing.assert_array_equal(words, cpu_words)
         cpu = rng.normals(key, rng.STREAM_PROCESS, step, L).ravel()
-        assert np.max(np.abs(xi - cpu)) == 0.0
+        diff = float(np.max(np.abs(xi - cpu)))
+        print(f"L={L}: max |xi_device - xi_cpu| = {diff:.3e}")
+        assert diff == 0.0
 
 
 def test_deterministic_run_agrees_with_cpu_over_chunks():

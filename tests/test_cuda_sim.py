@@ -28,13 +28,13 @@ def test_cuda_backend_under_the_simulator():
 
 
 def test_cuda_refused_with_reason_where_it_cannot_run_and_auto_stays_on_cpu(capsys):
-    from myometrium.backends import _real_gpu, cuda_unavailable, select
+    from myometrium.backends import gpu_present, cuda_unavailable, select
     from myometrium.cli import main
     from myometrium.engine import simulate
     from myometrium.errors import ParameterError
     from myometrium.params import IntegrationParams, SimulationConfig, TissueParams
 
-    if not _real_gpu():
+    if not gpu_present():
         assert select("auto", 64, 4096, 2).name != "cuda"  # a large batch, but no GPU
     assert select("cpu", 64, 4096, 2).name != "cuda"
     why = cuda_unavailable()

@@ -23,7 +23,7 @@ from .kernels import lattice as K
 from .kernels import sweep as SW
 from .kernels.layout import ChunkArgs, RunArrays
 
-__all__ = ["AbstractBackend", "CUDA_MIN_SITES", "REGISTRY", "ROWS_MIN_L", "cuda_unavailable", "names",
+__all__ = ["AbstractBackend", "CUDA_MIN_SITES", "REGISTRY", "ROWS_MIN_L", "cuda_unavailable", "gpu_present", "names",
            "select"]
 
 #: Smallest L at which ``"auto"`` splits the rows of one member across threads ("sweep-rows").
@@ -139,7 +139,7 @@ def cuda_unavailable() -> str | None:
 
 
 @functools.cache
-def _real_gpu() -> bool:
+def gpu_present() -> bool:
     """A CUDA GPU is present (not the simulator): asked only of ``"auto"`` (cheap where numba-cuda is
     absent)."""
     if os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0"):
@@ -159,7 +159,7 @@ class Cuda(AbstractBackend):
         return True
 
     def chosen(self, L, members, nthreads):
-        return members * L * L >= CUDA_MIN_SITES and _real_gpu()
+        return members * L * L >= CUDA_MIN_SITES and gpu_present()
 
     def workspace(self, run, nthreads):
         why = cuda_unavailable()

@@ -335,7 +335,7 @@ def _version() -> str:
 
 
 def _context(out: Path, profile: str, workers: int | None, scheduler: str | None,
-             dask_local: int | None, progress: bool):
+             dask_local: int | None, progress: bool, device: str = "auto"):
     import matplotlib
 
     matplotlib.use("Agg")  # figures only go to files
@@ -351,8 +351,17 @@ def _context(out: Path, profile: str, workers: int | None, scheduler: str | None
         raise ParameterError("--scheduler/--dask-local", "at most one of the two", "both")
     w = workers if workers is not None else (os.cpu_count() or 1)
     executor = "dask" if (scheduler or dask_local) else "local"
+    if device not in ("auto", "cpu", "cuda"):
+        raise ParameterError("--device", "one of auto, cpu, cuda", device)
+    if device == "cuda":
+        from ..backends import cuda_unavailable
+
+        why = cuda_unavailable()
+        if why is not None:
+            raise ParameterError("--device", f"'cuda' only where it can run: {why}", device)
     ctx = RunContext(out=Path(out), workers=w, executor=executor, scheduler=scheduler,
-                     dask_local=dask_local, progress=progress)
+                     dask_local=dask_local, progress=progress,
+                     extra={} if device == "auto" else {"device": device})
     return prof, ctx
 
 
@@ -367,9 +376,11 @@ def register(app: typer.Typer) -> None:
         dask_local: Annotated[int | None, Opt("--dask-local", help="start a local Dask cluster with N worker processes")] = None,
         progress: Annotated[bool, Opt("--progress/--no-progress", help="progress bars on stderr")] = True,
         as_json: Annotated[bool, Opt("--json", help="print one JSON summary line")] = False,
+        device: Annotated[str, Opt("--device", help="auto, cpu, or cuda: the EWS ensembles run one batch per (n_c, class) on the GPU")] = "auto",
     ) -> int:
         """Compute every figure of the paper, draw it (PNG + PDF) and write the claims report."""
-        prof, ctx = _context(out, profile, workers, scheduler, dask_local, progress and not as_json)
+        prof, ctx = _context(out, profile, workers, scheduler, dask_local, progress and not as_json,
+                             device)
         figure_ids = None if only is None else only.split(",")
         plan_figures(_registry(), figure_ids)  # refuse unknown ids before any work
         echo = None if as_json else (lambda m: typer.echo(m, err=True))
@@ -397,6 +408,7 @@ def register(app: typer.Typer) -> None:
         dask_local: Annotated[int | None, Opt("--dask-local", help="start a local Dask cluster with N workers")] = None,
         progress: Annotated[bool, Opt("--progress/--no-progress", help="progress bars on stderr")] = True,
         as_json: Annotated[bool, Opt("--json", help="print one JSON line")] = False,
+        device: Annotated[str, Opt("--device", help="auto, cpu, or cuda: the EWS ensembles run one batch per (n_c, class) on the GPU")] = "auto",
     ) -> int:
         """Compute (through the result store) and draw one figure, or redraw it with --from."""
         from ..report import write_report
@@ -404,7 +416,8 @@ def register(app: typer.Typer) -> None:
         if out is None and from_ is None:
             raise ParameterError("--out", "given (or --from DIR to redraw in place)", None)
         out_dir = Path(out if out is not None else from_)
-        prof, ctx = _context(out_dir, profile, workers, scheduler, dask_local, progress and not as_json)
+        prof, ctx = _context(out_dir, profile, workers, scheduler, dask_local, progress and not as_json,
+                             device)
         figs = _registry()
         if fig_id not in figs:
             raise _unknown("figure", [fig_id], figs)

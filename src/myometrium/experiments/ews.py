@@ -216,6 +216,54 @@ def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
     return out
 
 
+@dataclass(frozen=True)
+class BatchArgs:
+    """The trajectories ``members`` of one (n_c, class) as one batch (the task's arguments): they
+    share L, length, ramp and seed, so they run as one ``simulate`` call, on ``backend``. A
+    member's results are the same bits as its own :class:`TrajectoryArgs` task (seeds and noise are
+    functions of the member index)."""
+
+    trajectory: TrajectoryArgs
+    members: tuple[int, ...]
+    backend: str = "cuda"
+
+
+def run_batch(args: BatchArgs) -> xr.Dataset:
+    """:func:`run_trajectory` for every member of the batch in one run (the batch task function).
+    ``ews`` and ``alpha_end`` carry the ``member`` dimension; timing attributes are the batch's."""
+    a = args.trajectory
+    sched = BurnInRamp(alpha_start=a.alpha_start, alpha_stop=a.alpha_stop, t_burn=a.n_burn * a.dt,
+                       t_ramp=a.n_ramp * a.dt)
+    cfg = SimulationConfig(
+        tissue=TissueParams(L=a.L, D=a.D, nc=a.nc),
+        noise=NoiseParams(sigma=a.sigma, sigma_obs=a.sigma_obs),
+        integration=IntegrationParams(dt=a.dt, steps=a.n_burn + a.n_ramp),
+        schedule=sched, seed=a.seed, members=len(args.members),
+    )
+    from ..engine import simulate
+
+    obs = RollingEWS(window=a.window, stride=a.stride, prep=a.prep, schedules=sched)
+    t0 = time.perf_counter()
+    ds = simulate(cfg, member_ids=list(args.members), observers=[obs], backend=args.backend)
+    out = ds[["ews", "alpha_end"]]
+    out.attrs = {"sim_wall_s": time.perf_counter() - t0, "ews_metric_wall_s": obs.metric_wall_s,
+                 "site_steps": int(ds.attrs["site_steps"]), "cls": a.cls, "nc": a.nc}
+    return out
+
+
+def batch_tasks(setup: EwsSetup, alpha_c: dict[float, float], backend: str = "cuda"):
+    """One :class:`myometrium.runtime.Task` per (n_c, class): its members as one batch
+    (:class:`BatchArgs`), in the order of :func:`trajectory_tasks`."""
+    from ..runtime import Task
+
+    tasks = []
+    for t in trajectory_tasks(setup, alpha_c)[::setup.members]:
+        a = t.args
+        tasks.append(Task(run_batch, BatchArgs(a, tuple(range(setup.members)), backend),
+                          name=f"ews nc={a.nc:g} {a.cls} x{setup.members}"))
+    return tasks
+
+
 def _seed(nc: float, cls: str) -> int:
     return SEED + 10 * round(nc * 1000) + CLASSES.index(cls)
 
@@ -282,26 +330,39 @@ def ensemble(setup: EwsSetup, alpha_c: dict[float, float], ctx: RunContext, labe
         ``ews`` (nc, cls, member, window, metric, subset), ``alpha_end`` (nc, cls, member, window),
         ``alpha_c`` (nc), timing totals in attrs.
     """
+    import dataclasses
+
     from ..runtime import run_tasks
 
-    tasks = trajectory_tasks(setup, alpha_c)
-    res = run_tasks(tasks, ctx, label=label)
     M = setup.members
+    device = ctx.extra.get("device")
+    if device is None:  # automatic: the GPU where one is present and a batch fills it
+        from ..backends import CUDA_MIN_SITES, gpu_present
+
+        if M * setup.L ** 2 >= CUDA_MIN_SITES and gpu_present():
+            device = "cuda"
+    batched = device == "cuda" or bool(ctx.extra.get("ews_batch"))
+    if batched:
+        # one task per (n_c, class), its members in one run; with the GPU one process drives it
+        res = run_tasks(batch_tasks(setup, alpha_c, "cuda" if device == "cuda" else "cpu"),
+                        dataclasses.replace(ctx, workers=1) if device == "cuda" else ctx, label=label)
+        per_member = [(r, k) for r in res for k in range(M)]
+    else:
+        res = run_tasks(trajectory_tasks(setup, alpha_c), ctx, label=label)
+        per_member = [(r, 0) for r in res]
     ews = np.full((len(setup.ncs), 2, M, setup.n_windows, len(METRICS), len(SUBSETS)), np.nan)
     alpha = np.full((len(setup.ncs), 2, M, setup.n_windows), np.nan)
-    sim = fft = 0.0
-    site_steps = 0
     i = 0
     for a in range(len(setup.ncs)):
         for c in range(2):
             for k in range(M):
-                r = res[i]
+                r, j = per_member[i]
                 i += 1
-                ews[a, c, k] = r["ews"].isel(member=0).transpose("window", "metric", "subset").values
-                alpha[a, c, k] = r["alpha_end"].isel(member=0).values
-                sim += float(r.attrs.get("sim_wall_s", np.nan))
-                fft += float(r.attrs.get("ews_metric_wall_s", np.nan))
-                site_steps += int(r.attrs.get("site_steps", 0))
+                ews[a, c, k] = r["ews"].isel(member=j).transpose("window", "metric", "subset").values
+                alpha[a, c, k] = r["alpha_end"].isel(member=j).values
+    sim = float(sum(float(r.attrs.get("sim_wall_s", np.nan)) for r in res))
+    fft = float(sum(float(r.attrs.get("ews_metric_wall_s", np.nan)) for r in res))
+    site_steps = sum(int(r.attrs.get("site_steps", 0)) for r in res)
     ends = res[0]["window_end_step"].values
     dims = ("nc", "cls", "member", "window")
     return xr.Dataset(

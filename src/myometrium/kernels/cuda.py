@@ -287,12 +287,12 @@ class DeviceRun:
         tau = float(run.tau_steps)
         stride = int(run.rec_stride)
         mu_on = bool(run.rec_mu_on)
+        launch = stage_kernel[grid, threads]  # configured once: launches are queued, not awaited
         with exact_fp():  # the first launch compiles
             for k in range(k0, k0 + nst):
                 for stage in range(4):
-                    stage_kernel[grid, threads](stage, self.D, self.H, run.L, k, k0, tau, alpha, lo,
-                                                hi, self.prm, active, self.bad_step, self.bad_site,
-                                                acc_on, stride, self.recV, self.recMu, mu_on)
+                    launch(stage, self.D, self.H, run.L, k, k0, tau, alpha, lo, hi, self.prm, active,
+                           self.bad_step, self.bad_site, acc_on, stride, self.recV, self.recMu, mu_on)
         cuda.synchronize()
         self._copy_back(run)
 
