@@ -23,8 +23,21 @@ import numpy as np
 from myometrium.analysis.ews import RollingEWS
 from myometrium.engine import simulate
 from myometrium.experiments.base import Profile
-from myometrium.experiments.ews import CLASSES, OFFSETS, TrajectoryArgs, _seed, run_trajectory, setup_for
-from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from myometrium.experiments.ews import (
+    CLASSES,
+    OFFSETS,
+    TrajectoryArgs,
+    _seed,
+    run_trajectory,
+    setup_for,
+)
+from myometrium.params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
 
 
 def batch(setup, nc: float, cls: str, ac: float, members: int, backend: str):
@@ -61,7 +74,7 @@ def main() -> None:
     t_all = time.perf_counter()
     for nc in ncs:
         for cls in CLASSES:
-            ds, wall, sim_wall, metric_wall, sched = batch(setup, nc, cls, args.alpha_c, args.members,
+            ds, wall, sim_wall, metric_wall, _ = batch(setup, nc, cls, args.alpha_c, args.members,
                                                            args.backend)
             b = {"nc": nc, "cls": cls, "wall_s": wall, "simulate_wall_s": sim_wall,
                  "ews_metric_wall_s": metric_wall, "site_steps": int(ds.attrs["site_steps"])}

@@ -21,7 +21,13 @@ from myometrium.errors import SimulationDiverged
 from myometrium.kernels import rng
 from myometrium.observers import MemoryRecorder, RollingPower
 from myometrium.params import (
-    BurnInRamp, Constant, ControlParams, IntegrationParams, NoiseParams, SimulationConfig, TissueParams,
+    BurnInRamp,
+    Constant,
+    ControlParams,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
 )
 from myometrium.tissue import Tissue, realise_tissue
 
@@ -91,7 +97,7 @@ def test_noisy_delayed_per_member_schedules_agree_with_cpu():
 
 def test_recorded_frames_and_observers_agree_with_cpu():
     cfg = _cfg(L=5, steps=36, sigma=0.02, members=1, equilibration=8)
-    obs = lambda: [MemoryRecorder(fields=("V", "mu"), stride=2), RollingPower(window=8, step=4)]  # noqa: E731
+    obs = lambda: [MemoryRecorder(fields=("V", "mu"), stride=2), RollingPower(window=8, step=4)]
     cpu = simulate(cfg, observers=obs(), backend="members", chunk=12)
     gpu = simulate(cfg, observers=obs(), backend="cuda", chunk=12)
     _agree(gpu, cpu, fields=FIELDS + ("rec_V", "rec_mu", "rolling_power"))

@@ -20,7 +20,8 @@ def test_cuda_backend_under_the_simulator():
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1")
     env.pop("MYOMETRIUM_CUDA_FULL", None)
     out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rs",
-                          str(here / "test_cuda.py")], env=env, capture_output=True, text=True, timeout=3000)
+                          str(here / "test_cuda.py")], env=env, capture_output=True, text=True, timeout=3000,
+                         check=False)
     tail = (out.stdout + out.stderr)[-4000:]
     assert out.returncode == 0, tail
     assert " passed" in out.stdout and "failed" not in out.stdout, tail
@@ -28,7 +29,7 @@ def test_cuda_backend_under_the_simulator():
 
 
 def test_cuda_refused_with_reason_where_it_cannot_run_and_auto_stays_on_cpu(capsys):
-    from myometrium.backends import gpu_present, cuda_unavailable, select
+    from myometrium.backends import cuda_unavailable, gpu_present, select
     from myometrium.cli import main
     from myometrium.engine import simulate
     from myometrium.errors import ParameterError

@@ -23,8 +23,17 @@ from .kernels import lattice as K
 from .kernels import sweep as SW
 from .kernels.layout import ChunkArgs, RunArrays
 
-__all__ = ["AbstractBackend", "CUDA_MIN_SITES", "REGISTRY", "ROWS_MIN_L", "cuda_unavailable", "gpu_present", "names",
-           "select"]
+__all__ = [
+    "CPU_ONLY",
+    "CUDA_MIN_SITES",
+    "REGISTRY",
+    "ROWS_MIN_L",
+    "AbstractBackend",
+    "cuda_unavailable",
+    "gpu_present",
+    "names",
+    "select",
+]
 
 #: Smallest L at which ``"auto"`` splits the rows of one member across threads ("sweep-rows").
 #: Per step the bands pay two parallel-region launches and the copy of the rows they defer, which

@@ -13,7 +13,6 @@ from __future__ import annotations
 import time
 
 import numba
-import numpy as np
 
 from .backends import cuda_unavailable
 from .bench import _config, machine

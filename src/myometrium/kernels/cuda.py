@@ -51,8 +51,26 @@ from numba import cuda, njit
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .lattice import _lagrange4, delay_nodes
 from .layout import (
-    S_AG, S_AMU, S_AV, S_AVP, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SA, S_SB, S_SG, S_SMU, S_SMU2,
-    S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED,
+    S_AG,
+    S_AMU,
+    S_AV,
+    S_AVP,
+    S_C,
+    S_G,
+    S_MU,
+    S_NP,
+    S_S1,
+    S_S2,
+    S_SA,
+    S_SB,
+    S_SG,
+    S_SMU,
+    S_SMU2,
+    S_SVP,
+    S_V,
+    S_VP,
+    S_VREF,
+    STATUS_DIVERGED,
 )
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import normal_pair_seeded, seed_halves, words_seeded
