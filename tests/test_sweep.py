@@ -214,7 +214,8 @@ def test_registry_selection():
     """"auto" asks the registry in order; a named backend that cannot run L gives way to the plain
     kernel; a name outside the registry is refused."""
     pick = lambda name, L, B, nt: backends.select(name, L, B, nt).name  # noqa: E731
-    assert engine.BACKENDS == ("auto", "cells", "sweep-rows", "sweep", "members")
+    assert engine.BACKENDS == ("auto", "cpu", "cells", "cuda", "sweep-rows", "sweep", "members")
+    assert pick("cpu", 64, 4096, 2) == "sweep"  # "auto" among the CPU backends
     assert pick("auto", 1, 4, 2) == "cells"
     assert pick("auto", 3, 1, 2) == "members"
     assert pick("auto", 64, 1, 2) == "sweep-rows" and pick("auto", 32, 1, 2) == "sweep"
