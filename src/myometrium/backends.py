@@ -174,8 +174,10 @@ class Cuda(AbstractBackend):
         why = cuda_unavailable()
         if why is not None:
             raise ParameterError("backend", f"'cuda' only where it can run: {why}", "cuda")
-        from .kernels.cuda import DeviceRun
+        from .kernels.cuda import MAX_MEMBERS, DeviceRun
 
+        if run.P.shape[0] > MAX_MEMBERS:
+            raise ParameterError("members", f"<= {MAX_MEMBERS} in one batch on the GPU", run.P.shape[0])
         return (DeviceRun(run),)
 
     def advance(self, run, chunk, ws):

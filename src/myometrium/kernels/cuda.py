@@ -77,6 +77,8 @@ from .rng import normal_pair_seeded, seed_halves, words_seeded
 
 #: Threads per block (sites of one member per block; a member is grid row blockIdx.y).
 THREADS = 128
+#: Members of one batch: the grid's second dimension (one row of blocks per member).
+MAX_MEMBERS = 65535
 #: "No bad step/site yet" in the device's divergence report.
 NONE = np.int64(2**62)
 #: The slots copied back at each chunk end: the state (V, g, Vp, mu) and the window sums.
