@@ -74,19 +74,34 @@ def test_device_words_bit_equal_and_samples_match_cpu():
         assert diff == 0.0
 
 
-def test_deterministic_run_agrees_with_cpu_over_chunks():
-    """Several chunks, the window opening mid-run, two members with their own tissues."""
-    cfg = _cfg(L=6, steps=50, equilibration=20)
+#: (kernel, tile) of kernels.cuda.DeviceRun: the fused kernel with one tile per member (tile 16 >
+#: L) and with 2 x 2 tiles, two of them partial (tile 4 at L = 6), and the one-launch-a-stage kernel
+KERNELS = [("tiled", 16), ("tiled", 4), ("stages", 16)]
+
+
+@pytest.fixture(params=KERNELS, ids=lambda kt: f"{kt[0]}-{kt[1]}")
+def kernel(request, monkeypatch):
+    import myometrium.kernels.cuda as KC
+
+    monkeypatch.setattr(KC, "KERNEL", request.param[0])
+    monkeypatch.setattr(KC, "TILE", request.param[1])
+    return request.param
+
+
+def test_deterministic_run_agrees_with_cpu_over_chunks(kernel):
+    """Several chunks (odd lengths: the fused kernel's state buffers swap), the window opening
+    mid-run, two members with their own tissues."""
+    cfg = _cfg(L=6, steps=41, equilibration=20)
     cpu = simulate(cfg, backend="members", chunk=16)
     gpu = simulate(cfg, backend="cuda", chunk=16)
     _agree(gpu, cpu)
     assert np.ptp(gpu.V.values) > 1e-3  # the lattice moved
 
 
-def test_noisy_delayed_per_member_schedules_agree_with_cpu():
+def test_noisy_delayed_per_member_schedules_agree_with_cpu(kernel):
     """Noise, a delay of 3.5 steps (interpolated reads of the ring buffer, the initial history) and
     a different ramp per member."""
-    cfg = _cfg(L=5, steps=40, sigma=0.05, tau=0.35, equilibration=10)
+    cfg = _cfg(L=6, steps=32, sigma=0.05, tau=0.35, equilibration=10)
     sched = [BurnInRamp(alpha_start=1.0, alpha_stop=0.2, t_burn=0.5, t_ramp=2.0), Constant(0.3)]
     cpu = simulate(cfg, schedules=sched, backend="members", chunk=15)
     gpu = simulate(cfg, schedules=sched, backend="cuda", chunk=15)

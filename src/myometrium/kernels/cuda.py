@@ -81,8 +81,7 @@ THREADS = 128
 MAX_MEMBERS = 65535
 #: "No bad step/site yet" in the device's divergence report.
 NONE = np.int64(2**62)
-#: The slots copied back at each chunk end: the state (V, g, Vp, mu) and the window sums.
-STATE_SLOTS = (S_V, S_MU + 1)
+#: The window sums' slots, copied back at each chunk end with the state.
 SUM_SLOTS = (S_VREF, S_SMU2 + 1)
 
 
@@ -236,6 +235,119 @@ def stage_kernel(stage, D, H, L, k, k0, tau_steps, alpha, slo, shi, prm, active,
                 recMu[b, f, i] = mn
 
 
+#: The fused kernel's halo: four RK4 stages shrink the valid region by one site each.
+HALO = 4
+#: Side of the fused kernel's tile of owned sites (a block of (TILE + 2 HALO)^2 threads).
+TILE = 16
+#: Slot bases of the fused kernel's two state buffers: (V, g, Vp, mu) in slots 0..3 and, as the
+#: stage slots are free there, in slots S_SA..S_SA + 3 (layout: S_SA, S_SB, S_SG, S_SVP).
+STATE_BASES = (S_V, S_SA)
+#: The kernel :class:`DeviceRun` uses: "tiled" (:func:`tiled_kernel`, one launch a step) or
+#: "stages" (:func:`stage_kernel`, one launch a stage; the simpler of the two, kept as its check).
+KERNEL = "tiled"
+_TILED: dict = {}
+
+
+def tiled_kernel(T: int):
+    """The fused step kernel for tiles of T x T owned sites (compiled once per T).
+
+    One launch is one step: a block loads the state of its tile and a halo of HALO sites (periodic
+    wrap) from buffer ``src``, keeps the V stage values in shared memory and everything else of a
+    site in registers, evaluates stage s on the sites HALO - s deep or more into the halo (the
+    stencil then only reads values valid at stage s - 1; the halo's stages are recomputed, bit for
+    bit as their owners compute them), and writes its owned sites' new state into buffer ``dst``
+    (the state is double-buffered: other blocks still read the old one). The noise, guard, delay
+    buffer, window sums and recording act on owned sites as in :func:`stage_kernel`. Global
+    traffic per site-step is the state and coefficients read (halo re-reads mostly from cache), the
+    state written and the window sums, instead of the four stage launches' stage values.
+    """
+    if T in _TILED:
+        return _TILED[T]
+    W = T + 2 * HALO
+    # registers bounded so that a whole block is resident (the simulator takes no such option)
+    opts = {} if simulated() else {"launch_bounds": W * W}
+
+    @cuda.jit(**opts)
+    def step_kernel(src, dst, D, H, L, ntx, k, k0, tau_steps, alpha, slo, shi, prm, active, bad_step,
+                    bad_site, acc_on, rec_stride, recV, recMu, rec_mu_on):
+        b = cuda.blockIdx.y
+        if not active[b] or bad_step[b] != NONE:
+            return  # uniform over the block: no thread waits at a barrier
+        sh = cuda.shared.array((2, W, W), np.float64)
+        tx = cuda.threadIdx.x
+        ty = cuda.threadIdx.y
+        gy = (cuda.blockIdx.x // ntx) * T + ty - HALO
+        gx = (cuda.blockIdx.x % ntx) * T + tx - HALO
+        y = (gy + HALO * L) % L
+        x = (gx + HALO * L) % L
+        i = y * L + x
+        n = L * L
+        j = k - k0
+        h = prm[P_DT]
+        VT = prm[P_VT]
+        delayed = tau_steps > 0.0
+        v = D[src, b, i]
+        g = D[src + 1, b, i]
+        p = D[src + 2, b, i]
+        m = D[src + 3, b, i]
+        npc = D[S_NP, b, i]
+        cg = D[S_C, b, i]
+        sh[0, ty, tx] = v
+        cuda.syncthreads()
+        aV = aG = aP = aM = sg = sp = sm = 0.0
+        d = min(min(tx, W - 1 - tx), min(ty, W - 1 - ty))  # depth into the block
+        if d >= 1:
+            lap = laplacian(sh[0, ty - 1, tx], sh[0, ty + 1, tx], sh[0, ty, tx - 1], sh[0, ty, tx + 1], v)
+            r = (_delayed(H, k, tau_steps, 0.0, b, i) if delayed else v) - VT
+            aV, aG, aP, aM, sv, sg, sp, sm = stage_first(v, g, p, m, lap, npc, cg, alpha[b, 2 * j], r,
+                                                         0.5 * h, prm)
+            sh[1, ty, tx] = sv
+        cuda.syncthreads()
+        for st in range(1, 3):
+            si = st % 2  # stage 2 reads buffer 1, stage 3 buffer 0
+            if d >= st + 1:
+                u = sh[si, ty, tx]
+                lap = laplacian(sh[si, ty - 1, tx], sh[si, ty + 1, tx], sh[si, ty, tx - 1],
+                                sh[si, ty, tx + 1], u)
+                r = (_delayed(H, k, tau_steps, 0.5, b, i) if delayed else u) - VT
+                aV, aG, aP, aM, sv, sg, sp, sm = stage_mid(
+                    u, sg, sp, sm, lap, npc, cg, alpha[b, 2 * j + 1], r, 0.5 * h if st == 1 else h,
+                    aV, aG, aP, aM, v, g, p, m, prm)
+                sh[1 - si, ty, tx] = sv
+            cuda.syncthreads()
+        if d >= HALO and gy < L and gx < L:  # an owned site
+            sigma = prm[P_SIGMA]
+            sq = sigma * math.sqrt(h)
+            xi = _noise(slo, shi, j, b, i, n) if sigma != 0.0 else 0.0
+            u = sh[1, ty, tx]
+            lap = laplacian(sh[1, ty - 1, tx], sh[1, ty + 1, tx], sh[1, ty, tx - 1], sh[1, ty, tx + 1], u)
+            r = (_delayed(H, k, tau_steps, 1.0, b, i) if delayed else u) - VT
+            Vn, gn, pn, mn = stage_last(u, sg, sp, sm, lap, npc, cg, alpha[b, 2 * j + 2], r, h / 6.0,
+                                        aV, aG, aP, aM, v, g, p, m, xi, sq, prm)
+            D[dst, b, i] = Vn
+            D[dst + 1, b, i] = gn
+            D[dst + 2, b, i] = pn
+            D[dst + 3, b, i] = mn
+            if not (abs(Vn) < prm[P_VMAX]):
+                cuda.atomic.min(bad_step, b, k + 1)
+                cuda.atomic.min(bad_site, b, i)
+            if delayed:
+                H[(k + 1) % H.shape[0], b, i] = Vn
+            if acc_on:
+                dv = Vn - D[S_VREF, b, i]
+                D[S_S1, b, i] += dv
+                D[S_S2, b, i] += dv * dv
+                D[S_SMU2, b, i] += mn * mn
+            if rec_stride > 0 and (k + 1) % rec_stride == 0:
+                f = (k + 1) // rec_stride - k0 // rec_stride - 1
+                recV[b, f, i] = Vn
+                if rec_mu_on:
+                    recMu[b, f, i] = mn
+
+    _TILED[T] = step_kernel
+    return step_kernel
+
+
 @cuda.jit
 def _noise_kernel(lo, hi, n, words, xi):
     """xi[i] = the device's sample of site i; words[q] = the two words of pair q (one field)."""
@@ -264,9 +376,12 @@ class DeviceRun:
     """The device's copy of one run (:class:`.layout.RunArrays`): built once, advanced chunk by
     chunk (:meth:`advance`), with the results copied into the host's arrays at each chunk end."""
 
-    def __init__(self, run):
+    def __init__(self, run, kernel: str | None = None, tile: int | None = None):
         B, n = run.P.shape[0], run.L * run.L
         self.B, self.n = B, n
+        self.kernel = KERNEL if kernel is None else kernel
+        self.tile = min(TILE if tile is None else tile, run.L)
+        self.cur = 0  # which of STATE_BASES holds the state (the fused kernel)
         self.D = cuda.to_device(np.ascontiguousarray(run.P[:, :, :n].transpose(1, 0, 2)))
         if run.tau_steps > 0:
             self.H = cuda.to_device(np.ascontiguousarray(run.hist[:, :, :n].transpose(1, 0, 2)))
@@ -307,20 +422,33 @@ class DeviceRun:
         tau = float(run.tau_steps)
         stride = int(run.rec_stride)
         mu_on = bool(run.rec_mu_on)
-        launch = stage_kernel[grid, threads]  # configured once: launches are queued, not awaited
         with exact_fp():  # the first launch compiles
-            for k in range(k0, k0 + nst):
-                for stage in range(4):
-                    launch(stage, self.D, self.H, run.L, k, k0, tau, alpha, lo, hi, self.prm, active,
-                           self.bad_step, self.bad_site, acc_on, stride, self.recV, self.recMu, mu_on)
+            if self.kernel == "tiled":
+                T, L = self.tile, run.L
+                ntx = (L + T - 1) // T
+                launch = tiled_kernel(T)[(ntx * ntx, B), (T + 2 * HALO, T + 2 * HALO)]
+                for k in range(k0, k0 + nst):
+                    launch(STATE_BASES[self.cur], STATE_BASES[1 - self.cur], self.D, self.H, L, ntx,
+                           k, k0, tau, alpha, lo, hi, self.prm, active, self.bad_step,
+                           self.bad_site, acc_on, stride, self.recV, self.recMu, mu_on)
+                    self.cur = 1 - self.cur
+            else:
+                launch = stage_kernel[grid, threads]  # configured once: launches are queued
+                for k in range(k0, k0 + nst):
+                    for stage in range(4):
+                        launch(stage, self.D, self.H, run.L, k, k0, tau, alpha, lo, hi, self.prm,
+                               active, self.bad_step, self.bad_site, acc_on, stride, self.recV,
+                               self.recMu, mu_on)
         cuda.synchronize()
         self._copy_back(run)
 
     def _copy_back(self, run) -> None:
         """State, window sums, recorded frames and divergence report into the host's arrays."""
         n, L = self.n, run.L
-        for s0, s1 in (STATE_SLOTS, SUM_SLOTS):
-            run.P[:, s0:s1, :n] = self.D[s0:s1].copy_to_host().transpose(1, 0, 2)
+        base = STATE_BASES[self.cur]
+        run.P[:, S_V:S_MU + 1, :n] = self.D[base:base + 4].copy_to_host().transpose(1, 0, 2)
+        s0, s1 = SUM_SLOTS
+        run.P[:, s0:s1, :n] = self.D[s0:s1].copy_to_host().transpose(1, 0, 2)
         if run.rec_stride > 0:
             B, F = run.recV.shape[0], run.recV.shape[1]
             run.recV[...] = self.recV.copy_to_host().reshape(B, F, L, L)
