@@ -138,9 +138,9 @@ def test_divergence_reported_as_on_cpu():
 @pytest.mark.skipif(os.environ.get("MYOMETRIUM_CUDA_FULL", "0") != "1",
                     reason="the paper's lattice over 1,000 steps: on a GPU (MYOMETRIUM_CUDA_FULL=1)")
 @pytest.mark.parametrize("sigma", [0.0, 0.05])
-def test_paper_lattice_1000_steps_agree_with_cpu(sigma):
+def test_paper_lattice_1000_steps_agree_with_cpu(sigma, kernel):
     cfg = _cfg(L=64, steps=1000, sigma=sigma, members=4, equilibration=500)
     cpu = simulate(cfg, backend="sweep")
     gpu = simulate(cfg, backend="cuda")
     _agree(gpu, cpu)
-    print(f"sigma={sigma}: max |V_gpu - V_cpu| = {np.max(np.abs(gpu.V.values - cpu.V.values)):.3e}")
+    print(f"{kernel} sigma={sigma}: max |V_gpu - V_cpu| = {np.max(np.abs(gpu.V.values - cpu.V.values)):.3e}")

@@ -63,31 +63,46 @@ def run_cuda_benchmarks(quick: bool = False, rounds: int = 3) -> dict:
         raise ParameterError("--device", f"'cuda' only where it can run: {why}", "cuda")
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
         raise ParameterError("rounds", "an integer >= 1", rounds)
-    from .kernels.cuda import bytes_per_site_step, simulated
+    from .kernels import cuda as KC
 
     gpu_steps, cpu_steps = (20, 4) if quick else (400, 20)
-    simulate(_config(8, 2, True, 4), backend="cuda", chunk=4)  # compile outside the timings
-    simulate(_config(8, 2, True, 4), backend="cpu", chunk=4)
-    bw = None if simulated() else device_bandwidth()
-    bps = bytes_per_site_step(window=True)
+    simulate(_config(8, 2, True, 4), backend="cpu", chunk=4)  # compile outside the timings
+    bw = None if KC.simulated() else device_bandwidth()
+    default = KC.KERNEL
+    bps = {k: KC.bytes_per_site_step(window=True, kernel=k) for k in ("tiled", "stages")}
     cases = []
-    for name, L, members in CASES:
-        if quick:
-            L, members = min(L, 8), min(members, 2)
-        g = max(_rate(L, members, gpu_steps, "cuda") for _ in range(rounds))
-        c = max(_rate(L, members, cpu_steps, "cpu") for _ in range(rounds))
-        case = {"name": name, "L": L, "members": members, "cuda_site_steps_per_s": g,
-                "cpu_site_steps_per_s": c, "speedup": g / c}
-        if bw is not None:
-            case["fraction_of_bandwidth_bound"] = g / (bw["copy_bytes_per_s"] / bps)
-        cases.append(case)
-    res = {"cases": cases, "bytes_per_site_step": bps, "simulated": simulated(),
+    try:
+        for kern in ("tiled", "stages"):
+            KC.KERNEL = kern
+            simulate(_config(8, 2, True, 4), backend="cuda", chunk=4)  # compile
+        for name, L, members in CASES:
+            if quick:
+                L, members = min(L, 8), min(members, 2)
+            case = {"name": name, "L": L, "members": members}
+            for kern in ("tiled", "stages"):
+                KC.KERNEL = kern
+                g = max(_rate(L, members, gpu_steps, "cuda") for _ in range(rounds))
+                case[f"cuda_{kern}_site_steps_per_s"] = g
+                if bw is not None:
+                    case[f"cuda_{kern}_fraction_of_bandwidth_bound"] = g / (bw["copy_bytes_per_s"] / bps[kern])
+            case["cuda_site_steps_per_s"] = case[f"cuda_{default}_site_steps_per_s"]
+            c = max(_rate(L, members, cpu_steps, "cpu") for _ in range(rounds))
+            case["cpu_site_steps_per_s"] = c
+            case["speedup"] = case["cuda_site_steps_per_s"] / c
+            if bw is not None:
+                case["fraction_of_bandwidth_bound"] = case[f"cuda_{default}_fraction_of_bandwidth_bound"]
+            cases.append(case)
+    finally:
+        KC.KERNEL = default
+    res = {"cases": cases, "kernel": default, "bytes_per_site_step": bps[default],
+           "bytes_per_site_step_by_kernel": bps, "simulated": KC.simulated(),
            "machine": machine() | {"numba_threads": numba.get_num_threads()}}
     if bw is not None:
         res["device"] = bw
-        res["bandwidth_bound_site_steps_per_s"] = bw["copy_bytes_per_s"] / bps
+        res["bandwidth_bound_site_steps_per_s"] = bw["copy_bytes_per_s"] / bps[default]
+        res["bandwidth_bound_by_kernel"] = {k: bw["copy_bytes_per_s"] / v for k, v in bps.items()}
         if bw["peak_bytes_per_s"]:
-            res["peak_bandwidth_bound_site_steps_per_s"] = bw["peak_bytes_per_s"] / bps
+            res["peak_bandwidth_bound_site_steps_per_s"] = bw["peak_bytes_per_s"] / bps[default]
     return res
 
 

@@ -211,7 +211,8 @@ def _bench_cuda(quick: bool, rounds: int, as_json: bool) -> None:
         return
     for c in res["cases"]:
         frac = c.get("fraction_of_bandwidth_bound")
-        typer.echo(f"{c['name']:<12} (L={c['L']}, {c['members']} members) cuda {c['cuda_site_steps_per_s']:.3g}  cpu {c['cpu_site_steps_per_s']:.3g}"
+        typer.echo(f"{c['name']:<12} (L={c['L']}, {c['members']} members) cuda {c['cuda_site_steps_per_s']:.3g}"
+                   f" (one launch a stage {c['cuda_stages_site_steps_per_s']:.3g})  cpu {c['cpu_site_steps_per_s']:.3g}"
                    f"  speedup {c['speedup']:.2f}"
                    + ("" if frac is None else f"  ({frac:.2f} of the bandwidth bound)"))
     typer.echo(f"kernel bytes per site-step: {res['bytes_per_site_step']}")

@@ -15,12 +15,19 @@ from the functions the CPU kernels call, so there is no second copy of Eq. (1) o
   (:func:`.rng.normal_pair_seeded`); the 64-bit step seeds are computed on the host by
   :func:`.rng.seed_halves` and handed over per chunk with the gain table.
 
-Scheme, per step k (four launches over a grid of (sites, members)): stage s of RK4 at every site
-(the stencil needs the neighbours' stage values, so each stage is one launch: the launch boundary is
-the grid-wide barrier); the last stage also applies the noise increment, checks the guard |V| <
-vmax (first bad step and lowest bad site per member by atomic minima), writes V into the delay ring
-buffer, adds to the window sums (s1, s2, smu2) and records V and mu at the recording stride. A
-member that diverged or is inactive returns at once.
+Two kernels, the same arithmetic (:data:`KERNEL` picks; the tests run both against the CPU):
+
+* ``"tiled"`` (:func:`tiled_kernel`, the default): one launch a step; a block owns a tile of
+  16 x 16 sites of one member and recomputes a halo of 4 sites, so that the four RK4 stages run
+  from one read of the state with only ``__syncthreads`` between them (V's stage values in shared
+  memory, the rest in registers); the state is double-buffered in device memory.
+* ``"stages"`` (:func:`stage_kernel`): one launch a stage over a grid of (sites, members), the
+  launch boundary as the barrier the stencil needs; stage values in device memory.
+
+The last stage also applies the noise increment, checks the guard |V| < vmax (first bad step and
+lowest bad site per member by atomic minima), writes V into the delay ring buffer, adds to the
+window sums (s1, s2, smu2) and records V and mu at the recording stride. A member that diverged or
+is inactive returns at once.
 
 Device layout: slot-major, ``D[slot, b, i]`` with the slots of :mod:`.layout` (a warp reads 32
 consecutive sites of one member: coalesced), ring buffer ``H[j, b, i]``. State and window sums
@@ -85,16 +92,19 @@ NONE = np.int64(2**62)
 SUM_SLOTS = (S_VREF, S_SMU2 + 1)
 
 
-def bytes_per_site_step(window: bool = True, delayed: bool = False) -> int:
-    """Bytes of global memory one site-step of :func:`stage_kernel` moves at least (float64), the
-    neighbours' stage values counted once (they come from cache):
+def bytes_per_site_step(window: bool = True, delayed: bool = False, kernel: str | None = None) -> int:
+    """Bytes of global memory one site-step moves at least (float64), each value counted once
+    (the stencil's neighbours and the fused kernel's halo re-reads come from cache).
 
-    stage 1 reads 6 (V, g, Vp, mu, n_p C_r, c gamma), writes 8 (4 accumulators, 4 stage values);
-    stages 2 and 3 read 14 (stage values, accumulators, state, coefficients), write 8; stage 4
-    reads 14, writes 4 (the state): 76 doubles. The window sums add 4 reads and 3 writes, the
-    delay 3 x 4 reads of the ring buffer and 1 write. Divided into the device's bandwidth it is the
-    kernel's memory-bound rate."""
-    d = 76 + (7 if window else 0) + (13 if delayed else 0)
+    ``"tiled"`` (:func:`tiled_kernel`): reads the state and the two coefficients (6), writes the
+    state (4): 10 doubles. ``"stages"`` (:func:`stage_kernel`): stage 1 reads 6 (V, g, Vp, mu,
+    n_p C_r, c gamma), writes 8 (4 accumulators, 4 stage values); stages 2 and 3 read 14 (stage
+    values, accumulators, state, coefficients), write 8; stage 4 reads 14, writes 4: 76 doubles.
+    Both: the window sums add 4 reads and 3 writes, the delay 3 x 4 reads of the ring buffer (the
+    fused kernel: the same) and 1 write. Divided into the device's bandwidth it is the kernel's
+    memory-bound rate."""
+    kernel = KERNEL if kernel is None else kernel
+    d = (10 if kernel == "tiled" else 76) + (7 if window else 0) + (13 if delayed else 0)
     return 8 * d
 
 
