@@ -2,9 +2,9 @@
 
 For each n_c of the paper's setup (9 values) and each class (transition, null), the N = 100
 trajectories (L = 64, 2,000 burn-in + 40,000 ramp steps, sigma = 0.05, sigma_V = 0.1, rolling
-windows 4,096 / 512) run as one ``simulate`` call on ``backend="cuda"`` with the rolling EWS
-observer, members and seeds as in :func:`myometrium.experiments.ews.trajectory_tasks` (a member's
-bits do not depend on its batch). alpha_c is taken as one value for every n_c (``--alpha-c``): the
+windows 4,096 / 512) run as one batch (:func:`myometrium.experiments.ews.run_batch`, what
+``reproduce --device cuda`` runs) on ``backend="cuda"`` (a member's bits do not depend on its
+batch). alpha_c is taken as one value for every n_c (``--alpha-c``): the
 ramps' position does not change the cost. Member 0 of the first batch is compared with the task
 function :func:`myometrium.experiments.ews.run_trajectory` on the CPU. Results are written to
 ``--out`` (JSON) after every batch, so a run cut short by its time limit still reports.
@@ -20,39 +20,17 @@ import time
 
 import numpy as np
 
-from myometrium.analysis.ews import RollingEWS
-from myometrium.engine import simulate
 from myometrium.experiments.base import Profile
 from myometrium.experiments.ews import (
     CLASSES,
     OFFSETS,
+    BatchArgs,
     TrajectoryArgs,
     _seed,
+    run_batch,
     run_trajectory,
     setup_for,
 )
-from myometrium.params import (
-    BurnInRamp,
-    IntegrationParams,
-    NoiseParams,
-    SimulationConfig,
-    TissueParams,
-)
-
-
-def batch(setup, nc: float, cls: str, ac: float, members: int, backend: str):
-    a0, a1 = OFFSETS[cls]
-    sched = BurnInRamp(alpha_start=round(ac + a0, 12), alpha_stop=round(ac + a1, 12),
-                       t_burn=setup.n_burn * setup.dt, t_ramp=setup.n_ramp * setup.dt)
-    cfg = SimulationConfig(
-        tissue=TissueParams(L=setup.L, D=setup.D, nc=nc),
-        noise=NoiseParams(sigma=setup.sigma, sigma_obs=setup.sigma_obs),
-        integration=IntegrationParams(dt=setup.dt, steps=setup.steps), schedule=sched,
-        seed=_seed(nc, cls), members=members)
-    obs = RollingEWS(window=setup.window, stride=setup.stride, prep=setup.prep, schedules=sched)
-    t0 = time.perf_counter()
-    ds = simulate(cfg, member_ids=list(range(members)), observers=[obs], backend=backend)
-    return ds, time.perf_counter() - t0, float(ds.attrs["wall_s"]), obs.metric_wall_s, sched
 
 
 def main() -> None:
@@ -74,17 +52,20 @@ def main() -> None:
     t_all = time.perf_counter()
     for nc in ncs:
         for cls in CLASSES:
-            ds, wall, sim_wall, metric_wall, _ = batch(setup, nc, cls, args.alpha_c, args.members,
-                                                           args.backend)
-            b = {"nc": nc, "cls": cls, "wall_s": wall, "simulate_wall_s": sim_wall,
-                 "ews_metric_wall_s": metric_wall, "site_steps": int(ds.attrs["site_steps"])}
+            a0, a1 = OFFSETS[cls]
+            traj = TrajectoryArgs(
+                L=setup.L, D=setup.D, nc=nc, alpha_start=round(args.alpha_c + a0, 12),
+                alpha_stop=round(args.alpha_c + a1, 12), dt=setup.dt, n_burn=setup.n_burn,
+                n_ramp=setup.n_ramp, window=setup.window, stride=setup.stride, sigma=setup.sigma,
+                sigma_obs=setup.sigma_obs, prep=setup.prep, seed=_seed(nc, cls), member=0, cls=cls)
+            t0 = time.perf_counter()
+            ds = run_batch(BatchArgs(traj, tuple(range(args.members)), args.backend))
+            b = {"nc": nc, "cls": cls, "wall_s": time.perf_counter() - t0,
+                 "simulate_wall_s": float(ds.attrs["sim_wall_s"]),
+                 "ews_metric_wall_s": float(ds.attrs["ews_metric_wall_s"]),
+                 "site_steps": int(ds.attrs["site_steps"])}
             if not rec["batches"]:  # member 0 against the task function on the CPU
-                a0, a1 = OFFSETS[cls]
-                one = run_trajectory(TrajectoryArgs(
-                    L=setup.L, D=setup.D, nc=nc, alpha_start=round(args.alpha_c + a0, 12),
-                    alpha_stop=round(args.alpha_c + a1, 12), dt=setup.dt, n_burn=setup.n_burn,
-                    n_ramp=setup.n_ramp, window=setup.window, stride=setup.stride, sigma=setup.sigma,
-                    sigma_obs=setup.sigma_obs, prep=setup.prep, seed=_seed(nc, cls), member=0, cls=cls))
+                one = run_trajectory(traj)
                 x = ds["ews"].isel(member=0).values
                 y = one["ews"].isel(member=0).transpose(*ds["ews"].isel(member=0).dims).values
                 ok = np.isfinite(x) & np.isfinite(y)
