@@ -37,7 +37,9 @@ nav:
   - Tutorials: tutorials.md
   - Movies and the explorer: see.md
   - Gallery: gallery.md
-  - Reproduction reports: reproduction.md
+  - Reproduction reports:
+      - How to reproduce: reproduction.md
+      - Quick profile: reproduction/quick/report.md
   - API reference:
       - Parameters and tissue: api/params.md
       - Simulation: api/engine.md
