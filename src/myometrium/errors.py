@@ -45,6 +45,11 @@ class ConfigError(MyometriumError):
     """A configuration file is malformed or names an unknown key."""
 
 
+class UnsupportedModelError(MyometriumError):
+    """An analytic method does not cover the model as written in ``model/equations.py`` (for
+    example a control law whose rest value is not linear in V)."""
+
+
 class UnstableTimeStepError(ParameterError):
     """The time step lies outside the RK4 stability region for the given tissue."""
 

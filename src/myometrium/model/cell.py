@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.polynomial import polynomial as P
 
-from ..errors import ParameterError
+from ..errors import ParameterError, UnsupportedModelError
 from ..params import CellParams
 from ..validate import finite_real
 from . import equations as eq
@@ -213,7 +213,7 @@ def controlled_fixed_points(
     g0 = eq.rest_polynomial(0.0, cell, n_p, VT)
     mu = eq.control_rest_polynomial(a, VT)
     if len(mu) > 2:  # the companion matrix below is that of a cubic
-        raise NotImplementedError("controlled_fixed_points needs a control law whose rest value is linear in V")
+        raise UnsupportedModelError("controlled_fixed_points needs a control law whose rest value is linear in V")
     lead = g0[3]
     b2 = np.full_like(a, g0[2] / lead)
     b1 = (g0[1] - mu[1]) / lead
