@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 from typing import Annotated
@@ -10,7 +9,7 @@ from typing import Annotated
 import typer
 
 from ..errors import ParameterError
-from .common import emit_json, write_dataset
+from .common import emit_json, run_context, write_dataset
 
 Opt = typer.Option
 
@@ -44,7 +43,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Transition, null and term ensembles at one n_c with the loop open and closed: the fraction
         reaching global oscillation, the pulses, the control effort and the onset times (Sec. 4)."""
-        from ..experiments.base import Profile, RunContext
+        from ..experiments.base import Profile
         from ..experiments.closed_loop import LoopSetup, check, ensembles
         from ..experiments.ews import resolve_alpha_c
 
@@ -61,14 +60,8 @@ def register(app: typer.Typer) -> None:
                           thetas=(), kappa_factors=(), width_factors=(), kappa0=kappa, width0=width,
                           decision_stride=decision_stride, metric=metric, subset=subset)
         check(setup)  # bad sentinel parameters or an empty subset: refused before anything is written
-        tmp = None
-        if out is None:
-            tmp = tempfile.TemporaryDirectory(prefix="myometrium-closed-loop-")
-            root = Path(tmp.name)
-        else:
-            root = Path(out)
-        ctx = RunContext(out=root, workers=workers, progress=not as_json)
-        try:
+        with run_context(out, prefix="myometrium-closed-loop-", workers=workers, progress=not as_json) as ctx:
+            root = Path(ctx.out)
             if alpha_c is not None:
                 ctx.extra["ews_alpha_c"] = float(alpha_c)
             t0 = time.perf_counter()
@@ -85,12 +78,6 @@ def register(app: typer.Typer) -> None:
             if out is not None:
                 write_dataset(ds, root / "closed_loop.nc")
                 res["out"] = str(root / "closed_loop.nc")
-        finally:
-            from ..runtime import shutdown
-
-            shutdown(ctx)
-            if tmp is not None:
-                tmp.cleanup()
         if as_json:
             emit_json(res)
         else:

@@ -7,6 +7,8 @@ import math
 import os
 import shutil
 import sys
+import tempfile
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -77,3 +79,19 @@ def put_in_place(tmp: Path, path: Path) -> None:
     """Replace ``path`` (a file or a Zarr directory) by the finished ``tmp``."""
     remove_path(path)
     os.replace(tmp, path)
+
+
+@contextmanager
+def run_context(out: Path | None, *, prefix: str = "myometrium-", **options):
+    """A :class:`~myometrium.experiments.base.RunContext` whose result store lives under ``out``, or
+    under a temporary folder removed afterwards when ``out`` is None; its executor is shut down at
+    the end, also when the command fails. ``options`` go to ``RunContext`` (workers, progress, ...)."""
+    from ..experiments.base import RunContext
+    from ..runtime import shutdown
+
+    with tempfile.TemporaryDirectory(prefix=prefix) if out is None else nullcontext(str(out)) as root:
+        ctx = RunContext(out=Path(root), **options)
+        try:
+            yield ctx
+        finally:
+            shutdown(ctx)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tempfile
 import time
 from pathlib import Path
 from typing import Annotated
@@ -10,7 +9,7 @@ from typing import Annotated
 import typer
 
 from ..errors import ParameterError
-from .common import emit_json, write_dataset
+from .common import emit_json, run_context, write_dataset
 
 Opt = typer.Option
 
@@ -42,7 +41,7 @@ def register(app: typer.Typer) -> None:
         """Simulate transition and null ensembles at one n_c, stream the rolling EWS metrics and
         report the sentinel's AUC and FNR @ FPR < 0.1 for every metric and subset (Sec. 3.3)."""
         from ..analysis.ews import METRICS, SUBSETS, Preprocessing
-        from ..experiments.base import Profile, RunContext
+        from ..experiments.base import Profile
         from ..experiments.ews import EwsSetup, ensemble, evaluate, resolve_alpha_c
 
         if not 0.0 <= nc <= 1.0:
@@ -55,14 +54,8 @@ def register(app: typer.Typer) -> None:
                                             standardize=not no_standardize))
         if setup.n_windows < 2:
             raise ParameterError("--n-win", f"short enough for >= 2 windows in {setup.steps} steps", n_win)
-        tmp = None
-        if out is None:
-            tmp = tempfile.TemporaryDirectory(prefix="myometrium-ews-")
-            root = Path(tmp.name)
-        else:
-            root = Path(out)
-        ctx = RunContext(out=root, workers=workers, progress=not as_json)
-        try:
+        with run_context(out, prefix="myometrium-ews-", workers=workers, progress=not as_json) as ctx:
+            root = Path(ctx.out)
             if alpha_c is not None:
                 ctx.extra["ews_alpha_c"] = float(alpha_c)
             t0 = time.perf_counter()
@@ -85,12 +78,6 @@ def register(app: typer.Typer) -> None:
             if out is not None:
                 write_dataset(ds, root / "ews.nc")
                 res["out"] = str(root / "ews.nc")
-        finally:
-            from ..runtime import shutdown
-
-            shutdown(ctx)
-            if tmp is not None:
-                tmp.cleanup()
         if as_json:
             emit_json(res)
         else:

@@ -50,17 +50,15 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Control effort mu_bar (Eq. 6) of noisy runs over an (n_c, alpha) grid (Fig. 2c)."""
-        import tempfile
 
         import numpy as np
         import xarray as xr
 
         from ..errors import ParameterError
-        from ..experiments.base import RunContext
         from ..experiments.noise import effort_task
         from ..params import ControlParams, IntegrationParams, NoiseParams, TissueParams
         from ..runtime import Task, run_tasks
-        from .common import emit_json, write_dataset
+        from .common import emit_json, run_context, write_dataset
 
         ncs = parse_grid(nc_grid, "nc-grid")
         als = parse_grid(alpha_grid, "alpha-grid")
@@ -77,15 +75,9 @@ def register(app: typer.Typer) -> None:
         base = {"L": L, "D": D, "sigma": sigma, "dt": dt, "seed": seed, "steps": steps, "eq": steps // 2,
                 "M": realizations}
         tasks = [Task(effort_task, dict(base, nc=nc, alpha=a), name=f"effort nc={nc} a={a}") for nc in ncs for a in als]
-        with tempfile.TemporaryDirectory() as tmp:
-            ctx = RunContext(out=out if out is not None else Path(tmp), workers=workers,
-                             executor="serial" if workers == 1 else "local", progress=False)
-            try:
-                res = run_tasks(tasks, ctx, label="effort map")
-            finally:
-                from ..runtime import shutdown
-
-                shutdown(ctx)
+        with run_context(out, workers=workers, executor="serial" if workers == 1 else "local",
+                         progress=False) as ctx:
+            res = run_tasks(tasks, ctx, label="effort map")
             it = iter(res)
             ds = xr.concat([xr.concat([next(it) for _ in als], dim="alpha") for _ in ncs], dim="nc")
             ds = ds.assign_coords(nc=ncs, alpha=als)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from ..errors import ParameterError
-from .common import emit_json, write_dataset
+from .common import emit_json, run_context, write_dataset
 
 Opt = typer.Option
 
@@ -36,7 +35,6 @@ def register(app: typer.Typer) -> None:
         and lambda, the minimiser alpha* of J = lambda * P + mu_bar (Sec. 4's cost functional)."""
         import numpy as np
 
-        from ..experiments.base import RunContext
         from ..experiments.optimal_gain import cost_map, optimum
         from ..params import ControlParams, IntegrationParams, NoiseParams, TissueParams
         from .noise import parse_grid
@@ -63,16 +61,10 @@ def register(app: typer.Typer) -> None:
             if len(v) != len(ncs):
                 raise ParameterError("--alpha-c", f"{len(ncs)} values (one per n_c)", len(v))
             acs = dict(zip(ncs, v))
-        with tempfile.TemporaryDirectory() as tmp:
-            ctx = RunContext(out=out if out is not None else Path(tmp), workers=workers,
-                             executor="serial" if workers == 1 else "local", progress=False)
-            try:
-                ds = cost_map(ctx, ncs=ncs, alphas=als, L=L, D=D, sigma=sigma, steps=steps, M=realizations,
-                              seed=seed)
-            finally:
-                from ..runtime import shutdown
-
-                shutdown(ctx)
+        with run_context(out, workers=workers, executor="serial" if workers == 1 else "local",
+                         progress=False) as ctx:
+            ds = cost_map(ctx, ncs=ncs, alphas=als, L=L, D=D, sigma=sigma, steps=steps, M=realizations,
+                          seed=seed)
             res_ds = optimum(ds, lams, acs)
             if out is not None:
                 write_dataset(res_ds, Path(out) / "optimal_gain.nc")
