@@ -13,27 +13,57 @@ from myometrium.experiments import bistable as B
 from myometrium.experiments.base import Profile
 
 
-def _args(m):
-    return B._task_args(B.scale(Profile("tiny")), 1.0, 0.7, m)
+def _args(m, truncate=False):
+    from myometrium.experiments import phase_boundary as PB
+
+    prof = Profile("tiny")
+    pb = PB.scale(prof)
+    pa = PB._task_args(pb, 1.0, 0.7, m)
+    r = PB.realisation_task(pa)
+    sc = B.scale(prof)
+    a = B._task_args(sc, pb, 1.0, 0.7, m, float(r["alpha_lin"]))
+    a["truncate"] = truncate
+    return a, pa, r
 
 
 def test_window_task_orders_alpha_lin_alpha_c_and_the_ramps():
-    a = _args(1)
+    a, pa, r = _args(1)
     ds = B.window_task(a)
-    a_lin, tol = float(ds["alpha_lin"]), float(a["tol"])
-    assert ds["alpha_lin_status"].item() == "ok" and ds["crossing"].item() == "hopf"
+    a_lin, tol = float(r["alpha_lin"]), float(pa["tol"])
+    assert r["alpha_lin_status"].item() == "ok" and r["crossing"].item() == "hopf"
     # the simulated alpha_c from the paper's initial state, bracket [0, alpha_max] (not alpha_lin):
     # the quiescent state is unstable below alpha_lin, so f_o > 0 there and alpha_c >= alpha_lin - tol
-    cfg = B._config(a)
-    ref = critical_gain_bisection(B._tissue(a, cfg), cfg, 0.0, float(a["alpha_max"]), tol, k=3)
+    cfg = PB_config(pa)
+    ref = critical_gain_bisection(B._tissue(a, cfg), cfg, 0.0, float(pa["alpha_max"]), tol, k=3)
     assert ref.alpha_c >= a_lin - tol
-    assert abs(float(ds["alpha_c"]) - ref.alpha_c) <= 2 * tol + 1e-12
+    # the bisection bracketed from alpha_lin finds the same transition as the one from [0, alpha_max]
+    assert abs(float(r["alpha_c"]) - ref.alpha_c) <= tol + 1e-12
     d = ds["dalpha"].values
     # below alpha_lin the oscillation reached on the way down survives (no stable fixed point)
     assert (ds["fo_up"].values[d < 0] > 0).all()
     # at the top of the down ramp the lattice sits at its stable fixed point
     assert ds["fo_down"].values[-1] == 0.0
     assert float(ds["alpha_off"]) > a_lin or int(ds["alpha_off_censored"]) == 1
+
+
+def PB_config(pa):
+    from myometrium.experiments import phase_boundary as PB
+
+    return PB._config(pa)
+
+
+def test_truncated_ramps_agree_with_the_full_ramps_where_they_run():
+    a, _, _ = _args(0)
+    full = B.window_task(a)
+    a["truncate"] = True
+    cut = B.window_task(a)
+    np.testing.assert_equal(float(cut["alpha_off"]), float(full["alpha_off"]))  # NaN == NaN here
+    # the up ramp's values after its first settled gain (set to 0, not run) match the full ramp
+    np.testing.assert_array_equal(cut["fo_up"].values, full["fo_up"].values)
+    # the down ramp, where it ran, is the full ramp's (it starts at a lower top gain, so compare decisions)
+    ran = np.isfinite(cut["fo_down"].values)
+    assert ((cut["fo_down"].values[ran] > 0) == (full["fo_down"].values[ran] > 0)).all()
+    np.testing.assert_equal(float(cut["alpha_on"]), float(full["alpha_on"]))
 
 
 def _fake(windows, tol=0.01):

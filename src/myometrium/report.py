@@ -29,7 +29,9 @@ from . import __version__
 
 __all__ = [
     "VERDICTS",
+    "compare_scales",
     "figure_sort_key",
+    "load_notes",
     "load_records",
     "normalise_claims",
     "render_html",
@@ -211,6 +213,79 @@ def render_markdown(recs: Sequence[dict]) -> str:
         if r.get("claims_error"):
             L.append(f"- Claims could not be evaluated: `{_md_cell(_short(r['claims_error'], 400))}`")
         L.append("")
+    return "\n".join(L) + "\n"
+
+
+def load_notes(path: str | Path | None) -> dict[tuple[str, str], str]:
+    """Why a claim's verdict differs between two scales, one note per claim, read from a Markdown
+    file of lines ``- **FIG** | CLAIM | NOTE`` (the format :func:`compare_scales` asks for)."""
+    if path is None:
+        return {}
+    from .errors import ParameterError
+
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError("--notes", "an existing Markdown file", str(p))
+    notes = {}
+    for line in p.read_text().splitlines():
+        t = line.strip()
+        if not t.startswith("- **"):
+            continue
+        parts = [x.strip() for x in t[2:].split(" | ", 2)]
+        if len(parts) == 3:
+            notes[(parts[0].strip("*"), parts[1])] = parts[2]
+    return notes
+
+
+def compare_scales(a: Sequence[dict], b: Sequence[dict], notes: dict[tuple[str, str], str] | None = None,
+                   names: tuple[str, str] = ("quick", "paper")) -> str:
+    """The claims of two reproductions side by side (Markdown): for each claim its measured value and
+    verdict at scale ``a`` and at scale ``b``; where the verdicts differ, the note that says why
+    (``notes``, keyed by (figure id, claim); "no note" when missing), and the wall time per figure.
+
+    Claims are matched by (figure id, claim text); a claim present at one scale only is listed with
+    "-" for the other."""
+    notes = notes or {}
+
+    def rows(recs):
+        out = {}
+        for r in recs:
+            for row in r.get("claims", []):
+                out[(str(r["id"]), row["claim"])] = row
+        return out
+
+    ra, rb = rows(a), rows(b)
+    keys = sorted(set(ra) | set(rb), key=lambda k: (figure_sort_key(k[0]), list(ra).index(k) if k in ra else 10**6))
+    ha, hb = _header(a), _header(b)
+    n_changed = 0
+    L = [
+        f"# Claims at two scales: {names[0]} and {names[1]}",
+        "",
+        f"- {names[0]}: commit {ha['commit']}; {ha['figures']} figures; compute {ha['wall']}; {ha['machine']}",
+        f"- {names[1]}: commit {hb['commit']}; {hb['figures']} figures; compute {hb['wall']}; {hb['machine']}",
+        "",
+        f"| Fig. | Claim | {names[0]}: measured | {names[0]} | {names[1]}: measured | {names[1]} | Why the verdict changes |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for k in keys:
+        x, y = ra.get(k), rb.get(k)
+        va = _canonical_verdict(x["verdict"])[0] if x else None
+        vb = _canonical_verdict(y["verdict"])[0] if y else None
+        why = ""
+        if x and y and va != vb:
+            n_changed += 1
+            why = notes.get(k, "no note")
+        elif k in notes:
+            why = notes[k]
+        L.append("| " + " | ".join(_md_cell(t) for t in (
+            k[0], k[1], x["measured"] if x else "-", _verdict_text(x) if x else "-",
+            y["measured"] if y else "-", _verdict_text(y) if y else "-", why)) + " |")
+    L += ["", f"{n_changed} of {len(keys)} claims change verdict between the scales.", "",
+          "## Wall time per figure", "", f"| Fig. | {names[0]} | {names[1]} |", "| --- | --- | --- |"]
+    wa = {str(r["id"]): r.get("wall_s") for r in a}
+    wb = {str(r["id"]): r.get("wall_s") for r in b}
+    for fid in sorted(set(wa) | set(wb), key=figure_sort_key):
+        L.append(f"| {fid} | {_fmt_s(wa.get(fid))} | {_fmt_s(wb.get(fid))} |")
     return "\n".join(L) + "\n"
 
 

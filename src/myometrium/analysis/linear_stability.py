@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse.linalg as sla
+import xarray as xr
 from scipy import optimize
 from threadpoolctl import threadpool_limits
 
@@ -267,6 +268,25 @@ class LinearBoundary:
     wall_s: float = 0.0
     restarts: int = 0
     slope: float = math.nan
+
+    def to_dataset(self) -> xr.Dataset:
+        """The scalar results as a Dataset (what the experiments store per realisation)."""
+        return xr.Dataset({
+            "alpha_lin": ((), self.alpha_lin, {"long_name": "gain where the spectral abscissa crosses zero"}),
+            "alpha_lin_status": ((), self.status),
+            "crossing": ((), self.crossing or "none", {"long_name": "hopf (complex pair) or fold (real)"}),
+            "omega_lin": ((), self.omega, {"long_name": "Hopf frequency at alpha_lin"}),
+            "participation": ((), self.participation,
+                              {"long_name": "participation ratio of the critical mode (sites)"}),
+            "smax_overlap": ((), self.smax_overlap, {"long_name": "weight of the critical mode on S_max"}),
+            "u_overlap": ((), self.u_overlap,
+                          {"long_name": "weight of the critical mode on U (uncontrolled n_p = 1)"}),
+            "peak_in_smax": ((), int(self.peak_in_smax)),
+            "smax_size_lin": ((), self.smax_size),
+            "lin_wall_s": ((), self.wall_s, {"long_name": "computation time of alpha_lin"}),
+            "lin_solves": ((), self.solves),
+            "slope_lin": ((), self.slope, {"long_name": "d Re lambda / d alpha at alpha_lin"}),
+        })
 
     def to_dict(self) -> dict:
         return {

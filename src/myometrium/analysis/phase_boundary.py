@@ -47,6 +47,7 @@ __all__ = [
     "alpha50_pooled",
     "classify",
     "critical_gain_bisection",
+    "critical_gain_from_linear",
     "fit_logistic",
     "fo_curve",
     "logistic",
@@ -401,6 +402,7 @@ def critical_gain_bisection(
     p_th: float = DEFAULT_P_TH,
     early_stop: bool = True,
     stop_kw: dict | None = None,
+    lo_oscillates: bool = False,
 ) -> BisectionResult:
     """alpha_c = the smallest alpha with f_o = 0, by k-section to tolerance ``tol``.
 
@@ -428,6 +430,9 @@ def critical_gain_bisection(
         Oscillation threshold of Eq. (3).
     early_stop : bool
         Use :class:`SettleOrOscillate` (``mode="any"``) to stop decided members.
+    lo_oscillates : bool
+        ``lo`` is already known to oscillate (an earlier evaluation of the same deterministic run):
+        round 0 does not run it again.
 
     Returns
     -------
@@ -457,7 +462,7 @@ def critical_gain_bisection(
 
     a, b = float(lo), float(hi)
     pts = np.linspace(a, b, k + 2)
-    osc = run(pts)
+    osc = np.concatenate([[True], run(pts[1:])]) if lo_oscillates else run(pts)
     rounds = 1
     if osc.all():
         return BisectionResult(math.nan, (a, b), "none", evals, rounds, site_steps, time.perf_counter() - t0)
@@ -473,6 +478,89 @@ def critical_gain_bisection(
         first = int(np.argmax(~osc))
         a, b = float(pts[first - 1]), float(pts[first])
     return BisectionResult(b, (a, b), "ok", evals, rounds, site_steps, time.perf_counter() - t0)
+
+
+def critical_gain_from_linear(
+    tissue: Tissue,
+    config: SimulationConfig,
+    alpha_lin: float,
+    hi: float = 2.0,
+    tol: float = 5e-3,
+    *,
+    k: int = 3,
+    p_th: float = DEFAULT_P_TH,
+    growth: float = 4.0,
+    early_stop: bool = True,
+    stop_kw: dict | None = None,
+) -> BisectionResult:
+    """alpha_c (as :func:`critical_gain_bisection`) in a bracket that starts at alpha_lin.
+
+    Below alpha_lin (:func:`myometrium.analysis.linear_stability.linear_critical_gain`) the
+    quiescent state is linearly unstable, so where the onset is continuous alpha_c lies within a
+    tolerance of alpha_lin, and where an oscillation coexists with the stable quiescent state it
+    lies above. The search therefore runs, in order:
+
+    1. the two gains alpha_lin -/+ tol / 2 in one batched call (a bracket of width ``tol``, no
+       interior gain: a run at alpha_lin itself is marginal and relaxes too slowly to be stopped
+       early);
+    2. while the top of the bracket still oscillates, the bracket moves up: [b, b + w] with w = tol,
+       then ``growth`` times wider each time, up to ``hi`` (status ``"none"`` if ``hi`` oscillates);
+       the first bracket whose top settles is k-sectioned to ``tol``, its bottom not run again;
+    3. if the bottom gain alpha_lin - tol / 2 already settles (the small-amplitude oscillation of a
+       supercritical onset can stay below p_th), the plain k-section on [0, alpha_lin - tol / 2].
+
+    The result is the smallest gain with f_o = 0 of the final bracket, which oscillates at its lower
+    end, exactly as the k-section from [0, hi] defines it, at a fraction of its cost: on the paper's
+    lattices alpha_c - alpha_lin is a few tolerances at most, while the plain k-section spends
+    ~log(hi / tol) / log(k + 1) rounds narrowing [0, hi] to the same place.
+
+    Parameters
+    ----------
+    alpha_lin : float
+        The linear-stability boundary of ``tissue`` (finite, in [0, hi)).
+    growth : float
+        Factor by which the upward bracket widens (step 2).
+
+    Other parameters as :func:`critical_gain_bisection`.
+    """
+    finite_real("alpha_lin", alpha_lin, lo=0.0, allowed="a finite number >= 0")
+    finite_real("tol", tol, lo=0.0, strict=True, allowed="a finite number > 0")
+    if not alpha_lin < hi:
+        raise ParameterError("alpha_lin", f"< hi = {hi}", alpha_lin)
+    finite_real("growth", growth, lo=1.0, allowed="a finite number >= 1")
+    t0 = time.perf_counter()
+    parts: list[BisectionResult] = []
+
+    def done(r: BisectionResult) -> BisectionResult:
+        parts.append(r)
+        ev = [e for p in parts for e in p.evaluations]
+        return BisectionResult(r.alpha_c, r.bracket, r.status, ev, sum(p.rounds for p in parts),
+                               sum(p.site_steps for p in parts), time.perf_counter() - t0)
+
+    kw = {"p_th": p_th, "early_stop": early_stop, "stop_kw": stop_kw}
+    a = max(0.0, alpha_lin - 0.5 * tol)
+    b = min(hi, alpha_lin + 0.5 * tol)
+    r0 = run_gains(tissue, config, [a, b], p_th=p_th, early_stop="any" if early_stop else None, stop_kw=stop_kw)
+    osc = r0["oscillating"].values
+    ev = list(zip([a, b], map(float, r0["f_o"].values), map(int, r0["verdict"].values),
+                  map(int, r0["steps_done"].values)))
+    first = BisectionResult(b, (a, b), "ok", ev, 1, int(r0.attrs["site_steps"]))
+    if not osc[0]:
+        if a == 0.0:
+            first.alpha_c, first.bracket, first.status = 0.0, (0.0, 0.0), "below"
+            return done(first)
+        parts.append(first)
+        return done(critical_gain_bisection(tissue, config, 0.0, a, tol, k=k, **kw))
+    if not osc[1]:
+        return done(first)
+    first.alpha_c, first.status = math.nan, "none"
+    r, w = first, tol
+    while r.status == "none" and b < hi:
+        parts.append(r)
+        a, b = b, min(hi, b + w)
+        w *= growth
+        r = critical_gain_bisection(tissue, config, a, b, tol, k=k, lo_oscillates=True, **kw)
+    return done(r)
 
 
 def fo_curve(

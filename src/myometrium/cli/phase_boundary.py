@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
         k: Annotated[int, Opt("--k", help="gains per batched call in the k-section")] = 3,
         p_th: Annotated[float, Opt("--p-th", help="oscillation threshold on p_i")] = 1e-5,
         np_2cell: Annotated[float, Opt("--np-2cell", help="passive cells per two-cell mean-field unit (0.7 = the lattice mean f tracked alpha_50 better than 1 in our sweeps)")] = 0.7,
-        method: Annotated[str, Opt("--method", help="simulate (bisection), linear (alpha_lin, tau = 0) or both (alpha_lin is the bisection's lower end)")] = "simulate",
+        method: Annotated[str, Opt("--method", help="simulate (bisection), linear (alpha_lin, tau = 0) or both (the bisection starts at alpha_lin)")] = "simulate",
         tau: Annotated[float, Opt("--tau", help="feedback delay (only 0 is supported here)")] = 0.0,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
@@ -57,8 +57,9 @@ def register(app: typer.Typer) -> None:
             return emit_json(lin) if as_json else typer.echo(lin["summary"])
         args = {"L": L, "D": D, "nc": nc, "steps": steps, "dt": dt, "tol": tol, "k": k, "alpha_max": alpha_max,
                 "grid_step": grid_step, "p_th": p_th, "seed": seed}
-        lo = [a if np.isfinite(a) else 0.0 for a in lin["alpha_lin"]] if lin else [0.0] * realizations
-        res = [realisation_task({**args, "m": m, **({"alpha_lo": lo[m]} if lin else {})}) for m in range(realizations)]
+        # with alpha_lin known the bisection starts at it (critical_gain_from_linear)
+        extra = [{"bracket": "linear", "alpha_lin": float(v)} for v in lin["alpha_lin"]] if lin else [{}] * realizations
+        res = [realisation_task({**args, "m": m, **extra[m]}) for m in range(realizations)]
         ds = xr.concat(res, dim="realisation")
         ac = ds["alpha_c"].values
         fin = ac[np.isfinite(ac)]

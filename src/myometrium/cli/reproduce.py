@@ -400,6 +400,31 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"{k}: {summary[k]}")
         return 0 if not summary["failed"] else 1
 
+    @app.command("compare-scales")
+    def compare_scales_cmd(
+        a: Annotated[Path, typer.Argument(help="output directory of the first reproduction (e.g. the quick one)")],
+        b: Annotated[Path, typer.Argument(help="output directory of the second (e.g. the paper-scale one)")],
+        out: Annotated[Path, Opt("--out", help="Markdown file to write")],
+        notes: Annotated[Path | None, Opt("--notes", help="Markdown lines '- **FIG** | CLAIM | why' for the verdicts that change")] = None,
+        names: Annotated[str, Opt("--names", help="the two scales' names, comma-separated")] = "quick,paper",
+    ) -> None:
+        """The claims of two reproductions side by side, with a note for each verdict that changes."""
+        from ..report import _write_text_atomic, compare_scales, load_notes, load_records
+
+        recs = []
+        for d in (a, b):
+            r = load_records(d)
+            if not r:
+                raise ParameterError("A, B", "output directories of `reproduce` (with data/fig-*.json)", str(d))
+            recs.append(r)
+        nm = tuple(x.strip() for x in names.split(","))
+        if len(nm) != 2 or not all(nm):
+            raise ParameterError("--names", "two comma-separated names", names)
+        text = compare_scales(recs[0], recs[1], load_notes(notes), names=nm)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _write_text_atomic(out, text)
+        typer.echo(str(out))
+
     @app.command("figure")
     def figure_cmd(
         fig_id: Annotated[str, typer.Argument(help="figure id, e.g. 2a, 3c, A5")],

@@ -42,10 +42,12 @@ import numpy as np
 import xarray as xr
 
 from ..analysis.cluster_graph import cluster_stats, regression_stats
+from ..analysis.linear_stability import linear_critical_gain
 from ..analysis.phase_boundary import (
     DEFAULT_P_TH,
     alpha50_pooled,
     critical_gain_bisection,
+    critical_gain_from_linear,
     fit_logistic,
     fo_curve,
 )
@@ -88,6 +90,19 @@ class Scale:
     #: two lengths show that the spread shrinks as 1/T
     pth_T_factors: tuple[int, ...] = (1,)
     seed: int = 20260101
+    #: the bisection's bracket: "linear" starts it at alpha_lin (linear stability, tolerance
+    #: ``tol_lin``), see :func:`~myometrium.analysis.phase_boundary.critical_gain_from_linear`;
+    #: "full" k-sections [0, alpha_max]. Both give the smallest gain with f_o = 0 of a final
+    #: bracket of width <= tol that oscillates at its lower end.
+    bracket: str = "linear"
+    tol_lin: float = 1e-4
+    #: f_o(alpha) grid points are run from alpha_c downward, ``fo_batch`` gains per call; after
+    #: ``fo_saturate`` consecutive gains with f_o = 1 (every site proven oscillating) the lower grid
+    #: points are set to 1 without being run (``fo_run`` = 2). Lowering the gain weakens control at
+    #: every site, and f_o(alpha) was non-increasing on every fully simulated scan (the tests check
+    #: the saturated points against simulation on small lattices). 0: run the whole grid.
+    fo_saturate: int = 2
+    fo_batch: int = 2
 
 
 def scale(profile: Profile) -> Scale:
@@ -118,7 +133,8 @@ def _tissue(a: dict, cfg: SimulationConfig):
 def _task_args(sc: Scale, D: float, nc: float, m: int) -> dict:
     return {"L": sc.L, "D": float(D), "nc": float(nc), "m": int(m), "steps": sc.steps, "dt": sc.dt,
             "tol": sc.tol, "k": sc.k, "alpha_max": sc.alpha_max, "grid_step": sc.grid_step,
-            "p_th": sc.p_th, "seed": sc.seed}
+            "p_th": sc.p_th, "seed": sc.seed, "bracket": sc.bracket, "tol_lin": sc.tol_lin,
+            "fo_saturate": sc.fo_saturate, "fo_batch": sc.fo_batch}
 
 
 def alpha_grid(alpha_max: float, step: float) -> np.ndarray:
@@ -133,37 +149,82 @@ def alpha_grid(alpha_max: float, step: float) -> np.ndarray:
     return np.unique(np.round(np.concatenate(parts), 10))
 
 
+def _bisection(a: dict, tis, cfg) -> tuple:
+    """The realisation's alpha_c search (``a["bracket"]``) and its linear-stability results (or None)."""
+    tol, hi, k, p_th = float(a["tol"]), float(a["alpha_max"]), int(a["k"]), float(a["p_th"])
+    bracket = a.get("bracket", "full")
+    if bracket not in ("full", "linear"):
+        raise ParameterError("bracket", "'full' or 'linear'", bracket)
+    if bracket == "full":
+        # a["alpha_lo"] (optional): a known lower end of the bracket
+        return critical_gain_bisection(tis, cfg, float(a.get("alpha_lo", 0.0)), hi, tol, k=k, p_th=p_th), None
+    if "alpha_lin" in a:  # computed by the caller (NaN: not stabilised below alpha_max)
+        lin, a_lin = None, float(a["alpha_lin"])
+    else:
+        lin = linear_critical_gain(tis, float(a["D"]), alpha_max=hi, tol=float(a["tol_lin"]))
+        a_lin = lin.alpha_lin
+    if math.isfinite(a_lin) and a_lin < hi:
+        res = critical_gain_from_linear(tis, cfg, a_lin, hi, tol, k=k, p_th=p_th)
+    else:  # linearly unstable up to alpha_max: the plain search confirms that no gain suppresses it
+        res = critical_gain_bisection(tis, cfg, 0.0, hi, tol, k=k, p_th=p_th)
+    return res, lin
+
+
+def _fo_grid(a: dict, tis, cfg, alphas: np.ndarray) -> tuple:
+    """f_o and mu_bar on ``alphas`` (ascending, all below alpha_c), run from the top down in
+    batches of ``a["fo_batch"]``, with the saturation rule of :class:`Scale` (``fo_saturate``)."""
+    n = alphas.size
+    fo, mu, run = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int8)
+    sat, batch = int(a.get("fo_saturate", 0)), int(a.get("fo_batch", 16))
+    steps, wall, verdicts, done = 0, 0.0, [], []
+    order = np.arange(n)[::-1]
+    ones = 0
+    for i in range(0, n, batch):
+        idx = order[i:i + batch]
+        c = fo_curve(tis, cfg, alphas[idx], p_th=float(a["p_th"]), batch=batch)
+        fo[idx], mu[idx], run[idx] = c["f_o"].values, c["mu_bar"].values, 1
+        steps, wall = steps + int(c.attrs["site_steps"]), wall + float(c.attrs["wall_s"])
+        verdicts += c["verdict"].values.tolist()
+        done += c["steps_done"].values.tolist()
+        for v in c["f_o"].values:  # in descending alpha
+            ones = ones + 1 if v == 1.0 else 0
+        if sat and ones >= sat and i + batch < n:
+            rest = order[i + batch:]
+            fo[rest], run[rest] = 1.0, 2
+            break
+    return fo, mu, run, steps, wall, verdicts, done
+
+
 def realisation_task(a: dict) -> xr.Dataset:
     """alpha_c, f_o(alpha) (grid below alpha_c), alpha_50 and S_max descriptors of one realisation.
 
-    ``a``: L, D, nc, m (realisation index), steps, dt, tol, k, alpha_max, grid_step, p_th, seed.
-    Grid points at or above alpha_c are set to f_o = 0 without being run (``fo_run`` False): the
+    ``a``: L, D, nc, m (realisation index), steps, dt, tol, k, alpha_max, grid_step, p_th, seed;
+    optional bracket ("full" default, or "linear" with tol_lin, or with alpha_lin given),
+    fo_saturate, fo_batch (see :class:`Scale`).
+    Grid points at or above alpha_c are set to f_o = 0 without being run (``fo_run`` 0): the
     bisection found f_o(alpha_c) = 0 and f_o(alpha) is non-increasing on every scan we made
     (tests/test_phase_boundary.py checks the bisection against a brute-force scan).
     """
     cfg = _config(a)
     tis = _tissue(a, cfg)
-    # a["alpha_lo"] (optional): the bracket's lower end, e.g. alpha_lin (below it the quiescent state is unstable)
-    res = critical_gain_bisection(tis, cfg, float(a.get("alpha_lo", 0.0)), float(a["alpha_max"]), float(a["tol"]),
-                                  k=int(a["k"]), p_th=float(a["p_th"]))
+    res, lin = _bisection(a, tis, cfg)
     grid = alpha_grid(float(a["alpha_max"]), float(a["grid_step"]))
     ac = res.alpha_c
     # the grid spans [0, alpha_c) (SI A2); a realisation no gain suppresses has no alpha_50 here
-    run_mask = grid < ac if math.isfinite(ac) else np.zeros(grid.size, dtype=bool)
-    fo = np.where(run_mask, np.nan, 0.0) if math.isfinite(ac) else np.full(grid.size, np.nan)
+    below = grid < ac if math.isfinite(ac) else np.zeros(grid.size, dtype=bool)
+    fo = np.where(below, np.nan, 0.0) if math.isfinite(ac) else np.full(grid.size, np.nan)
     mu = np.full(grid.size, np.nan)
+    fo_run = np.zeros(grid.size, dtype=np.int8)
     fo_steps = 0
     fo_wall = 0.0
     verdicts = [e[2] for e in res.evaluations]
     done = [e[3] for e in res.evaluations]
-    if run_mask.any():
-        # batches of 16 members bound the observer buffer (16 x 101 x L^2 doubles = 53 MB at L = 64)
-        c = fo_curve(tis, cfg, grid[run_mask], p_th=float(a["p_th"]), batch=16)
-        fo[run_mask] = c["f_o"].values
-        mu[run_mask] = c["mu_bar"].values
-        fo_steps, fo_wall = int(c.attrs["site_steps"]), float(c.attrs["wall_s"])
-        verdicts += c["verdict"].values.tolist()
-        done += c["steps_done"].values.tolist()
+    if below.any():
+        f, m_, r_, fo_steps, fo_wall, v_, d_ = _fo_grid(a, tis, cfg, grid[below])
+        fo[below], mu[below], fo_run[below] = f, m_, r_
+        verdicts += v_
+        done += d_
+    run_mask = fo_run == 1
     verdicts, done = np.asarray(verdicts), np.asarray(done)
     steps = cfg.integration.steps
     # cost model inputs for extrapolating the early-stopping savings to other T (see benchmarks)
@@ -176,14 +237,15 @@ def realisation_task(a: dict) -> xr.Dataset:
     cl = cluster_stats(tis.controlled, tis.n_p)
     n_runs_bis = len(res.evaluations)
     full = (n_runs_bis + int(run_mask.sum())) * steps * cfg.tissue.L ** 2
-    return xr.Dataset(
+    out = xr.Dataset(
         {
             "alpha_c": ((), ac, {"long_name": "critical gain: smallest alpha with f_o = 0",
                                  "tol": float(a["tol"])}),
             "alpha_c_lo": ((), res.bracket[0], {"long_name": "largest oscillating gain of the final bracket"}),
             "suppressible": ((), int(res.status != "none")),
             "f_o": (("alpha",), fo, {"long_name": "fraction of oscillating sites"}),
-            "fo_run": (("alpha",), run_mask.astype(np.int8), {"long_name": "1: simulated, 0: set to 0 above alpha_c"}),
+            "fo_run": (("alpha",), fo_run, {"long_name": "1: simulated, 0: set to 0 above alpha_c, "
+                                                          "2: set to 1 below fo_saturate gains with f_o = 1"}),
             "mu_bar": (("alpha",), mu),
             "alpha_50": ((), a50, {"long_name": "logistic inflection of f_o(alpha)"}),
             "s": ((), s, {"long_name": "logistic slope"}),
@@ -204,6 +266,9 @@ def realisation_task(a: dict) -> xr.Dataset:
         coords={"alpha": grid},
         attrs={"args": str(a)},
     )
+    if lin is not None:
+        out = out.merge(lin.to_dataset())
+    return out
 
 
 def pth_task(a: dict) -> xr.Dataset:
