@@ -422,3 +422,24 @@ def test_claims_verdicts_on_planted_patterns(tmp_path):
     assert claims_sec33(_claims_ds(swapped))[1]["verdict"] == "does not hold"
     paths = save_figure(plot_sentinel(_claims_ds(up), "maxpeak"), tmp_path, "A8")
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_cli_ews_takes_alpha_c_from_linear_stability_at_its_own_lattice(tmp_path, capsys):
+    """Without --alpha-c the ramps end at the mean alpha_lin of 10 realisations of the Fig. 2a seed
+    at the command's L and D, computed here directly from linear_critical_gain."""
+    import json
+
+    from myometrium.analysis.linear_stability import linear_critical_gain
+    from myometrium.cli import main
+    from myometrium.params import TissueParams
+    from myometrium.tissue import member_rng, realise_tissue
+
+    rc = main(["ews", "--nc", "0.7", "--members", "2", "--L", "6", "--n-win", "128", "--stride", "32",
+               "--n-burn", "50", "--n-ramp", "600", "--out", str(tmp_path), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    tp = TissueParams(L=6, D=1.0, nc=0.7)
+    lin = [linear_critical_gain(realise_tissue(tp, member_rng(20260101, m)), 1.0).alpha_lin for m in range(10)]
+    assert res["alpha_c"] == pytest.approx(float(np.nanmean(lin)), rel=0, abs=1e-12)
+    assert res["alpha_c_source"].startswith("mean alpha_lin")
+    assert main(["ews", "--nc", "0.7", "--boundary-profile", "huge", "--json"]) == 2

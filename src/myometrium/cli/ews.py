@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
         L: Annotated[int, Opt("--L", help="lattice side")] = 64,
         D: Annotated[float, Opt("--D", help="diffusive coupling")] = 1.0,
         alpha_c: Annotated[float | None, Opt("--alpha-c", help="alpha_c(n_c; D); default: the phase boundary of --boundary-profile")] = None,
-        boundary_profile: Annotated[str, Opt("--boundary-profile", help="profile of the phase boundary used when --alpha-c is not given")] = "quick",
+        boundary_profile: Annotated[str, Opt("--boundary-profile", help="where alpha_c comes from when --alpha-c is not given: linear (mean alpha_lin of 10 realisations at this L and D) or the simulated boundary of a reproduce profile (tiny, quick, paper)")] = "linear",
         n_win: Annotated[int, Opt("--n-win", help="rolling window length N_win in steps")] = 4096,
         stride: Annotated[int, Opt("--stride", help="steps between window ends")] = 512,
         n_burn: Annotated[int, Opt("--n-burn", help="burn-in steps at alpha_start")] = 2000,
@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
         report the sentinel's AUC and FNR @ FPR < 0.1 for every metric and subset (Sec. 3.3)."""
         from ..analysis.ews import METRICS, SUBSETS, Preprocessing
         from ..experiments.base import Profile
-        from ..experiments.ews import EwsSetup, ensemble, evaluate, resolve_alpha_c
+        from ..experiments.ews import EwsSetup, ensemble, evaluate, linear_alpha_c, resolve_alpha_c
 
         if not 0.0 <= nc <= 1.0:
             raise ParameterError("--nc", "in [0, 1]", nc)
@@ -52,14 +52,19 @@ def register(app: typer.Typer) -> None:
                          window=n_win, stride=stride, sigma=sigma, sigma_obs=sigma_obs,
                          prep=Preprocessing(detrend=not no_detrend, taper=not no_taper,
                                             standardize=not no_standardize))
+        if boundary_profile != "linear":
+            Profile(boundary_profile)  # validates the name before anything runs
         if setup.n_windows < 2:
             raise ParameterError("--n-win", f"short enough for >= 2 windows in {setup.steps} steps", n_win)
         with run_context(out, prefix="myometrium-ews-", workers=workers, progress=not as_json) as ctx:
             root = Path(ctx.out)
-            if alpha_c is not None:
-                ctx.extra["ews_alpha_c"] = float(alpha_c)
             t0 = time.perf_counter()
-            ac = resolve_alpha_c(Profile(boundary_profile), ctx, setup.ncs, D=D)
+            if alpha_c is not None:
+                ac = {float(nc): float(alpha_c) for nc in setup.ncs}
+            elif boundary_profile == "linear":
+                ac = linear_alpha_c(ctx, setup.ncs, L=L, D=D)
+            else:
+                ac = resolve_alpha_c(Profile(boundary_profile), ctx, setup.ncs, D=D)
             ens = ensemble(setup, ac, ctx)
             ds = evaluate(ens, W=window)
             wall = time.perf_counter() - t0
@@ -69,7 +74,9 @@ def register(app: typer.Typer) -> None:
                 "fnr_at_fpr_0.1": {m: {s: float(sel["fnr_at_fpr"].sel(metric=m, subset=s)) for s in SUBSETS}
                                    for m in METRICS},
                 "nc": float(nc), "alpha_c": float(ac[float(nc)]),
-                "alpha_c_source": "--alpha-c" if alpha_c is not None else f"phase boundary ({boundary_profile})",
+                "alpha_c_source": "--alpha-c" if alpha_c is not None else (
+                    f"mean alpha_lin, 10 realisations, L = {L}" if boundary_profile == "linear"
+                    else f"phase boundary ({boundary_profile})"),
                 "members": members, "L": L, "W": int(ds.attrs["W"]), "windows": int(ds.sizes["window"]),
                 "wall_s": wall,
                 "task_sim_wall_s_total": float(ds.attrs["task_sim_wall_s_total"]),

@@ -85,6 +85,7 @@ __all__ = [
     "compute",
     "ensemble",
     "evaluate",
+    "linear_alpha_c",
     "resolve_alpha_c",
     "run_trajectory",
     "setup_for",
@@ -317,6 +318,32 @@ def resolve_alpha_c(profile: Profile, ctx: RunContext, ncs, D: float = 1.0) -> d
             raise MyometriumError(f"alpha_c is not available at n_c = {nc} (boundary covers "
                                   f"{grid[ok].min():g}..{grid[ok].max():g})")
         out[nc] = float(np.interp(nc, grid[ok], vals[ok]))
+    return out
+
+
+def linear_alpha_c(ctx: RunContext, ncs, L: int, D: float = 1.0, M: int = 10, tol_lin: float = 1e-4
+                   ) -> dict[float, float]:
+    """alpha_c(n_c; D) from linear stability: the mean alpha_lin over realisations 0..M-1 of the
+    Fig. 2a sweep's seed at lattice side ``L`` (:func:`myometrium.experiments.bistable.linear_task`,
+    one task each, through the result store). At L = 64 this is ~10 s of computation per
+    realisation, against hours for the simulated boundary, and it is the boundary of the lattice
+    the ensembles run on (the simulated alpha_c lies within a bisection tolerance above it where
+    the onset is continuous, see the BISTABLE figure)."""
+    from ..runtime import Task, run_tasks
+    from .bistable import linear_task
+    from .phase_boundary import Scale as PbScale
+
+    pb = PbScale(L=int(L), D_values=(float(D),), nc_values=tuple(ncs), M=int(M), steps=1)
+    tasks = [Task(linear_task, {"L": int(L), "D": float(D), "nc": float(nc), "m": m, "seed": pb.seed,
+                                "alpha_max": pb.alpha_max, "tol_lin": float(tol_lin)},
+                  name=f"alpha_lin L={L} nc={nc:g} m={m}") for nc in ncs for m in range(int(M))]
+    res = run_tasks(tasks, ctx, label="alpha_lin")
+    out = {}
+    for i, nc in enumerate(ncs):
+        v = np.array([float(r["alpha_lin"]) for r in res[i * int(M):(i + 1) * int(M)]])
+        if not np.isfinite(v).any():
+            raise MyometriumError(f"no realisation at n_c = {nc} is stabilised below alpha_max = {pb.alpha_max}")
+        out[nc] = float(np.nanmean(v))
     return out
 
 

@@ -49,7 +49,7 @@ Scales (``Profile``)
   realisations per sigma, the lattice at L = 16 and r = 5e-5 (not the paper's L = 64, r = 1e-5:
   those take ~3e9 site-steps per realisation), 6 realisations per noise level. About 150 CPU-s.
 * ``paper``: r = 1e-5, 100 realisations per sigma, L = 64 with 20 realisations per noise level,
-  decimal references at r = 1e-5 with up to 100 digits. Estimated cost: 3a-3c ~10 CPU-min (single
+  the decimal references of the quick profile (r = 1e-4, up to 60 digits). Estimated cost: 3a-3c ~10 CPU-min (single
   cells run at ~1e6 member-steps/s), 3d ~1.3e11 site-steps of ramps plus ~1e11 of static
   bisections, i.e. ~3 CPU-hours at 2e7 site-steps/s.
 
@@ -227,9 +227,12 @@ def scale(profile: Profile) -> Scale:
             n_real_3d=20,
             static_steps=40_000,
             static_tol=5e-3,
-            prec_rate=1e-5,
-            prec_alpha0=0.30,
-            prec_digits=(17, 40, 70, 100),
+            # the decimal-precision check is a numerical check of the integrator, not a figure of
+            # the paper: the paper profile runs the quick profile's (r = 1e-4, up to 60 digits, a
+            # few CPU-seconds); at r = 1e-5 with 100 digits it would take hours of decimal arithmetic
+            prec_rate=1e-4,
+            prec_alpha0=0.40,
+            prec_digits=(17, 30, 45, 60),
             **common,
         ),
     )
