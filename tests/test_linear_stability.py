@@ -218,3 +218,33 @@ def test_a_run_near_the_fixed_point_settles_above_alpha_lin_and_leaves_below():
     dev = [float(np.abs(ds["V"].values[i] - fps[i].V).max()) for i in range(2)]
     assert dev[0] < 1e-6 and ds["f_o"].values[0] == 0.0  # settled
     assert dev[1] > 1e-2 and ds["f_o"].values[1] > 0.0  # left the fixed point: oscillating
+
+
+def test_a_folding_branch_is_reported_at_the_analytic_fold_gain():
+    """With a steep cubic (A = 12) and two passive cells per site, the homogeneous controlled rest
+    equation F(V; alpha) = A V (V - omega)(1 - V) - V + n_p C_r (V_p*(V) - V) - alpha (V - V_T) = 0,
+    V_p*(V) = (K V_p^R + C_r V) / (K + C_r), has a turning point in alpha: the branch created by a
+    large gain ends where F = F_V = 0 (solved here with scipy.optimize.fsolve). The continuation
+    must stop there with status "fold" (to within its smallest step), and linear_critical_gain must
+    call the crossing a fold."""
+    from scipy.optimize import fsolve
+
+    cell = CellParams(A=12.0)
+    A, w, K, VpR, Cr, VT, n_p = cell.A, cell.omega, cell.K, cell.VpR, cell.Cr, CTRL.VT, 2.0
+
+    def F(v, a):
+        return A * v * (v - w) * (1 - v) - v + n_p * Cr * ((K * VpR + Cr * v) / (K + Cr) - v) - a * (v - VT)
+
+    def FV(v, a):
+        return A * (-3 * v * v + 2 * (1 + w) * v - w) - 1 + n_p * Cr * (Cr / (K + Cr) - 1) - a
+
+    v_f, a_f = fsolve(lambda x: [F(x[0], x[1]), FV(x[0], x[1])], [0.27, 1.43], xtol=1e-14)
+    assert abs(F(v_f, a_f)) < 1e-12 and abs(FV(v_f, a_f)) < 1e-10 and 1.0 < a_f < 2.0
+    t = Tissue.homogeneous(L=4, n_p=2, controlled=True)
+    br = follow_fixed_point(t, 1.0, 0.0, 3.0, cell, VT, max_step=0.1, min_step=1e-7)
+    assert br.status == "fold"
+    assert br.points[-1].alpha == pytest.approx(a_f, abs=1e-5)
+    assert br.points[-1].V.mean() == pytest.approx(v_f, abs=1e-2)  # V ~ sqrt(alpha - alpha_f) near a fold
+    r = linear_critical_gain(t, 1.0, cell, alpha_max=3.0, tol=1e-5)
+    assert r.crossing == "fold"
+    assert r.alpha_lin == pytest.approx(a_f, abs=1e-4)

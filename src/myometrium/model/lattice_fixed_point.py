@@ -285,15 +285,21 @@ def follow_fixed_point(
     max_step: float = 0.5,
     min_step: float = 1e-6,
     tol: float = 1e-13,
+    max_dV: float = 0.05,
 ) -> FixedPointBranch:
     """Follow the quiescent branch from ``alpha_start`` (a large gain) down to ``alpha_stop``.
 
     Natural-parameter continuation with a tangent predictor: at each accepted gain the branch's
     slope dV/dalpha = -F_V^{-1} dF/dalpha (dF/dalpha = -chi (V - V_T)) predicts V at the next gain,
-    and Newton corrects it. A step whose Newton iteration fails is halved; when it falls below
-    ``min_step`` the branch is declared folded at the last accepted gain. The first point is found
-    from :func:`initial_guess` at ``alpha_start`` (or is ``start``), where the control pins C near
-    V_T and the branch is the one the control creates.
+    and Newton corrects it. A step is at most ``max_dV / max|dV/dalpha|`` (the predictor moves no
+    site by more than ``max_dV``), and it is rejected when Newton fails or when its correction
+    moves a site by more than ``max_dV`` from the prediction: near a fold the slope diverges, and a
+    longer step would let Newton converge to another branch beyond the fold (measured: with a
+    steep cubic, A = 12, the unguarded continuation jumped from the low-V branch to the high-V one
+    and reported no fold). A rejected step is halved; when it falls below ``min_step`` the branch
+    is declared folded at the last accepted gain. The first point is found from
+    :func:`initial_guess` at ``alpha_start`` (or is ``start``), where the control pins C near V_T
+    and the branch is the one the control creates.
 
     References
     ----------
@@ -312,11 +318,14 @@ def follow_fixed_point(
     while p.alpha > a1:
         V = p.V.ravel()
         slope = _lu(_FV(V, s, D, p.alpha, cell)).solve(s.chi * (V - VT))  # dV/dalpha
+        smax = float(np.max(np.abs(slope)))
+        if smax * h > max_dV:
+            h = max(max_dV / smax, min_step)
         while True:
             an = max(a1, p.alpha - h)
-            q = lattice_fixed_point(tissue, D, an, cell, VT, V0=(V - (p.alpha - an) * slope).reshape(s.L, s.L),
-                                    mu_free=mu_free, tol=tol)
-            if q.converged:
+            pred = V - (p.alpha - an) * slope
+            q = lattice_fixed_point(tissue, D, an, cell, VT, V0=pred.reshape(s.L, s.L), mu_free=mu_free, tol=tol)
+            if q.converged and float(np.max(np.abs(q.V.ravel() - pred))) <= max_dV:
                 break
             h *= 0.5
             if h < min_step:
