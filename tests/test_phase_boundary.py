@@ -246,3 +246,96 @@ def test_boundary_tiny_profile_and_resume(tmp_path):
     assert sorted(p.name for p in (tmp_path / "store").rglob("*.nc")) == files
     np.testing.assert_array_equal(b2["alpha_c"].values, ac)
     assert set(FIGURES) == {"2a", "2b", "A3", "A4", "A5", "A6", "A7"}
+
+
+def _pb_args(prof, D, nc, m, **kw):
+    import dataclasses
+
+    from myometrium.experiments.base import Profile
+    from myometrium.experiments.phase_boundary import _task_args, scale
+
+    return _task_args(dataclasses.replace(scale(Profile(prof)), **kw), D, nc, m)
+
+
+def _same(a, b):
+    for v in a.data_vars:
+        if "wall" in v:
+            continue
+        x, y = a[v].values, b[v].values
+        assert (np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else np.array_equal(x, y)), v
+
+
+def test_realisations_batched_give_the_bits_of_one_task_each():
+    """The lockstep driver (one simulate call per round for every realisation) asks for the same
+    gains as the per-realisation task, so on the CPU every result is the same bits."""
+    from myometrium.experiments.phase_boundary import realisation_task, realisations_task
+
+    for D, nc in ((1.0, 0.7), (0.5, 0.2)):
+        a = _pb_args("tiny", D, nc, 0)
+        a.pop("m")
+        many = realisations_task({**a, "ms": [0, 1], "max_members": 3})
+        for m in range(2):
+            _same(realisation_task(_pb_args("tiny", D, nc, m)), many.isel(realisation=m))
+
+
+def test_saturated_f_o_points_equal_the_simulated_ones():
+    """Below fo_saturate consecutive gains with f_o = 1 the grid is set to 1 without running: the
+    whole grid simulated gives 1 there too, and the rest of the grid is the same."""
+    from myometrium.experiments.phase_boundary import realisation_task
+
+    n_sat = 0
+    for D, nc, m in ((1.0, 0.7, 1), (0.5, 0.2, 0), (1.0, 0.2, 1)):
+        cut = realisation_task(_pb_args("tiny", D, nc, m, fo_saturate=1, fo_batch=1))
+        full = realisation_task(_pb_args("tiny", D, nc, m, fo_saturate=0, fo_batch=1))
+        sat = cut["fo_run"].values == 2
+        n_sat += int(sat.sum())
+        np.testing.assert_array_equal(full["f_o"].values[sat], 1.0)
+        np.testing.assert_array_equal(cut["f_o"].values, full["f_o"].values)
+        assert float(cut["alpha_c"]) == float(full["alpha_c"])
+    assert n_sat > 0  # the rule was exercised
+
+
+def test_bracket_from_alpha_lin_finds_the_transition_of_the_full_k_section():
+    """critical_gain_from_linear and the k-section from [0, alpha_max] bracket the same transition:
+    their alpha_c differ by at most one tolerance, and each final bracket oscillates at its lower
+    end and settles at its upper end."""
+    from myometrium.experiments.phase_boundary import realisation_task
+
+    for D, nc, m in ((1.0, 0.7, 1), (0.5, 0.2, 1)):
+        lin = realisation_task(_pb_args("tiny", D, nc, m, bracket="linear"))
+        full = realisation_task(_pb_args("tiny", D, nc, m, bracket="full"))
+        tol = float(lin["alpha_c"].attrs["tol"])
+        assert abs(float(lin["alpha_c"]) - float(full["alpha_c"])) <= tol + 1e-12
+        assert float(lin["alpha_c"]) - float(lin["alpha_c_lo"]) <= tol + 1e-12
+        assert float(lin["alpha_c"]) >= float(lin["alpha_lin"]) - tol
+
+
+def test_alpha_lin_is_the_same_bits_on_every_call():
+    from myometrium.analysis.linear_stability import linear_critical_gain
+
+    t = _tissue_for_lin()
+    r = [linear_critical_gain(t, 1.0) for _ in range(2)]
+    assert r[0].alpha_lin == r[1].alpha_lin and r[0].eigenvalue == r[1].eigenvalue
+
+
+def _tissue_for_lin():
+    from myometrium.params import TissueParams
+    from myometrium.tissue import member_rng, realise_tissue
+
+    return realise_tissue(TissueParams(L=12, D=1.0, nc=0.7), member_rng(3, 1))
+
+
+def test_the_batched_sweep_equals_the_per_realisation_sweep(tmp_path):
+    """sweep() with the simulations batched per (D, n_c) (the GPU path, here on the CPU) gives the
+    per-realisation sweep's values: alpha_lin from linear_task, the searches from realisations_task."""
+    from myometrium.experiments.base import Profile, RunContext
+    from myometrium.experiments.phase_boundary import sweep
+
+    one = sweep(Profile("tiny"), RunContext(out=tmp_path / "a", workers=1, executor="serial", progress=False))
+    ctx = RunContext(out=tmp_path / "b", workers=1, executor="serial", progress=False, extra={"pb_batch": True})
+    many = sweep(Profile("tiny"), ctx)
+    for v in one.data_vars:
+        if "wall" in v:
+            continue
+        x, y = one[v].values, many[v].transpose(*one[v].dims).values
+        assert (np.array_equal(x, y, equal_nan=True) if x.dtype.kind == "f" else np.array_equal(x, y)), v

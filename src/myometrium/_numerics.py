@@ -78,3 +78,14 @@ def zeros_aligned(shape, dtype=np.float64) -> np.ndarray:
     raw = np.zeros(n * dt.itemsize + ALIGN_BYTES, dtype=np.uint8)
     off = (-raw.ctypes.data) % ALIGN_BYTES
     return raw[off:off + n * dt.itemsize].view(dt).reshape(shape)
+
+
+def arpack_start(n: int) -> np.ndarray:
+    """A fixed start vector for ARPACK (``scipy.sparse.linalg.eigs``/``eigsh``, ``v0``) of length n.
+
+    Without ``v0`` ARPACK starts from a random vector of its own, so repeated calls differ at
+    round-off, and a gain found from the eigenvalues (alpha_lin) then differs in its last bits from
+    run to run, and so does every simulation started from it. A vector drawn once from a fixed
+    seed keeps the results the same bits on every run; a random one (not, say, all ones) is
+    unlikely to be orthogonal to the wanted eigenvector."""
+    return np.random.default_rng(20260101).standard_normal(int(n))

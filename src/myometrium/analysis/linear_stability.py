@@ -34,6 +34,7 @@ import xarray as xr
 from scipy import optimize
 from threadpoolctl import threadpool_limits
 
+from .._numerics import arpack_start
 from ..errors import ParameterError
 from ..model.cell import controlled_fixed_points, jacobian
 from ..model.lattice_fixed_point import (
@@ -130,7 +131,8 @@ def _eigs_near(lin: LatticeLinearisation, sigma: complex, k: int, v0=None, tol: 
     k = min(k, lin.size - 2)
     ncv = min(lin.size - 1, max(2 * k + 1, ncv))
     try:
-        nu, vec = sla.eigs(op, k=k, which="LM", v0=v0, ncv=ncv, tol=tol, maxiter=maxiter)
+        nu, vec = sla.eigs(op, k=k, which="LM", v0=arpack_start(op.shape[0]) if v0 is None else v0, ncv=ncv,
+                           tol=tol, maxiter=maxiter)
     except sla.ArpackNoConvergence as exc:
         nu, vec = exc.eigenvalues, exc.eigenvectors
     return complex(sigma) + 1.0 / nu, vec
@@ -140,7 +142,8 @@ def _fold_eig(lin: LatticeLinearisation) -> float:
     M = lin.reduced()
     if M.shape[0] <= 64:
         return float(np.linalg.eigvalsh(M.toarray()).max())
-    return float(sla.eigsh(M, k=1, which="LA", tol=1e-10, return_eigenvectors=False)[0])
+    return float(sla.eigsh(M, k=1, which="LA", tol=1e-10, v0=arpack_start(M.shape[0]),
+                           return_eigenvectors=False)[0])
 
 
 def rightmost_eigenvalues(
@@ -569,7 +572,7 @@ def _null_mode(lin: LatticeLinearisation) -> np.ndarray:
     if M.shape[0] <= 64:
         x = np.linalg.eigh(M.toarray())[1][:, -1]
     else:
-        _, v = sla.eigsh(M, k=1, which="LA", tol=1e-10)
+        _, v = sla.eigsh(M, k=1, which="LA", tol=1e-10, v0=arpack_start(M.shape[0]))
         x = v[:, 0]
     return np.concatenate([x, np.zeros(lin.size - x.size)])
 

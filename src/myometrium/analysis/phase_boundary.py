@@ -42,17 +42,23 @@ __all__ = [
     "VERDICT_OSCILLATING",
     "VERDICT_SETTLED",
     "BisectionResult",
+    "Evaluator",
+    "Request",
     "SettleOrOscillate",
     "alpha50_per_realisation",
     "alpha50_pooled",
+    "bisection_plan",
     "classify",
     "critical_gain_bisection",
     "critical_gain_from_linear",
+    "drive",
     "fit_logistic",
     "fo_curve",
+    "from_linear_plan",
     "logistic",
     "power_metrics",
     "run_gains",
+    "run_gains_batched",
 ]
 
 #: early-stop verdicts stored in ``es_verdict``
@@ -349,9 +355,14 @@ def run_gains(
     until = SettleOrOscillate(p_th=p_th, mode=early_stop, **(stop_kw or {})) if early_stop else None
     ds = simulate(config, tissues=tissue, schedules=[Constant(float(v)) for v in a],
                   member_ids=list(range(a.size)), until=until, chunk=chunk, p_th=p_th)
+    return _gains_dataset(ds, a, p_th, config)
+
+
+def _gains_dataset(ds: xr.Dataset, a: np.ndarray, p_th: float, config: SimulationConfig) -> xr.Dataset:
+    """The :func:`run_gains` Dataset of a simulate Dataset whose members ran the gains ``a``."""
     c = classify(ds, p_th)
     mu = power_metrics(ds, p_th)["mu_bar"].values
-    out = xr.Dataset(
+    return xr.Dataset(
         {
             "f_o": (("alpha",), c["f_o"].values, c["f_o"].attrs),
             "oscillating": (("alpha",), c["oscillating"].values),
@@ -363,6 +374,37 @@ def run_gains(
         attrs={"wall_s": float(ds.attrs["wall_s"]), "site_steps": int(ds.attrs["site_steps"]),
                "p_th": p_th, "steps": config.integration.steps},
     )
+
+
+def run_gains_batched(
+    items: Sequence[tuple[Tissue, float]],
+    config: SimulationConfig,
+    *,
+    p_th: float = DEFAULT_P_TH,
+    early_stop: str | None = "any",
+    stop_kw: dict | None = None,
+    chunk: int = 1000,
+    max_members: int = 64,
+    backend: str = "auto",
+) -> list[xr.Dataset]:
+    """:func:`run_gains` for many (tissue, gain) pairs of different realisations, as few batched
+    simulate calls as ``max_members`` allows (member j: tissue j at gain j). Returns one one-gain
+    :func:`run_gains` Dataset per pair. A member's run does not depend on the others in its batch
+    (no noise, per-member early stopping), so each result is the same bits as its own
+    :func:`run_gains` call on the CPU backends. This is how many realisations fill a GPU
+    (``backend="cuda"``)."""
+    if not items:
+        return []
+    int_at_least("max_members", max_members, 1)
+    out = []
+    for i in range(0, len(items), int(max_members)):
+        part = items[i:i + int(max_members)]
+        a = np.array([float(g) for _, g in part])
+        until = SettleOrOscillate(p_th=p_th, mode=early_stop, **(stop_kw or {})) if early_stop else None
+        ds = simulate(config, tissues=[t for t, _ in part], schedules=[Constant(float(v)) for v in a],
+                      member_ids=list(range(a.size)), until=until, chunk=chunk, p_th=p_th, backend=backend)
+        whole = _gains_dataset(ds, a, p_th, config)
+        out += [whole.isel(alpha=[j]) for j in range(a.size)]
     return out
 
 
@@ -447,37 +489,118 @@ def critical_gain_bisection(
         raise ParameterError("lo, hi", "finite with 0 <= lo < hi", (lo, hi))
     finite_real("tol", tol, lo=0.0, strict=True, allowed="a finite number > 0")
     int_at_least("k", k, 1)
-    mode = "any" if early_stop else None
     t0 = time.perf_counter()
-    evals: list[tuple] = []
-    site_steps = 0
+    ev = Evaluator(tissue, config, p_th, early_stop, stop_kw)
+    r = drive(bisection_plan(lo, hi, tol, k, lo_oscillates), ev)
+    return r.finish(ev, t0)
 
-    def run(alphas):
-        nonlocal site_steps
-        r = run_gains(tissue, config, alphas, p_th=p_th, early_stop=mode, stop_kw=stop_kw)
-        site_steps += r.attrs["site_steps"]
-        evals.extend(zip(map(float, alphas), map(float, r["f_o"].values), map(int, r["verdict"].values),
-                         map(int, r["steps_done"].values)))
-        return r["oscillating"].values
 
+# ----------------------------------------------------------------------- plans and their drivers
+# A search over gains is written once, as a *plan*: a generator that yields a Request (gains to
+# run, early-stop mode) and receives their run_gains Dataset, and returns its result. `drive` runs
+# a plan on one tissue; a batched driver (experiments.phase_boundary) runs many plans in lockstep,
+# one simulate call per round for all of them, with the same requests and so the same bits.
+
+
+@dataclass(frozen=True)
+class Request:
+    """Gains a plan asks to run on its tissue, and the early-stop mode ("any" or "all")."""
+
+    alphas: np.ndarray
+    mode: str
+
+
+@dataclass
+class PlanResult:
+    """What a bisection plan returns: alpha_c, the final bracket, status and rounds."""
+
+    alpha_c: float
+    bracket: tuple[float, float]
+    status: str
+    rounds: int
+
+    def finish(self, ev: Evaluator, t0: float) -> BisectionResult:
+        return BisectionResult(self.alpha_c, self.bracket, self.status, list(ev.evals), self.rounds,
+                               ev.site_steps, time.perf_counter() - t0)
+
+
+class Evaluator:
+    """Runs a plan's requests on one tissue (:func:`run_gains`) and keeps the evaluations
+    (alpha, f_o, verdict, steps done) and the site-steps; :meth:`record` takes results obtained
+    elsewhere (a batched driver)."""
+
+    def __init__(self, tissue, config, p_th, early_stop=True, stop_kw=None):
+        self.tissue, self.config, self.p_th = tissue, config, p_th
+        self.early_stop, self.stop_kw = early_stop, stop_kw
+        self.evals: list[tuple] = []
+        self.site_steps = 0
+
+    def __call__(self, req: Request) -> xr.Dataset:
+        r = run_gains(self.tissue, self.config, req.alphas, p_th=self.p_th,
+                      early_stop=req.mode if self.early_stop else None, stop_kw=self.stop_kw)
+        self.record(req, r)
+        return r
+
+    def record(self, req: Request, r: xr.Dataset) -> None:
+        self.site_steps += int(r["steps_done"].values.sum()) * self.config.tissue.L ** 2
+        self.evals.extend(zip(map(float, req.alphas), map(float, r["f_o"].values), map(int, r["verdict"].values),
+                              map(int, r["steps_done"].values)))
+
+
+def drive(plan, evaluate):
+    """Run ``plan`` to its end, answering each :class:`Request` with ``evaluate(request)``."""
+    try:
+        req = next(plan)
+        while True:
+            req = plan.send(evaluate(req))
+    except StopIteration as stop:
+        return stop.value
+
+
+def bisection_plan(lo: float, hi: float, tol: float, k: int = 3, lo_oscillates: bool = False):
+    """The k-section of :func:`critical_gain_bisection` as a plan (returns a :class:`PlanResult`)."""
     a, b = float(lo), float(hi)
     pts = np.linspace(a, b, k + 2)
-    osc = np.concatenate([[True], run(pts[1:])]) if lo_oscillates else run(pts)
+    if lo_oscillates:
+        osc = np.concatenate([[True], (yield Request(pts[1:], "any"))["oscillating"].values])
+    else:
+        osc = (yield Request(pts, "any"))["oscillating"].values
     rounds = 1
     if osc.all():
-        return BisectionResult(math.nan, (a, b), "none", evals, rounds, site_steps, time.perf_counter() - t0)
+        return PlanResult(math.nan, (a, b), "none", rounds)
     if not osc[0]:
-        return BisectionResult(a, (a, a), "below", evals, rounds, site_steps, time.perf_counter() - t0)
+        return PlanResult(a, (a, a), "below", rounds)
     first = int(np.argmax(~osc))  # first settled gain (exists: osc not all True)
     a, b = float(pts[first - 1]), float(pts[first])
     while b - a > tol:
         pts = np.linspace(a, b, k + 2)
-        osc_in = run(pts[1:-1])
+        osc_in = (yield Request(pts[1:-1], "any"))["oscillating"].values
         rounds += 1
         osc = np.concatenate([[True], osc_in, [False]])
         first = int(np.argmax(~osc))
         a, b = float(pts[first - 1]), float(pts[first])
-    return BisectionResult(b, (a, b), "ok", evals, rounds, site_steps, time.perf_counter() - t0)
+    return PlanResult(b, (a, b), "ok", rounds)
+
+
+def from_linear_plan(alpha_lin: float, hi: float = 2.0, tol: float = 5e-3, k: int = 3, growth: float = 4.0):
+    """The search of :func:`critical_gain_from_linear` as a plan (returns a :class:`PlanResult`)."""
+    a = max(0.0, alpha_lin - 0.5 * tol)
+    b = min(hi, alpha_lin + 0.5 * tol)
+    osc = (yield Request(np.array([a, b]), "any"))["oscillating"].values
+    if not osc[0]:
+        if a == 0.0:
+            return PlanResult(0.0, (0.0, 0.0), "below", 1)
+        r = yield from bisection_plan(0.0, a, tol, k)
+        return PlanResult(r.alpha_c, r.bracket, r.status, r.rounds + 1)
+    if not osc[1]:
+        return PlanResult(b, (a, b), "ok", 1)
+    r, w, rounds = PlanResult(math.nan, (a, b), "none", 1), tol, 0
+    while r.status == "none" and b < hi:
+        rounds += r.rounds
+        a, b = b, min(hi, b + w)
+        w *= growth
+        r = yield from bisection_plan(a, b, tol, k, lo_oscillates=True)
+    return PlanResult(r.alpha_c, r.bracket, r.status, r.rounds + rounds)
 
 
 def critical_gain_from_linear(
@@ -529,38 +652,8 @@ def critical_gain_from_linear(
         raise ParameterError("alpha_lin", f"< hi = {hi}", alpha_lin)
     finite_real("growth", growth, lo=1.0, allowed="a finite number >= 1")
     t0 = time.perf_counter()
-    parts: list[BisectionResult] = []
-
-    def done(r: BisectionResult) -> BisectionResult:
-        parts.append(r)
-        ev = [e for p in parts for e in p.evaluations]
-        return BisectionResult(r.alpha_c, r.bracket, r.status, ev, sum(p.rounds for p in parts),
-                               sum(p.site_steps for p in parts), time.perf_counter() - t0)
-
-    kw = {"p_th": p_th, "early_stop": early_stop, "stop_kw": stop_kw}
-    a = max(0.0, alpha_lin - 0.5 * tol)
-    b = min(hi, alpha_lin + 0.5 * tol)
-    r0 = run_gains(tissue, config, [a, b], p_th=p_th, early_stop="any" if early_stop else None, stop_kw=stop_kw)
-    osc = r0["oscillating"].values
-    ev = list(zip([a, b], map(float, r0["f_o"].values), map(int, r0["verdict"].values),
-                  map(int, r0["steps_done"].values)))
-    first = BisectionResult(b, (a, b), "ok", ev, 1, int(r0.attrs["site_steps"]))
-    if not osc[0]:
-        if a == 0.0:
-            first.alpha_c, first.bracket, first.status = 0.0, (0.0, 0.0), "below"
-            return done(first)
-        parts.append(first)
-        return done(critical_gain_bisection(tissue, config, 0.0, a, tol, k=k, **kw))
-    if not osc[1]:
-        return done(first)
-    first.alpha_c, first.status = math.nan, "none"
-    r, w = first, tol
-    while r.status == "none" and b < hi:
-        parts.append(r)
-        a, b = b, min(hi, b + w)
-        w *= growth
-        r = critical_gain_bisection(tissue, config, a, b, tol, k=k, lo_oscillates=True, **kw)
-    return done(r)
+    ev = Evaluator(tissue, config, p_th, early_stop, stop_kw)
+    return drive(from_linear_plan(alpha_lin, hi, tol, k, growth), ev).finish(ev, t0)
 
 
 def fo_curve(

@@ -36,6 +36,7 @@ Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2a-b; SI A2 and Figs. A3-A7.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -45,11 +46,15 @@ from ..analysis.cluster_graph import cluster_stats, regression_stats
 from ..analysis.linear_stability import linear_critical_gain
 from ..analysis.phase_boundary import (
     DEFAULT_P_TH,
+    Evaluator,
+    Request,
     alpha50_pooled,
+    bisection_plan,
     critical_gain_bisection,
-    critical_gain_from_linear,
+    drive,
     fit_logistic,
-    fo_curve,
+    from_linear_plan,
+    run_gains_batched,
 )
 from ..errors import ParameterError
 from ..observers import MemoryRecorder
@@ -149,83 +154,81 @@ def alpha_grid(alpha_max: float, step: float) -> np.ndarray:
     return np.unique(np.round(np.concatenate(parts), 10))
 
 
-def _bisection(a: dict, tis, cfg) -> tuple:
-    """The realisation's alpha_c search (``a["bracket"]``) and its linear-stability results (or None)."""
-    tol, hi, k, p_th = float(a["tol"]), float(a["alpha_max"]), int(a["k"]), float(a["p_th"])
+def _linear(a: dict, tis):
+    """alpha_lin of the realisation: (LinearBoundary or None, alpha_lin); given in ``a["alpha_lin"]``
+    or computed (``a["bracket"] == "linear"``); (None, NaN) for the full bracket."""
     bracket = a.get("bracket", "full")
     if bracket not in ("full", "linear"):
         raise ParameterError("bracket", "'full' or 'linear'", bracket)
     if bracket == "full":
-        # a["alpha_lo"] (optional): a known lower end of the bracket
-        return critical_gain_bisection(tis, cfg, float(a.get("alpha_lo", 0.0)), hi, tol, k=k, p_th=p_th), None
+        return None, math.nan
     if "alpha_lin" in a:  # computed by the caller (NaN: not stabilised below alpha_max)
-        lin, a_lin = None, float(a["alpha_lin"])
-    else:
-        lin = linear_critical_gain(tis, float(a["D"]), alpha_max=hi, tol=float(a["tol_lin"]))
-        a_lin = lin.alpha_lin
-    if math.isfinite(a_lin) and a_lin < hi:
-        res = critical_gain_from_linear(tis, cfg, a_lin, hi, tol, k=k, p_th=p_th)
-    else:  # linearly unstable up to alpha_max: the plain search confirms that no gain suppresses it
-        res = critical_gain_bisection(tis, cfg, 0.0, hi, tol, k=k, p_th=p_th)
-    return res, lin
+        return None, float(a["alpha_lin"])
+    lin = linear_critical_gain(tis, float(a["D"]), alpha_max=float(a["alpha_max"]), tol=float(a["tol_lin"]))
+    return lin, lin.alpha_lin
 
 
-def _fo_grid(a: dict, tis, cfg, alphas: np.ndarray) -> tuple:
-    """f_o and mu_bar on ``alphas`` (ascending, all below alpha_c), run from the top down in
-    batches of ``a["fo_batch"]``, with the saturation rule of :class:`Scale` (``fo_saturate``)."""
+def _fo_plan(a: dict, alphas: np.ndarray):
+    """f_o and mu_bar on ``alphas`` (ascending, all below alpha_c) as a plan: run from the top down
+    in batches of ``a["fo_batch"]``, with the saturation rule of :class:`Scale` (``fo_saturate``)."""
     n = alphas.size
     fo, mu, run = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=np.int8)
     sat, batch = int(a.get("fo_saturate", 0)), int(a.get("fo_batch", 16))
-    steps, wall, verdicts, done = 0, 0.0, [], []
     order = np.arange(n)[::-1]
     ones = 0
     for i in range(0, n, batch):
         idx = order[i:i + batch]
-        c = fo_curve(tis, cfg, alphas[idx], p_th=float(a["p_th"]), batch=batch)
+        c = yield Request(alphas[idx], "all")
         fo[idx], mu[idx], run[idx] = c["f_o"].values, c["mu_bar"].values, 1
-        steps, wall = steps + int(c.attrs["site_steps"]), wall + float(c.attrs["wall_s"])
-        verdicts += c["verdict"].values.tolist()
-        done += c["steps_done"].values.tolist()
         for v in c["f_o"].values:  # in descending alpha
             ones = ones + 1 if v == 1.0 else 0
         if sat and ones >= sat and i + batch < n:
             rest = order[i + batch:]
             fo[rest], run[rest] = 1.0, 2
             break
-    return fo, mu, run, steps, wall, verdicts, done
+    return fo, mu, run
 
 
-def realisation_task(a: dict) -> xr.Dataset:
-    """alpha_c, f_o(alpha) (grid below alpha_c), alpha_50 and S_max descriptors of one realisation.
+def _counted(plan, count: list):
+    """``plan``, counting the gains it requests in ``count[0]``."""
+    try:
+        req = next(plan)
+        while True:
+            count[0] += req.alphas.size
+            req = plan.send((yield req))
+    except StopIteration as stop:
+        return stop.value
 
-    ``a``: L, D, nc, m (realisation index), steps, dt, tol, k, alpha_max, grid_step, p_th, seed;
-    optional bracket ("full" default, or "linear" with tol_lin, or with alpha_lin given),
-    fo_saturate, fo_batch (see :class:`Scale`).
-    Grid points at or above alpha_c are set to f_o = 0 without being run (``fo_run`` 0): the
-    bisection found f_o(alpha_c) = 0 and f_o(alpha) is non-increasing on every scan we made
-    (tests/test_phase_boundary.py checks the bisection against a brute-force scan).
-    """
-    cfg = _config(a)
-    tis = _tissue(a, cfg)
-    res, lin = _bisection(a, tis, cfg)
-    grid = alpha_grid(float(a["alpha_max"]), float(a["grid_step"]))
+
+def _realisation_plan(a: dict, a_lin: float):
+    """The whole of one realisation's simulations as a plan: the alpha_c search (from alpha_lin
+    when it is finite, else the k-section on [alpha_lo, alpha_max]), then the f_o grid below
+    alpha_c. Returns (PlanResult, number of bisection gains, grid, fo, mu, fo_run)."""
+    hi, tol, k = float(a["alpha_max"]), float(a["tol"]), int(a["k"])
+    n_bis = [0]
+    if math.isfinite(a_lin) and a_lin < hi:
+        res = yield from _counted(from_linear_plan(a_lin, hi, tol, k), n_bis)
+    else:  # full bracket, or linearly unstable up to alpha_max: the k-section confirms no gain suppresses it
+        lo = float(a.get("alpha_lo", 0.0)) if a.get("bracket", "full") == "full" else 0.0
+        res = yield from _counted(bisection_plan(lo, hi, tol, k), n_bis)
+    grid = alpha_grid(hi, float(a["grid_step"]))
     ac = res.alpha_c
     # the grid spans [0, alpha_c) (SI A2); a realisation no gain suppresses has no alpha_50 here
     below = grid < ac if math.isfinite(ac) else np.zeros(grid.size, dtype=bool)
     fo = np.where(below, np.nan, 0.0) if math.isfinite(ac) else np.full(grid.size, np.nan)
     mu = np.full(grid.size, np.nan)
     fo_run = np.zeros(grid.size, dtype=np.int8)
-    fo_steps = 0
-    fo_wall = 0.0
-    verdicts = [e[2] for e in res.evaluations]
-    done = [e[3] for e in res.evaluations]
     if below.any():
-        f, m_, r_, fo_steps, fo_wall, v_, d_ = _fo_grid(a, tis, cfg, grid[below])
-        fo[below], mu[below], fo_run[below] = f, m_, r_
-        verdicts += v_
-        done += d_
+        fo[below], mu[below], fo_run[below] = yield from _fo_plan(a, grid[below])
+    return res, n_bis[0], grid, fo, mu, fo_run
+
+
+def _realisation_dataset(a: dict, tis, cfg, out, evals: list, site_steps: int, wall: float, lin) -> xr.Dataset:
+    res, n_runs_bis, grid, fo, mu, fo_run = out
+    ac = res.alpha_c
     run_mask = fo_run == 1
-    verdicts, done = np.asarray(verdicts), np.asarray(done)
+    verdicts = np.asarray([e[2] for e in evals])
+    done = np.asarray([e[3] for e in evals])
     steps = cfg.integration.steps
     # cost model inputs for extrapolating the early-stopping savings to other T (see benchmarks)
     n_set = int((verdicts == 1).sum())
@@ -235,9 +238,8 @@ def realisation_task(a: dict) -> xr.Dataset:
     osc_after_teq = float((done[verdicts == 2] - cfg.integration.t_eq).mean()) if n_osc else math.nan
     a50, s, _, _ = fit_logistic(grid, fo)
     cl = cluster_stats(tis.controlled, tis.n_p)
-    n_runs_bis = len(res.evaluations)
     full = (n_runs_bis + int(run_mask.sum())) * steps * cfg.tissue.L ** 2
-    out = xr.Dataset(
+    ds = xr.Dataset(
         {
             "alpha_c": ((), ac, {"long_name": "critical gain: smallest alpha with f_o = 0",
                                  "tol": float(a["tol"])}),
@@ -253,9 +255,9 @@ def realisation_task(a: dict) -> xr.Dataset:
             "smax_diameter": ((), cl["diameter"]),
             "smax_lambda2": ((), cl["lambda2"]),
             "u_fraction": ((), cl["u_fraction"]),
-            "site_steps": ((), res.site_steps + fo_steps, {"long_name": "site-steps integrated (early stopping on)"}),
+            "site_steps": ((), site_steps, {"long_name": "site-steps integrated (early stopping on)"}),
             "site_steps_full": ((), full, {"long_name": "site-steps the same runs take without early stopping"}),
-            "wall_s": ((), res.wall_s + fo_wall),
+            "wall_s": ((), wall),
             "n_eval_settled": ((), n_set, {"long_name": "runs stopped early as settled"}),
             "n_eval_oscillating": ((), n_osc, {"long_name": "runs stopped early as oscillating"}),
             "n_eval_full": ((), n_full, {"long_name": "runs that went to T"}),
@@ -267,8 +269,75 @@ def realisation_task(a: dict) -> xr.Dataset:
         attrs={"args": str(a)},
     )
     if lin is not None:
-        out = out.merge(lin.to_dataset())
-    return out
+        ds = ds.merge(lin.to_dataset())
+    return ds
+
+
+def realisation_task(a: dict) -> xr.Dataset:
+    """alpha_c, f_o(alpha) (grid below alpha_c), alpha_50 and S_max descriptors of one realisation.
+
+    ``a``: L, D, nc, m (realisation index), steps, dt, tol, k, alpha_max, grid_step, p_th, seed;
+    optional bracket ("full" default, or "linear" with tol_lin, or with alpha_lin given),
+    fo_saturate, fo_batch (see :class:`Scale`).
+    Grid points at or above alpha_c are set to f_o = 0 without being run (``fo_run`` 0): the
+    bisection found f_o(alpha_c) = 0 and f_o(alpha) is non-increasing on every scan we made
+    (tests/test_phase_boundary.py checks the bisection against a brute-force scan).
+    """
+    cfg = _config(a)
+    tis = _tissue(a, cfg)
+    t0 = time.perf_counter()
+    lin, a_lin = _linear(a, tis)
+    ev = Evaluator(tis, cfg, float(a["p_th"]))
+    out = drive(_realisation_plan(a, a_lin), ev)
+    return _realisation_dataset(a, tis, cfg, out, ev.evals, ev.site_steps, time.perf_counter() - t0 - (
+        lin.wall_s if lin is not None else 0.0), lin)
+
+
+def realisations_task(a: dict) -> xr.Dataset:
+    """:func:`realisation_task` for the realisations ``a["ms"]`` of one (L, D, n_c), their
+    simulations batched: every round, the gains all their searches ask for run as one simulate call
+    per early-stop mode (at most ``a["max_members"]`` members each, on ``a["backend"]``), so that
+    tens of realisations fill a GPU. The requests are those of the per-realisation task, and a
+    member's run does not depend on its batch, so on the CPU the results are the same bits as
+    :func:`realisation_task`'s (test); on the GPU they agree to its tolerance.
+    ``a["alpha_lin"]`` (optional) is a list, one per realisation. Returns the realisations'
+    Datasets along ``realisation`` (coordinate ``a["ms"]``)."""
+    ms = [int(m) for m in a["ms"]]
+    lins = a.get("alpha_lin")
+    per = [{**{k: v for k, v in a.items() if k not in ("ms", "alpha_lin", "max_members", "backend")}, "m": m,
+            **({"alpha_lin": float(lins[i])} if lins is not None else {})} for i, m in enumerate(ms)]
+    cfg = _config(per[0])
+    tissues = [_tissue(p, cfg) for p in per]
+    t0 = time.perf_counter()
+    lin = [_linear(p, t) for p, t in zip(per, tissues)]
+    evs = [Evaluator(t, cfg, float(a["p_th"])) for t in tissues]
+    plans = [_realisation_plan(p, al) for p, (_, al) in zip(per, lin)]
+    pending, done = {}, {}
+    for i, pl in enumerate(plans):
+        pending[i] = next(pl)
+    while pending:
+        for mode in ("any", "all"):
+            ask = [i for i, r in pending.items() if r.mode == mode]
+            if not ask:
+                continue
+            items = [(tissues[i], float(g)) for i in ask for g in pending[i].alphas]
+            res = run_gains_batched(items, cfg, p_th=float(a["p_th"]), early_stop=mode,
+                                    max_members=int(a.get("max_members", 64)), backend=str(a.get("backend", "auto")))
+            pos = 0
+            for i in ask:
+                req = pending.pop(i)
+                n = req.alphas.size
+                r = xr.concat(res[pos:pos + n], dim="alpha")
+                pos += n
+                evs[i].record(req, r)
+                try:
+                    pending[i] = plans[i].send(r)
+                except StopIteration as stop:
+                    done[i] = stop.value
+    wall = (time.perf_counter() - t0) / len(ms)
+    return xr.concat([_realisation_dataset(per[i], tissues[i], cfg, done[i], evs[i].evals, evs[i].site_steps, wall,
+                                           lin[i][0]) for i in range(len(ms))],
+                     dim="realisation").assign_coords(realisation=ms)
 
 
 def pth_task(a: dict) -> xr.Dataset:
@@ -346,15 +415,56 @@ def sweep(profile: Profile, ctx: RunContext, D_values=None, nc_values=None) -> x
     sc = scale(profile)
     Ds = tuple(sc.D_values if D_values is None else D_values)
     ncs = tuple(sc.nc_values if nc_values is None else nc_values)
-    tasks = [Task(realisation_task, _task_args(sc, D, nc, m), name=f"pb D={D} nc={nc} m={m}")
-             for D in Ds for nc in ncs for m in range(sc.M)]
-    res = run(tasks, ctx, "phase boundary")
+    device = ctx.extra.get("device")
+    if device is None and sc.bracket == "linear":  # automatic: the GPU where one is present and fills
+        from ..backends import CUDA_MIN_SITES, gpu_present
+
+        if 2 * sc.M * len(ncs) * sc.L ** 2 >= CUDA_MIN_SITES and gpu_present():
+            device = "cuda"
+    if device == "cuda" or ctx.extra.get("pb_batch"):
+        res = _batched(sc, ctx, Ds, ncs, "cuda" if device == "cuda" else "auto")
+    else:
+        tasks = [Task(realisation_task, _task_args(sc, D, nc, m), name=f"pb D={D} nc={nc} m={m}")
+                 for D in Ds for nc in ncs for m in range(sc.M)]
+        res = run(tasks, ctx, "phase boundary")
     it = iter(res)
     rows = [[xr.concat([next(it) for _ in range(sc.M)], dim="realisation") for _ in ncs] for _ in Ds]
     ds = xr.concat([xr.concat(r, dim="nc") for r in rows], dim="D")
     ds = ds.assign_coords(D=list(Ds), nc=list(ncs), realisation=np.arange(sc.M))
     ds.attrs = {"profile": profile.name, **{k: (str(v) if isinstance(v, tuple) else v) for k, v in asdict(sc).items()}}
     return _summaries(ds)
+
+
+def _batched(sc: Scale, ctx: RunContext, Ds, ncs, backend: str) -> list[xr.Dataset]:
+    """The sweep's realisations with their simulations batched (:func:`realisations_task`, one
+    task per (D, n_c)), for a GPU: alpha_lin first, one task per realisation through the executor
+    (it runs on the CPU), then the batched searches; the results are the per-realisation ones."""
+    import dataclasses
+
+    from ..runtime import Task
+    from .bistable import linear_task
+
+    if sc.bracket != "linear":
+        raise ParameterError("bracket", "'linear' for the batched sweep", sc.bracket)
+    keys = [(D, nc, m) for D in Ds for nc in ncs for m in range(sc.M)]
+    lin = run([Task(linear_task, {"L": sc.L, "D": float(D), "nc": float(nc), "m": m, "seed": sc.seed,
+                                  "alpha_max": sc.alpha_max, "tol_lin": sc.tol_lin},
+                    name=f"alpha_lin D={D} nc={nc} m={m}") for D, nc, m in keys], ctx, "alpha_lin")
+    lin = dict(zip(keys, lin))
+    tasks = []
+    for D in Ds:
+        for nc in ncs:
+            a = _task_args(sc, D, nc, 0)
+            a.pop("m")
+            a.update(ms=list(range(sc.M)), alpha_lin=[float(lin[D, nc, m]["alpha_lin"]) for m in range(sc.M)],
+                     backend=backend, max_members=256 if backend == "cuda" else 32)
+            tasks.append(Task(realisations_task, a, name=f"pb D={D} nc={nc} x{sc.M}"))
+    one = dataclasses.replace(ctx, workers=1) if backend == "cuda" else ctx
+    out = []
+    for t, ds in zip(tasks, run(tasks, one, "phase boundary (batched)")):
+        D, nc = t.args["D"], t.args["nc"]
+        out += [ds.isel(realisation=m).drop_vars("realisation").merge(lin[D, nc, m]) for m in range(sc.M)]
+    return out
 
 
 def _summaries(ds: xr.Dataset) -> xr.Dataset:

@@ -40,6 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from .._numerics import arpack_start
 from ..errors import ParameterError
 from ..params import CellParams, ControlParams
 from ..tissue import Tissue
@@ -340,7 +341,7 @@ def _largest_eig(p: LatticeFixedPoint, s: _Sites, D: float, cell: CellParams) ->
     M = _FV(p.V.ravel(), s, D, p.alpha, cell)
     if M.shape[0] <= 64:
         return float(np.linalg.eigvalsh(M.toarray()).max())
-    return float(sla.eigsh(M, k=1, which="LA", return_eigenvectors=False)[0])
+    return float(sla.eigsh(M, k=1, which="LA", v0=arpack_start(M.shape[0]), return_eigenvectors=False)[0])
 
 
 class LatticeLinearisation:
