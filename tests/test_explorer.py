@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from myometrium.analysis.sentinel import SentinelController, SentinelParams, pulse_offset
 from myometrium.app.server import check_host, presets
 from myometrium.app.session import LiveRun, Settings, Shifted
 from myometrium.cli import main
@@ -114,6 +115,61 @@ def test_presets_are_the_papers_cases():
     noisy = [s for s in p.values() if s.sigma > 0]
     assert len(noisy) == 1 and noisy[0].alpha == pytest.approx(ac + 0.01, abs=1e-4)
     assert any(s.t_withdraw is not None for s in p.values())
+
+
+#: a sentinel small enough to fire within a short run: windows of 64 steps every 16, tau_K over 6
+SMALL = SentinelParams(window=64, ews_stride=16, stride=16, W=6, theta=0.3, kappa=0.005, width=3.2,
+                       refractory=6.4, field="V")
+
+
+def test_chained_closed_loop_is_the_one_long_run():
+    """The sentinel kept alive across 144 calls of 7 steps (a frame that spans one of its decisions
+    run as two calls) gives the bits of one 1008-step ``simulate(controller=SentinelController)``
+    call: the V field, every window's tau_K, every pulse time and alpha(t) at every frame. alpha(t)
+    is also the open-loop withdrawal plus kappa clip(t - t*, 0, w) summed over the pulses (Sec. 4)."""
+    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, t_withdraw=30.0,
+                 t_fall=60.0, closed_loop=True, sentinel=SMALL)
+    run = LiveRun(s, history=5)
+    frames = [run.advance() for _ in range(144)]
+    ref_ctrl = SentinelController(SMALL)
+    ds = simulate(s.replace(steps_per_frame=1008).config(), tissues=[run.tissue], schedules=[s.schedule()],
+                  member_ids=[0], controller=ref_ctrl, backend="sweep")
+    for i, v in enumerate(("V", "g", "Vp", "mu")):
+        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+    tau_t = np.concatenate([f["tau_t"] for f in frames])
+    tau = np.concatenate([f["tau"] for f in frames])
+    np.testing.assert_array_equal(tau_t, ds.ctrl_window_end_step.values * s.dt)
+    np.testing.assert_array_equal(tau, ds.ctrl_tau.values[0])
+    pulses = np.concatenate([f["pulses"] for f in frames])
+    assert pulses.size >= 3  # the withdrawal raises the power: the sentinel fires
+    np.testing.assert_array_equal(pulses, ds.pulse_step.values * s.dt)
+    steps = np.array([f["step"] for f in frames])
+    alpha = np.array([f["alpha"] for f in frames])
+    np.testing.assert_array_equal(alpha, [ref_ctrl.table(int(k), 0)[0, 0] for k in steps])
+    t = steps * s.dt
+    want = s.schedule().alpha(t) + sum(pulse_offset(t - ts, SMALL) for ts in pulses)
+    np.testing.assert_allclose(alpha, want, rtol=0, atol=1e-12)
+    assert alpha.max() > s.schedule().alpha(t).max() - 1e-12 and (alpha > s.schedule().alpha(t) + 1e-9).any()
+    # the run hands its records to the page frame by frame and keeps none of them
+    assert run.chain.sentinel.result().sizes.get("ctrl_window", 0) == 0
+    assert frames[-1]["tau_K"] == tau[-1]
+
+
+def test_closed_loop_settings_act_on_or_restart_the_sentinel():
+    s = Settings(L=8, nc=0.5, seed=1, steps_per_frame=5, alpha=0.1, closed_loop=True, sentinel=SMALL)
+    run = LiveRun(s)
+    run.advance()
+    chain = run.chain
+    assert chain.k == 5
+    run.update(run.settings.replace(sentinel=SentinelParams(**{**SMALL.to_dict(), "theta": 0.6}), alpha=0.2))
+    assert run.chain is chain and chain.sentinel.params.theta == 0.6  # the running sentinel
+    assert run.advance()["alpha"] == 0.2
+    run.update(run.settings.replace(sentinel=SentinelParams(**{**SMALL.to_dict(), "kappa": 0.01})))
+    assert run.chain is not chain and run.chain.k == 10  # a new sentinel from the current step
+    run.update(run.settings.replace(closed_loop=False))
+    assert run.chain is None and run.advance()["step"] == 15
+    with pytest.raises(ParameterError, match=r"theta must be <= 1; got 1\.5"):
+        SentinelParams(theta=1.5)
 
 
 @pytest.mark.parametrize("host", ["127.0.0.1", "127.5.0.1", "::1", "localhost"])

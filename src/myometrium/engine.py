@@ -486,8 +486,7 @@ def simulate(
         if bar is not None:
             bar.stop()
     ds = _dataset(cfg, batch, run, info, prog, obs, p_th, time.perf_counter() - t0)
-    if controller is not None:
-        r = gains.result()
+    if controller is not None and (r := gains.result()).variables:
         if "member" in r.dims:
             r = r.assign_coords(member=np.asarray(batch.member_ids))
         ds = ds.merge(r, compat="override")

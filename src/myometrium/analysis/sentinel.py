@@ -326,6 +326,39 @@ class SentinelController(AbstractController):
                     "decision_step": ("decision", dsteps)},
         )
 
+    def drain(self) -> dict[str, np.ndarray]:
+        """Hand over the records gathered since the last drain (or the start) and forget them.
+
+        For a controller kept alive across many runs (the explorer's
+        :class:`myometrium.app.session.SentinelChain`): memory then stays flat however long it
+        runs. What decides the next pulses (the last W values, the pair count, the pulse times,
+        the rolling windows' ring) is kept; :meth:`result` afterwards holds only what came after.
+
+        Returns
+        -------
+        dict
+            ``window_end_step`` (n,), ``metric`` and ``tau`` (B, n): each new window; ``decision_step``
+            (m,), ``alpha`` (B, m): each new decision; ``pulse_step``, ``pulse_member`` (global id)
+            (p,): each new pulse, in firing order.
+        """
+        B = self.B
+        rows = np.asarray(self._pulse_rows, dtype=np.int64).reshape(-1, 2)
+        out = {
+            "window_end_step": np.asarray(self._wend, dtype=np.int64),
+            "metric": np.stack(self._metric, axis=1) if self._metric else np.zeros((B, 0)),
+            "tau": np.stack(self._tau, axis=1) if self._tau else np.zeros((B, 0)),
+            "decision_step": np.asarray(self._dsteps, dtype=np.int64),
+            "alpha": np.stack(self._alpha, axis=1) if self._alpha else np.zeros((B, 0)),
+            "pulse_step": rows[:, 0].copy(),
+            "pulse_member": self._ids[rows[:, 1]],
+        }
+        for lst in (self._metric, self._all, self._tau, self._wend, self._alpha, self._dsteps, self._pulse_rows):
+            lst.clear()
+        # the rolling windows decide() has consumed go too
+        del self._ews._out[: self._seen], self._ews._ends[: self._seen]
+        self._seen = 0
+        return out
+
 
 def _sign_count(d: np.ndarray) -> np.ndarray:
     """Row sums of sign(d) as integers (NaN counts 0; a NaN in the ring makes tau NaN anyway)."""

@@ -16,19 +16,36 @@ What chaining calls changes, and what it does not:
   by call). The noise is as white and as strong as in one long run, not the same numbers.
 * Delay (tau > 0): a call starts its delay buffer from its initial V; the public API carries no
   history between calls, so the explorer offers no tau (use ``simulate`` or ``animate``).
+
+The closed loop (``Settings.closed_loop``: the sentinel of Sec. 3.3 firing hormonal pulses,
+:class:`myometrium.analysis.sentinel.SentinelController`) needs state that outlives a call: the
+rolling windows' ring of the last N_win frames, the last W metric values and their Kendall pair
+count, the pulse times and the refractory clock. The run keeps one ``SentinelController`` alive
+and feeds it call by call (:class:`SentinelChain`), rather than copying its state out and back in
+at every call: the sentinel's own code is then the only code that updates that state, so the
+chained run cannot drift from what ``simulate(controller=SentinelController(...))`` does.
+:class:`SentinelChain` shows the sentinel the clock of one long run (step indices shifted by the
+steps already run), and :meth:`LiveRun.advance` ends a call at every multiple of the sentinel's
+decision stride (a frame that spans one is run as two calls), so the sentinel decides at the
+same steps as in one long call. Without noise the chained closed loop is the one long run, bit
+for bit: the V field, alpha(t), every window's tau_K and every pulse time (tests/test_explorer.py).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
+from ..analysis.sentinel import SentinelController, SentinelParams
+from ..controllers import AbstractController
 from ..engine import DEFAULT_P_TH, simulate
 from ..errors import ParameterError
 from ..live import RunningStats
+from ..observers import AbstractObserver, RunInfo
 from ..params import (
     AbstractSchedule,
     CellParams,
@@ -41,10 +58,15 @@ from ..params import (
 )
 from ..tissue import Tissue, member_rng, realise_tissue
 
-__all__ = ["REALISATION_KEYS", "LiveRun", "Settings", "Shifted"]
+__all__ = ["REALISATION_KEYS", "LiveRun", "SentinelChain", "Settings", "Shifted"]
 
 #: Settings that define the quenched realisation: changing one draws a new tissue and restarts.
 REALISATION_KEYS = ("L", "nc", "f", "seed")
+
+#: Sentinel parameters that act on the running sentinel; a change of any other one (or of dt)
+#: starts a new sentinel (kappa and w would rewrite the lift of the pulses already fired, the
+#: metric and subset the meaning of the tau_K history).
+SENTINEL_LIVE_KEYS = ("theta", "refractory")
 
 
 @dataclass(frozen=True)
@@ -68,6 +90,9 @@ class Settings:
 
     ``t_withdraw``: time at which the gain falls from ``alpha`` to 0 over ``t_fall`` (control
     withdrawn at term); ``None``: constant gain.
+
+    ``closed_loop``: the sentinel (``sentinel``, :class:`~myometrium.analysis.sentinel.SentinelParams`,
+    its defaults those of the paper's closed loop) adds hormonal pulses to that alpha(t).
     """
 
     L: int = 64
@@ -85,6 +110,8 @@ class Settings:
     t_withdraw: float | None = None
     t_fall: float = 1.0
     t_window: float = 50.0
+    closed_loop: bool = False
+    sentinel: SentinelParams = SentinelParams()
 
     def replace(self, **kw) -> Settings:
         import dataclasses
@@ -98,6 +125,8 @@ class Settings:
         n = self.steps_per_frame
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 10_000:
             raise ParameterError("steps per frame", "an integer in [1, 10000]", n)
+        if not isinstance(self.sentinel, SentinelParams):
+            raise ParameterError("sentinel", "a SentinelParams instance", type(self.sentinel).__name__)
         return SimulationConfig(
             cell=CellParams(Cr=self.Cr),
             tissue=TissueParams(L=self.L, D=self.D, f=self.f, nc=self.nc),
@@ -117,6 +146,134 @@ class Settings:
         if not self.t_fall > 0:
             raise ParameterError("t_fall", "> 0", self.t_fall)
         return Tabulated((tw, tw + self.t_fall), (self.alpha, 0.0))
+
+
+class _OpenLoop(AbstractSchedule):
+    """The open-loop alpha(t) a running sentinel adds its pulses to, replaceable in place (a moved
+    alpha slider acts on the running loop without starting a new sentinel)."""
+
+    kind: ClassVar[str] = "explorer-open-loop"
+
+    def __init__(self, schedule: AbstractSchedule) -> None:
+        self.schedule = schedule
+
+    def alpha(self, t):
+        return self.schedule.alpha(t)
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.schedule.to_dict()
+
+
+class _Continued(AbstractObserver):
+    """The sentinel's rolling windows seen through a chain of calls: set up on the first call only,
+    step indices shifted to the chain's clock."""
+
+    def __init__(self, chain: SentinelChain, inner: AbstractObserver) -> None:
+        self.chain = chain
+        self.inner = inner
+        self.fields = inner.fields
+        self.stride = inner.stride
+        self._set = False
+
+    def setup(self, info: RunInfo) -> None:
+        if not self._set:
+            self.inner.setup(info)
+            self._set = True
+
+    def update(self, first_step: int, data, active: np.ndarray) -> None:
+        self.inner.update(self.chain.k + first_step, data, active)
+
+    def result(self):
+        return self.inner.result()
+
+
+class SentinelChain(AbstractController):
+    """One :class:`~myometrium.analysis.sentinel.SentinelController` carried across many
+    :func:`simulate` calls.
+
+    The engine counts each call's steps from 0, and starts a call's controller and observers
+    afresh. This controller keeps one sentinel for all the calls: it starts the sentinel and its
+    rolling windows on the first call only, shows them the chain's clock (each call's step
+    indices plus :attr:`k`, the steps run before it; :meth:`advanced` moves it on), and asks the
+    engine for a single decision, at the end of each call, which it passes on when the chain's
+    step is a multiple of the sentinel's stride. A caller therefore ends its calls at those
+    multiples (:meth:`LiveRun.advance` does): then the sentinel reads the same frames, decides at
+    the same steps and sets the same gains as in one long call.
+
+    Parameters
+    ----------
+    params : SentinelParams
+    schedule : AbstractSchedule
+        The open-loop alpha(t) on the chain's clock (:attr:`open_loop`; replace
+        ``open_loop.schedule`` to change it while the sentinel runs).
+    k0 : int
+        The chain's step at the first call (the sentinel's clock starts there: its windows count
+        frames from it, its pulse times and the open-loop schedule are read on the chain's clock).
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.3 (sentinel) and Sec. 4 (actuation channel).
+    """
+
+    def __init__(self, params: SentinelParams, schedule: AbstractSchedule, k0: int = 0) -> None:
+        self.sentinel = SentinelController(params)
+        self.open_loop = _OpenLoop(schedule)
+        self.k = int(k0)
+        self.stride = 0
+        self._obs = tuple(_Continued(self, o) for o in self.sentinel.observers)
+        self._started = False
+        self._cache: tuple[int, int, np.ndarray] | None = None
+
+    @property
+    def observers(self):
+        return self._obs
+
+    def start(self, schedules, dt: float, info: RunInfo) -> None:
+        if not self._started:
+            self.sentinel.start([self.open_loop], dt, info)
+            self._started = True
+        elif not math.isclose(float(dt), self.sentinel.dt, rel_tol=0.0, abs_tol=0.0):
+            raise ParameterError("dt", f"the sentinel's dt ({self.sentinel.dt:g}; start a new sentinel)", dt)
+        self.stride = int(info.steps)  # one decision: at the call's end
+        self._cache = None
+
+    def table(self, k0: int, n: int) -> np.ndarray:
+        c = self._cache
+        if c is not None and c[0] == k0 and c[1] == n:
+            return c[2]
+        return self.sentinel.table(self.k + k0, n)
+
+    def maximum(self, steps: int) -> float:
+        # No decision before a call's last step: the gains of the call are its table. The bound
+        # is that table's maximum rounded up to a multiple of 2^-6, so that the step bound the
+        # engine computes from it (cached on its value) is computed again only when alpha has
+        # moved by that much, not at every call of a ramp or a pulse.
+        tab = self.sentinel.table(self.k, steps)
+        self._cache = (0, steps, tab)
+        return math.ceil(float(np.max(tab)) * 64.0) / 64.0
+
+    def decide(self, k: int, active: np.ndarray) -> None:
+        K = self.k + k
+        if K % self.sentinel.stride == 0:
+            self.sentinel.decide(K, active)
+
+    def result(self):
+        import xarray as xr
+
+        return xr.Dataset()  # the chain's records come out through drain(), call by call
+
+    def advanced(self, n: int) -> None:
+        """A call of ``n`` steps has run: move the chain's clock on."""
+        self.k += int(n)
+
+    def alpha_now(self) -> float:
+        """alpha at the chain's current step (open loop plus every pulse so far)."""
+        return float(self.sentinel.table(self.k, 0)[0, 0])
+
+    def next_decision(self) -> int:
+        """Steps from the chain's current step to the sentinel's next decision (1 .. stride)."""
+        st = self.sentinel.stride
+        return st - self.k % st
 
 
 class LiveRun:
@@ -160,6 +317,12 @@ class LiveRun:
         self._ring = np.zeros((self.history, s.L, s.L), dtype=np.float32)
         self._ring_t = np.full(self.history, np.nan)
         self._n = 0
+        self.chain = self._new_chain(s)
+
+    def _new_chain(self, s: Settings) -> SentinelChain | None:
+        """A new sentinel from the current step (None with the loop off)."""
+        self._tau_K = math.nan
+        return SentinelChain(s.sentinel, s.schedule(), self.step) if s.closed_loop else None
 
     def update(self, settings: Settings) -> bool:
         """Apply new settings; return True when they need (and got) a new realisation."""
@@ -170,6 +333,16 @@ class LiveRun:
             return True
         if settings.t_window != old.t_window:
             self.stats.t_window = float(settings.t_window)
+        new_sched = settings.schedule()  # validates
+        if not settings.closed_loop:
+            self.chain = None
+        elif (self.chain is None or settings.dt != old.dt
+              or any(getattr(settings.sentinel, f.name) != getattr(old.sentinel, f.name)
+                     for f in dataclasses.fields(SentinelParams) if f.name not in SENTINEL_LIVE_KEYS)):
+            self.chain = self._new_chain(settings)
+        else:  # theta, the refractory time and the open-loop alpha(t) act on the running sentinel
+            self.chain.sentinel.params = settings.sentinel
+            self.chain.open_loop.schedule = new_sched
         self.settings = settings
         return False
 
@@ -187,8 +360,11 @@ class LiveRun:
 
         Raises the engine's errors (:class:`myometrium.errors.UnstableTimeStepError` for a step
         above the RK4 bound, :class:`myometrium.errors.SimulationDiverged`) with the state left
-        as it was."""
+        as it was (with the closed loop on, as it was after the frame's calls that ran: the
+        sentinel has seen those)."""
         s = self.settings
+        if self.chain is not None:
+            return self._advance_closed()
         cfg = s.config()
         t0 = self.t
         tissue = Tissue(self.tissue.n_p, self.tissue.ctrl, self.state)
@@ -197,17 +373,58 @@ class LiveRun:
         self.state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
         self.step += cfg.integration.steps
         self.calls += 1
+        return self._frame(cfg.integration.steps, float(s.schedule().alpha(np.array([self.t]))[0]))
+
+    def _frame(self, n: int, alpha: float) -> dict:
+        """Push a frame of ``n`` steps (the state now) to the statistics and the ring."""
         V, mu = self.state[0], self.state[3]
-        self.stats.push(V, mu, dt_frame=cfg.integration.steps * cfg.integration.dt)
+        self.stats.push(V, mu, dt_frame=n * self.settings.dt)
         i = self._n % self.history
         self._ring[i] = V
         self._ring_t[i] = self.t
         self._n += 1
         return {
-            "step": self.step, "t": self.t, "V": V, "mu": mu,
-            "alpha": float(s.schedule().alpha(np.array([self.t]))[0]),
+            "step": self.step, "t": self.t, "V": V, "mu": mu, "alpha": alpha,
             "f_o": self.stats.f_o, "mu_bar": self.stats.mu_bar, "power": self.stats.power_mean,
         }
+
+    def _advance_closed(self) -> dict:
+        """A frame with the sentinel on: one call per stretch between its decisions.
+
+        The frame's dict adds the sentinel's records since the last frame (``tau_t``, ``tau``: each
+        new window's end time and tau_K, NaN before W windows; ``pulses``: the new pulse times) and
+        ``tau_K``, the latest tau_K (NaN before W windows)."""
+        s, chain = self.settings, self.chain
+        n_frame = s.steps_per_frame
+        s.config()  # validates
+        sched = s.schedule()
+        chain.open_loop.schedule = sched
+        state, done = self.state, 0
+        tau_t, tau, pulses = [], [], []
+        try:
+            while done < n_frame:
+                n = min(n_frame - done, chain.next_decision())
+                cfg = s.replace(steps_per_frame=n).config()
+                tissue = Tissue(self.tissue.n_p, self.tissue.ctrl, state)
+                ds = simulate(cfg, tissues=[tissue], schedules=[chain.open_loop], member_ids=[0],
+                              noise_keys=[self._noise_key()], backend=self.backend, controller=chain)
+                state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
+                chain.advanced(n)
+                self.calls += 1
+                done += n
+                rec = chain.sentinel.drain()
+                tau_t.extend((rec["window_end_step"] * s.dt).tolist())
+                tau.extend(rec["tau"][0].tolist())
+                pulses.extend((rec["pulse_step"] * s.dt).tolist())
+        finally:
+            # a call that raised left the state of the calls before it (the sentinel has seen them)
+            self.state = state
+            self.step += done
+        fr = self._frame(done, chain.alpha_now())
+        if tau:
+            self._tau_K = tau[-1]
+        fr.update(tau_t=tau_t, tau=tau, pulses=pulses, tau_K=self._tau_K)
+        return fr
 
     def site_trace(self, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
         """(t, V) of site (y, x) over the frames in the ring, oldest first."""
