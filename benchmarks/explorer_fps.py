@@ -8,7 +8,11 @@ Two numbers:
   Play pressed, and the image updates that reach the page counted in the page for ``--seconds``
   (a listener on the image's data source in BokehJS).
 
-    python benchmarks/explorer_fps.py [--L 64] [--seconds 15] [--steps-per-frame 10]
+With ``--closed-loop`` the sentinel is on (its defaults: rolling windows of N_win = 4,096 steps
+every Delta = 512 steps); both measurements then start once the first window is full (t > N_win
+dt), so that they include the window metrics computed every Delta steps.
+
+    python benchmarks/explorer_fps.py [--L 64] [--seconds 15] [--steps-per-frame 10] [--closed-loop]
 """
 
 from __future__ import annotations
@@ -22,14 +26,15 @@ import sys
 import time
 
 
-def sim_only(L: int, spf: int, seconds: float, threads: int) -> dict:
+def sim_only(L: int, spf: int, seconds: float, threads: int, closed_loop: bool = False) -> dict:
     import numba
 
     from myometrium.app.session import LiveRun, Settings
 
     numba.set_num_threads(threads)
-    run = LiveRun(Settings(L=L, steps_per_frame=spf))
-    for _ in range(5):
+    run = LiveRun(Settings(L=L, steps_per_frame=spf, closed_loop=closed_loop))
+    warm = run.settings.sentinel.window + 1 if closed_loop else 5 * spf
+    while run.step < warm:
         run.advance()
     n, t0, per = 0, time.perf_counter(), []
     while time.perf_counter() - t0 < seconds:
@@ -39,10 +44,10 @@ def sim_only(L: int, spf: int, seconds: float, threads: int) -> dict:
         n += 1
     per.sort()
     return {"fps": n / (time.perf_counter() - t0), "advance_ms_median": 1e3 * per[len(per) // 2],
-            "advance_ms_p90": 1e3 * per[int(0.9 * len(per))]}
+            "advance_ms_p90": 1e3 * per[int(0.9 * len(per))], "advance_ms_max": 1e3 * per[-1], "frames": n}
 
 
-def browser(L: int, spf: int, seconds: float) -> dict:
+def browser(L: int, spf: int, seconds: float, closed_loop: bool = False) -> dict:
     from playwright.sync_api import sync_playwright
 
     with socket.socket() as s:
@@ -63,8 +68,15 @@ def browser(L: int, spf: int, seconds: float) -> dict:
             page.evaluate("""() => { window.__frames = 0;
                 const s = Bokeh.documents[0].get_model_by_name('lattice_source');
                 s.change.connect(() => { window.__frames += 1 }); }""")
+            if closed_loop:
+                page.locator(".w-closed_loop button").click()
+                page.wait_for_timeout(500)
             page.locator(".w-play button").click()
             page.wait_for_timeout(3000)  # warm-up (the first frame may load the kernels)
+            if closed_loop:  # until the sentinel's first window is full (N_win = 4096 steps, dt = 0.1)
+                page.wait_for_function("() => { const t = Bokeh.documents[0].get_model_by_name('traces').data.t;"
+                                       " return t.length > 0 && t[t.length - 1] > 410.0 }", timeout=600_000,
+                                       polling=500)
             n0, t0 = page.evaluate("() => window.__frames"), time.perf_counter()
             page.wait_for_timeout(int(seconds * 1000))
             n1, t1 = page.evaluate("() => window.__frames"), time.perf_counter()
@@ -80,13 +92,17 @@ def main() -> None:
     ap.add_argument("--L", type=int, default=64)
     ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--steps-per-frame", type=int, default=10)
+    ap.add_argument("--closed-loop", action="store_true", help="the sentinel on (its defaults)")
     a = ap.parse_args()
-    out = {"L": a.L, "steps_per_frame": a.steps_per_frame,
-           "sim_only_1_thread": sim_only(a.L, a.steps_per_frame, a.seconds, 1),
-           "sim_only_2_threads": sim_only(a.L, a.steps_per_frame, a.seconds, 2),
-           "browser": browser(a.L, a.steps_per_frame, a.seconds)}
+    cl = a.closed_loop
     with open("/proc/loadavg") as fh:
-        out["loadavg"] = fh.read().split()[:3]
+        load0 = fh.read().split()[:3]
+    out = {"L": a.L, "steps_per_frame": a.steps_per_frame, "closed_loop": cl,
+           "sim_only_1_thread": sim_only(a.L, a.steps_per_frame, a.seconds, 1, cl),
+           "sim_only_2_threads": sim_only(a.L, a.steps_per_frame, a.seconds, 2, cl),
+           "browser": browser(a.L, a.steps_per_frame, a.seconds, cl)}
+    with open("/proc/loadavg") as fh:
+        out["loadavg_start_end"] = [load0, fh.read().split()[:3]]
     print(json.dumps(out))
 
 

@@ -113,8 +113,11 @@ def test_presets_are_the_papers_cases():
     gains = sorted(s.alpha for k, s in p.items() if k.startswith("Fig. 2b"))
     assert gains == pytest.approx([0.0, 0.9 * ac, 1.5 * ac], abs=1e-4)
     noisy = [s for s in p.values() if s.sigma > 0]
-    assert len(noisy) == 1 and noisy[0].alpha == pytest.approx(ac + 0.01, abs=1e-4)
+    assert len(noisy) == 2 and all(s.alpha == pytest.approx(ac + 0.01, abs=1e-4) and s.sigma == 0.05 for s in noisy)
     assert any(s.t_withdraw is not None for s in p.values())
+    # the closed loop: near the boundary, the sentinel on with the paper's defaults
+    (loop,) = [s for s in p.values() if s.closed_loop]
+    assert loop.sigma == 0.05 and loop.sentinel == SentinelParams()
 
 
 #: a sentinel small enough to fire within a short run: windows of 64 steps every 16, tau_K over 6
@@ -296,6 +299,57 @@ def test_page_in_chromium(server, tmp_path):
             _wait_text(page, ".w-status", r"t = 1\.0\s", 60)
             assert _shadow_text(page, ".w-message").strip() == ""
             page.screenshot(path=str(tmp_path / "page.png"))
+        finally:
+            browser.close()
+    assert errors == []
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's Chromium (/usr/bin/chromium) is not installed; "
+                    ".ci/run installs it (apt-get install chromium)")
+def test_closed_loop_in_chromium(server, tmp_path):
+    """The closed loop switched on: Step and Play update the page (the status line's tau_K, the
+    alpha(t) trace) without console errors; theta = 1.5 shows SentinelParams' one-line message and
+    the page keeps working once theta is fixed."""
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    n_alpha = "() => Bokeh.documents[0].get_model_by_name('traces').data.alpha.length"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1100})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(server)
+            _wait_text(page, ".w-status", r"t = 0\.0", 120)
+            page.locator(".w-closed_loop button").click()
+            page.wait_for_timeout(500)
+            page.locator(".w-step button").click()
+            # the first tau_K comes after N_win + (W - 1) Delta = 15,872 steps
+            _wait_text(page, ".w-status", r"t = 1\.0\s.*closed loop: tau_K from t = 1587\.2, pulses = 0", 600)
+            assert "Closed loop: on" in _shadow_text(page, ".w-closed_loop")
+            assert page.evaluate(n_alpha) == 1
+            page.locator(".w-play button").click()
+            page.wait_for_function(f"() => ({n_alpha})() >= 10", timeout=60_000)
+            page.locator(".w-play button").click()
+            page.wait_for_timeout(500)
+            alpha = page.evaluate("() => Array.from(Bokeh.documents[0].get_model_by_name('traces').data.alpha)")
+            assert len(alpha) >= 10 and all(a == 0.0 for a in alpha)  # alpha = 0 and no pulse yet
+            # a theta outside [-1, 1]: SentinelParams' message, on one line
+            theta = page.locator(".w-theta input").first
+            theta.fill("1.5")
+            theta.press("Enter")
+            txt = _wait_text(page, ".w-message", r"theta must be <= 1; got 1\.5", 60)
+            assert "\n" not in txt.strip()
+            theta.fill("0.5")
+            theta.press("Enter")
+            page.wait_for_timeout(500)
+            assert _shadow_text(page, ".w-message").strip() == ""
+            before = page.evaluate(n_alpha)
+            page.locator(".w-step button").click()
+            page.wait_for_function(f"() => ({n_alpha})() == {before + 1}", timeout=60_000)
+            page.screenshot(path=str(tmp_path / "closed_loop.png"))
         finally:
             browser.close()
     assert errors == []

@@ -23,15 +23,19 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..analysis.ews import METRICS, SUBSETS
 from ..analysis.meanfield import alpha_c_two_cell
+from ..analysis.sentinel import SentinelParams
 from ..errors import MyometriumError, ParameterError
 from ..model.stability import V_RANGE
 from .session import LiveRun, Settings
 
-__all__ = ["check_host", "make_document", "presets", "serve"]
+__all__ = ["WidgetGroup", "check_host", "closed_loop_group", "make_document", "presets", "serve"]
 
 L_CHOICES = ("16", "32", "48", "64", "96", "128")
 TRACE_POINTS = 2000  # points kept in each trace (rollover): the page's memory is bounded too
+PULSE_POINTS = 500  # pulse marks kept
+SENTINEL_PRESET = "Near the boundary, sentinel on"
 
 
 def presets() -> dict[str, Settings]:
@@ -44,7 +48,8 @@ def presets() -> dict[str, Settings]:
     boundary with noise (alpha_c + 0.01 and sigma = 0.05, as Fig. 2d) and control withdrawn at
     term (4 alpha_c until t = 300, then 0: at that gain the initial transient has died out
     before the withdrawal; f_o = 0 from t ~ 205 in the documentation's L = 32 movie,
-    docs/make_movies.sh).
+    docs/make_movies.sh), and the noisy lattice near the boundary again with the closed loop on
+    (the sentinel of Sec. 3.3 with its defaults, :class:`~myometrium.analysis.sentinel.SentinelParams`).
     """
     base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
     ac = alpha_c_two_cell(base.D, base.nc, base.f)
@@ -54,6 +59,8 @@ def presets() -> dict[str, Settings]:
         "Fig. 2b: above alpha_c": base.replace(alpha=round(1.5 * ac, 4)),
         "Near the boundary with noise (sigma = 0.05)": base.replace(alpha=round(ac + 0.01, 4), sigma=0.05),
         "Control withdrawn at t = 300": base.replace(alpha=round(4 * ac, 4), t_withdraw=300.0),
+        SENTINEL_PRESET: base.replace(alpha=round(ac + 0.01, 4), sigma=0.05, closed_loop=True,
+                                      sentinel=SentinelParams()),
     }
 
 
@@ -91,6 +98,77 @@ def _free_port(host: str) -> int:
         return int(s.getsockname()[1])
 
 
+class WidgetGroup:
+    """A block of the page's controls: its widgets, how they set the run's :class:`Settings`
+    (``read``: Settings -> Settings, raising ParameterError for a bad value) and how a preset sets
+    them (``load``: Settings -> None). The page shows its groups below the model's sliders, reads
+    them in order and connects every widget to the same update; a new block of options is one
+    more group.
+    """
+
+    def __init__(self, title: str, widgets: dict, read: Callable[[Settings], Settings],
+                 load: Callable[[Settings], None], events: dict[str, str] | None = None) -> None:
+        self.title = title
+        self.widgets = widgets
+        self.read = read
+        self.load = load
+        #: the property each widget's change is read from ("value" unless named here)
+        self.events = events or {}
+
+    def layout(self):
+        from bokeh.layouts import column
+        from bokeh.models import Div
+
+        return column(Div(text=f"<b>{html.escape(self.title)}</b>"), *self.widgets.values())
+
+
+def _loop_label(on: bool) -> str:
+    return "Closed loop: on (sentinel fires hormonal pulses)" if on else "Closed loop: off (press to switch on)"
+
+
+def closed_loop_group(s0: Settings) -> WidgetGroup:
+    """The sentinel's controls (Sec. 3.3): on / off, theta, kappa, w, the refractory time, the
+    metric and the subset; the other :class:`~myometrium.analysis.sentinel.SentinelParams` fields
+    keep the run's values (the paper's N_win, Delta; W = 24). Free number fields, so that a value
+    outside its range reaches :class:`SentinelParams` and its message reaches the page."""
+    from bokeh.models import NumericInput, Select, Toggle
+
+    p0 = s0.sentinel
+    w = {
+        "closed_loop": Toggle(label=_loop_label(s0.closed_loop), active=s0.closed_loop,
+                              button_type="primary", name="closed_loop", css_classes=["w-closed_loop"], width=280),
+        "theta": NumericInput(title="theta (threshold on tau_K, in [-1, 1])", value=p0.theta, mode="float",
+                              name="theta", css_classes=["w-theta"], width=280),
+        "kappa": NumericInput(title="kappa (pulse height, per time unit, >= 0)", value=p0.kappa, mode="float",
+                              name="kappa", css_classes=["w-kappa"], width=280),
+        "width": NumericInput(title="w (pulse width, time units, > 0)", value=p0.width, mode="float",
+                              name="width", css_classes=["w-width"], width=280),
+        "refractory": NumericInput(title="refractory time (time units, >= 0)", value=p0.refractory,
+                                   mode="float", name="refractory", css_classes=["w-refractory"], width=280),
+        "metric": Select(title="metric", value=p0.metric, options=list(METRICS), name="metric",
+                         css_classes=["w-metric"], width=135),
+        "subset": Select(title="subset (cells averaged)", value=p0.subset, options=list(SUBSETS), name="subset",
+                         css_classes=["w-subset"], width=135),
+    }
+
+    def relabel(attr, old, new) -> None:
+        w["closed_loop"].label = _loop_label(new)
+
+    w["closed_loop"].on_change("active", relabel)
+
+    def read(s: Settings) -> Settings:
+        kw = {k: w[k].value for k in ("theta", "kappa", "width", "refractory", "metric", "subset")}
+        return s.replace(closed_loop=bool(w["closed_loop"].active),
+                         sentinel=SentinelParams(**{**s.sentinel.to_dict(), **kw}))
+
+    def load(s: Settings) -> None:
+        w["closed_loop"].active = s.closed_loop
+        for k in ("theta", "kappa", "width", "refractory", "metric", "subset"):
+            w[k].value = getattr(s.sentinel, k)
+
+    return WidgetGroup("Closed loop (sentinel, Sec. 3.3)", w, read, load, events={"closed_loop": "active"})
+
+
 def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> None:
     """Build the explorer's page in the Bokeh document ``doc`` (one :class:`LiveRun` per page)."""
     from bokeh.events import Tap
@@ -104,6 +182,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         NumericInput,
         Select,
         Slider,
+        Span,
         Spinner,
         Toggle,
     )
@@ -139,6 +218,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     w_play = Toggle(label="Play / pause", active=False, button_type="success", name="play", css_classes=["w-play"], width=90)
     w_step = Button(label="Step", name="step", css_classes=["w-step"], width=90)
     w_reset = Button(label="Restart", name="reset", css_classes=["w-reset"], width=90)
+    # option groups below the model's sliders (WidgetGroup): the closed loop
+    groups = [closed_loop_group(s0)]
     msg = Div(text="", name="message", css_classes=["w-message"], width=560, styles={"color": "#b2182b", "font-weight": "bold"})
     status = Div(text="", name="status", css_classes=["w-status"], width=560)
 
@@ -168,8 +249,19 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     site_src = ColumnDataSource({"t": [], "V": []}, name="site_trace")
     p_site = figure(title="V(t) of the clicked site", x_range=p_fo.x_range, **opts)
     p_site.line("t", "V", source=site_src, color="#000000")
+    # the closed loop: alpha(t) with the pulses marked, and the sentinel's tau_K against theta
+    p_alpha = figure(title="alpha(t) (triangles: hormonal pulses)", x_range=p_fo.x_range, name="alpha_plot", **opts)
+    p_alpha.line("t", "alpha", source=tr_src, color="#D55E00")
+    pulse_src = ColumnDataSource({"t": [], "alpha": []}, name="pulses")
+    p_alpha.scatter("t", "alpha", source=pulse_src, marker="triangle", size=9, color="#000000")
+    tau_src = ColumnDataSource({"t": [], "tau": []}, name="tau_trace")
+    p_tau = figure(title="sentinel tau_K (at each window's end; line: theta)", x_range=p_fo.x_range,
+                   y_range=(-1.05, 1.05), name="tau_plot", **opts)
+    p_tau.line("t", "tau", source=tau_src, color="#56B4E9")
+    theta_line = Span(location=s0.sentinel.theta, dimension="width", line_color="#b2182b", line_dash="dashed")
+    p_tau.add_layout(theta_line)
 
-    state = {"site": None, "applying": False, "times": deque(maxlen=30), "cb": None}
+    state = {"site": None, "applying": False, "times": deque(maxlen=30), "cb": None, "pulses": 0}
 
     # ------------------------------------------------------------------ behaviour
     def settings_from_widgets() -> Settings:
@@ -178,13 +270,16 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
                 raise ParameterError(name, "a number", w.value)
             return w.value
 
-        return run.settings.replace(
+        s = run.settings.replace(
             L=int(w_L.value), D=float(sl["D"].value), nc=float(sl["nc"].value), alpha=float(sl["alpha"].value),
             sigma=float(sl["sigma"].value), f=float(sl["f"].value), gamma=float(sl["gamma"].value),
             VT=float(sl["VT"].value), steps_per_frame=int(sl["steps_per_frame"].value),
             seed=int(num(w_seed, "seed")), dt=float(num(w_dt, "dt")),
             t_withdraw=None if w_tw.value is None else float(w_tw.value),
         )
+        for g in groups:
+            s = g.read(s)
+        return s
 
     def show_error(exc: Exception) -> None:
         msg.text = html.escape(str(exc))
@@ -199,6 +294,9 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
             p_img.y_range.end = Lr
         img_src.data = {"image": [run.state[0].astype(np.float32)]}
         tr_src.data = {k: [] for k in tr_src.data}
+        tau_src.data = {"t": [], "tau": []}
+        pulse_src.data = {"t": [], "alpha": []}
+        state["pulses"] = 0
         site_src.data = {"t": [], "V": []}
         mark_src.data = {"x": [], "y": []}
         state["site"] = None
@@ -213,6 +311,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
             oldL = run.settings.L
             if run.update(s):
                 redraw(s.L != oldL)
+            theta_line.location = s.sentinel.theta
             msg.text = ""
         except MyometriumError as exc:
             show_error(exc)
@@ -227,6 +326,13 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         img_src.data = {"image": [fr["V"].astype(np.float32)]}
         tr_src.stream({"t": [fr["t"]], "f_o": [fr["f_o"]], "alpha": [fr["alpha"]], "mu_bar": [fr["mu_bar"]],
                        "power": [fr["power"]]}, rollover=TRACE_POINTS)
+        if "tau" in fr:  # the closed loop's records of this frame
+            if fr["tau"]:
+                tau_src.stream({"t": fr["tau_t"], "tau": fr["tau"]}, rollover=TRACE_POINTS)
+            if fr["pulses"]:
+                state["pulses"] += len(fr["pulses"])
+                pulse_src.stream({"t": fr["pulses"], "alpha": [fr["alpha"]] * len(fr["pulses"])},
+                                 rollover=PULSE_POINTS)
         if state["site"] is not None:
             y, x = state["site"]
             site_src.stream({"t": [fr["t"]], "V": [float(fr["V"][y, x])]}, rollover=run.history)
@@ -236,7 +342,12 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         playing = bool(w_play.active)
         if not playing or len(ts) % 3 == 0:  # the status line: every third frame while playing
             rate = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else float("nan")
-            status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}"
+            loop = ""
+            if "tau" in fr:
+                tk = (f"tau_K = {fr['tau_K']:.3f}" if math.isfinite(fr["tau_K"])
+                      else f"tau_K from t = {fr['tau_first_t']:.1f}")
+                loop = f" &nbsp; closed loop: {tk}, pulses = {state['pulses']}"
+            status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}" + loop
                            + (f" &nbsp; frames/s (server, last 30) = {rate:.1f}" if playing else ""))
         return True
 
@@ -265,6 +376,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         try:
             run.reset(settings_from_widgets())
             redraw(True)
+            theta_line.location = run.settings.sentinel.theta
             msg.text = ""
         except MyometriumError as exc:
             show_error(exc)
@@ -281,6 +393,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
             w_seed.value = s.seed
             w_dt.value = s.dt
             w_tw.value = s.t_withdraw
+            for g in groups:
+                g.load(s)
         finally:
             state["applying"] = False
         restart()
@@ -300,6 +414,9 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
 
     for w in [*sl.values(), w_L, w_seed, w_dt, w_tw]:
         w.on_change("value", apply)
+    for g in groups:
+        for k, w in g.widgets.items():
+            w.on_change(g.events.get(k, "value"), apply)
     w_preset.on_change("value", choose_preset)
     w_play.on_change("active", toggle)
     w_step.on_click(one_frame)
@@ -310,8 +427,10 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         Div(text="<b>myometrium explorer</b> &mdash; Eq. (1) on an L&times;L lattice"),
         w_preset, *sl.values(), row(w_L, w_seed), row(w_dt), w_tw,
         row(w_play, w_step, w_reset),
+        *(g.layout() for g in groups),
     )
-    doc.add_root(row(controls, column(p_img, status, msg), column(p_fo, p_mu, p_pw, p_site)))
+    doc.add_root(row(controls, column(p_img, status, msg),
+                     column(p_fo, p_mu, p_pw, p_site, p_alpha, p_tau)))
     doc.title = "myometrium explorer"
     status.text = (f"t = 0.0 (press Play or Step; L = {L}. The first frame after an install compiles the "
                    "simulation kernels: a few minutes, once)")

@@ -111,7 +111,7 @@ class Settings:
     t_fall: float = 1.0
     t_window: float = 50.0
     closed_loop: bool = False
-    sentinel: SentinelParams = SentinelParams()
+    sentinel: SentinelParams = field(default_factory=SentinelParams)
 
     def replace(self, **kw) -> Settings:
         import dataclasses
@@ -218,7 +218,7 @@ class SentinelChain(AbstractController):
     def __init__(self, params: SentinelParams, schedule: AbstractSchedule, k0: int = 0) -> None:
         self.sentinel = SentinelController(params)
         self.open_loop = _OpenLoop(schedule)
-        self.k = int(k0)
+        self.k0 = self.k = int(k0)
         self.stride = 0
         self._obs = tuple(_Continued(self, o) for o in self.sentinel.observers)
         self._started = False
@@ -269,6 +269,12 @@ class SentinelChain(AbstractController):
     def alpha_now(self) -> float:
         """alpha at the chain's current step (open loop plus every pulse so far)."""
         return float(self.sentinel.table(self.k, 0)[0, 0])
+
+    @property
+    def first_tau_step(self) -> int:
+        """The chain's step of the sentinel's first tau_K (its W-th window's end)."""
+        p = self.sentinel.params
+        return self.k0 + p.window + (p.W - 1) * p.ews_stride
 
     def next_decision(self) -> int:
         """Steps from the chain's current step to the sentinel's next decision (1 .. stride)."""
@@ -393,7 +399,8 @@ class LiveRun:
 
         The frame's dict adds the sentinel's records since the last frame (``tau_t``, ``tau``: each
         new window's end time and tau_K, NaN before W windows; ``pulses``: the new pulse times) and
-        ``tau_K``, the latest tau_K (NaN before W windows)."""
+        ``tau_K``, the latest tau_K (NaN before W windows), and ``tau_first_t``, the time of the
+        sentinel's first tau_K."""
         s, chain = self.settings, self.chain
         n_frame = s.steps_per_frame
         s.config()  # validates
@@ -423,7 +430,8 @@ class LiveRun:
         fr = self._frame(done, chain.alpha_now())
         if tau:
             self._tau_K = tau[-1]
-        fr.update(tau_t=tau_t, tau=tau, pulses=pulses, tau_K=self._tau_K)
+        fr.update(tau_t=tau_t, tau=tau, pulses=pulses, tau_K=self._tau_K,
+                  tau_first_t=chain.first_tau_step * s.dt)
         return fr
 
     def site_trace(self, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:

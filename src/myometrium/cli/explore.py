@@ -23,8 +23,9 @@ def register(app: typer.Typer) -> None:
         """Start the explorer (a local web page) and print its URL; Ctrl-C stops it.
 
         Sliders and fields for D, n_c, alpha, sigma, f, L, seed, gamma, V_T, dt and a withdrawal
-        time; presets for the paper's cases; the lattice's V live, play / pause / step; traces of
-        f_o, mu_bar and the rolling power; click a site for its V(t)."""
+        time; the closed loop (the sentinel's theta, kappa, w, refractory time, metric, subset);
+        presets for the paper's cases; the lattice's V live, play / pause / step; traces of f_o,
+        mu_bar, the rolling power, alpha(t) with its pulses and tau_K; click a site for its V(t)."""
         from ..app.server import presets, serve
 
         initial = None
