@@ -36,15 +36,22 @@ def sim_only(L: int, spf: int, seconds: float, threads: int, closed_loop: bool =
     warm = run.settings.sentinel.window + 1 if closed_loop else 5 * spf
     while run.step < warm:
         run.advance()
-    n, t0, per = 0, time.perf_counter(), []
+    ews = run.chain.sentinel.observers[0] if closed_loop else None
+    wall0 = ews.metric_wall_s if closed_loop else 0.0
+    n, windows, t0, per = 0, 0, time.perf_counter(), []
     while time.perf_counter() - t0 < seconds:
         a = time.perf_counter()
-        run.advance()
+        fr = run.advance()
         per.append(time.perf_counter() - a)
         n += 1
+        windows += len(fr.get("tau", ()))
     per.sort()
-    return {"fps": n / (time.perf_counter() - t0), "advance_ms_median": 1e3 * per[len(per) // 2],
-            "advance_ms_p90": 1e3 * per[int(0.9 * len(per))], "advance_ms_max": 1e3 * per[-1], "frames": n}
+    out = {"fps": n / (time.perf_counter() - t0), "advance_ms_median": 1e3 * per[len(per) // 2],
+           "advance_ms_p90": 1e3 * per[int(0.9 * len(per))], "advance_ms_max": 1e3 * per[-1], "frames": n}
+    if closed_loop:  # the window metrics (every Delta steps): their share of the time
+        out["windows"] = windows
+        out["window_metrics_ms_each"] = 1e3 * (ews.metric_wall_s - wall0) / max(windows, 1)
+    return out
 
 
 def browser(L: int, spf: int, seconds: float, closed_loop: bool = False) -> dict:
