@@ -155,6 +155,7 @@ def test_chained_closed_loop_is_the_one_long_run():
     assert alpha.max() > s.schedule().alpha(t).max() - 1e-12 and (alpha > s.schedule().alpha(t) + 1e-9).any()
     # the run hands its records to the page frame by frame and keeps none of them
     assert run.chain.sentinel.result().sizes.get("ctrl_window", 0) == 0
+    assert run.chain.sentinel.observers[0].result().sizes["window"] == 0
     assert frames[-1]["tau_K"] == tau[-1]
 
 

@@ -232,7 +232,7 @@ class SentinelChain(AbstractController):
         if not self._started:
             self.sentinel.start([self.open_loop], dt, info)
             self._started = True
-        elif not math.isclose(float(dt), self.sentinel.dt, rel_tol=0.0, abs_tol=0.0):
+        elif float(dt) != self.sentinel.dt:
             raise ParameterError("dt", f"the sentinel's dt ({self.sentinel.dt:g}; start a new sentinel)", dt)
         self.stride = int(info.steps)  # one decision: at the call's end
         self._cache = None
@@ -413,8 +413,9 @@ class LiveRun:
                 n = min(n_frame - done, chain.next_decision())
                 cfg = s.replace(steps_per_frame=n).config()
                 tissue = Tissue(self.tissue.n_p, self.tissue.ctrl, state)
+                # chunk=n: the observers' frame buffer holds this call's n frames, not 1,024
                 ds = simulate(cfg, tissues=[tissue], schedules=[chain.open_loop], member_ids=[0],
-                              noise_keys=[self._noise_key()], backend=self.backend, controller=chain)
+                              noise_keys=[self._noise_key()], backend=self.backend, controller=chain, chunk=n)
                 state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
                 chain.advanced(n)
                 self.calls += 1
