@@ -176,6 +176,30 @@ def test_closed_loop_settings_act_on_or_restart_the_sentinel():
         SentinelParams(theta=1.5)
 
 
+@pytest.mark.parametrize(("name", "value", "message"), [
+    ("theta", 1.5, r"theta must be <= 1; got 1\.5"),
+    ("theta", -1.2, r"theta must be >= -1; got -1\.2"),
+    ("kappa", -0.001, r"kappa must be >= 0; got -0\.001"),
+    ("width", 0.0, r"width must be > 0; got 0\.0"),
+    ("theta", None, r"theta must be a finite number; got None"),
+])
+def test_closed_loop_widgets_refuse_bad_values(name, value, message):
+    """The page's closed-loop block reads its widgets into SentinelParams, whose one-line message
+    the page shows; a preset sets the widgets."""
+    from myometrium.app.server import SENTINEL_PRESET, closed_loop_group
+
+    g = closed_loop_group(Settings())
+    assert g.read(Settings()) == Settings()  # the widgets start at the defaults
+    g.widgets[name].value = value
+    with pytest.raises(ParameterError, match=message):
+        g.read(Settings())
+    g.load(presets()[SENTINEL_PRESET])
+    s = g.read(Settings())
+    assert s.closed_loop and s.sentinel == SentinelParams()
+    g.widgets["metric"].value, g.widgets["refractory"].value = "maxpeak", 100.0
+    assert g.read(Settings()).sentinel == SentinelParams(metric="maxpeak", refractory=100.0)
+
+
 @pytest.mark.parametrize("host", ["127.0.0.1", "127.5.0.1", "::1", "localhost"])
 def test_loopback_hosts_allowed(host):
     assert check_host(host) == host
