@@ -26,9 +26,9 @@ at every call: the sentinel's own code is then the only code that updates that s
 chained run cannot drift from what ``simulate(controller=SentinelController(...))`` does.
 :class:`SentinelChain` shows the sentinel the clock of one long run (step indices shifted by the
 steps already run), and :meth:`LiveRun.advance` ends a call at every multiple of the sentinel's
-decision stride (a frame that spans one is run as two calls), so the sentinel decides at the
-same steps as in one long call. Without noise the chained closed loop is the one long run, bit
-for bit: the V field, alpha(t), every window's tau_K and every pulse time (tests/test_explorer.py).
+decision stride (a frame that spans one is cut there), so the sentinel decides at the same steps
+as in one long call. Without noise the chained closed loop is the one long run, bit for bit: the
+V field, alpha(t), every window's tau_K and every pulse time (tests/test_explorer.py).
 """
 
 from __future__ import annotations
