@@ -643,8 +643,8 @@ def critical_gain_from_linear(
         The linear-stability boundary of ``tissue`` (finite, in [0, hi)).
     growth : float
         Factor by which the upward bracket widens (step 2).
-
-    Other parameters as :func:`critical_gain_bisection`.
+    hi, tol, k, p_th, early_stop, stop_kw
+        As in :func:`critical_gain_bisection`.
     """
     finite_real("alpha_lin", alpha_lin, lo=0.0, allowed="a finite number >= 0")
     finite_real("tol", tol, lo=0.0, strict=True, allowed="a finite number > 0")
