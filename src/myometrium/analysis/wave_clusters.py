@@ -63,8 +63,11 @@ from ..validate import finite_real, int_at_least
 __all__ = [
     "DEFAULT_TAU_MEAN",
     "DEFAULT_THRESHOLD",
+    "LABELLERS",
     "STRUCTURE",
+    "CompiledClusterLabeller",
     "StreamingClusterLabeller",
+    "ThresholdLabeller",
     "WaveClusterObserver",
     "activity_volume",
     "cluster_sizes_from",
@@ -150,7 +153,48 @@ def ema_amplitude(V: np.ndarray, m_prev: np.ndarray, weight: float) -> tuple[np.
     return out, m
 
 
-class StreamingClusterLabeller:
+class _ClusterRecords:
+    """Finalised clusters of one streamed volume: sizes, spans, first and last frames (shared by
+    :class:`StreamingClusterLabeller` and :class:`CompiledClusterLabeller`)."""
+
+    def __init__(self, shape: Sequence[int]):
+        if len(shape) != 2 or any(int(s) < 1 for s in shape):
+            raise ParameterError("shape", "(Ly, Lx) with both >= 1", tuple(shape))
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.sizes: list[np.ndarray] = []
+        self.spans: list[np.ndarray] = []
+        self.first_frame: list[np.ndarray] = []
+        self.last_frame: list[np.ndarray] = []
+        self.active_points = 0
+        self.frames = 0
+
+    def all_sizes(self) -> np.ndarray:
+        """Sizes of every finalised cluster so far (int64)."""
+        return np.concatenate(self.sizes) if self.sizes else np.zeros(0, dtype=np.int64)
+
+    def all_extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(spans, first_frame, last_frame)`` of every finalised cluster, in the order of
+        :meth:`all_sizes`: whether it spans the lattice (:class:`StreamingClusterLabeller`) and its
+        first and last frame (0 = the first frame pushed)."""
+        if not self.sizes:
+            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.concatenate(self.spans), np.concatenate(self.first_frame), np.concatenate(self.last_frame)
+
+    def giant(self) -> np.ndarray:
+        """Which finalised clusters are not avalanches, in the order of :meth:`all_sizes`: those
+        spanning the lattice, and those lasting the whole window (from the first frame pushed to
+        the last), the trace of a realisation that still oscillates. The window test is meant for
+        after :meth:`flush`.
+
+        References
+        ----------
+        Ferro, Somazzi & Sornette, Fig. 2d (the avalanche population whose tail is fitted).
+        """
+        spans, t0, t1 = self.all_extents()
+        return spans | ((t0 == 0) & (t1 == self.frames - 1))
+
+
+class StreamingClusterLabeller(_ClusterRecords):
     """Connected components of a binary (t, y, x) volume fed chunk by chunk along t.
 
     Parameters
@@ -190,20 +234,12 @@ class StreamingClusterLabeller:
     """
 
     def __init__(self, shape: Sequence[int], periodic: bool = True):
-        if len(shape) != 2 or any(int(s) < 1 for s in shape):
-            raise ParameterError("shape", "(Ly, Lx) with both >= 1", tuple(shape))
-        self.shape = (int(shape[0]), int(shape[1]))
+        super().__init__(shape)
         self.periodic = bool(periodic)
         self._last = np.zeros(self.shape, dtype=np.int64)  # open ids 1..m on the last slice, 0 none
         self._open = np.zeros(0, dtype=np.int64)  # size of open cluster j+1
         self._open_t0 = np.zeros(0, dtype=np.int64)  # its first frame
         self._open_cov = np.zeros((0, self.shape[0] + self.shape[1]), dtype=bool)  # rows | columns covered
-        self.sizes: list[np.ndarray] = []
-        self.spans: list[np.ndarray] = []
-        self.first_frame: list[np.ndarray] = []
-        self.last_frame: list[np.ndarray] = []
-        self.active_points = 0
-        self.frames = 0
 
     @property
     def n_open(self) -> int:
@@ -294,30 +330,165 @@ class StreamingClusterLabeller:
         self._last[:] = 0
         return done
 
-    def all_sizes(self) -> np.ndarray:
-        """Sizes of every finalised cluster so far (int64)."""
-        return np.concatenate(self.sizes) if self.sizes else np.zeros(0, dtype=np.int64)
 
-    def all_extents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(spans, first_frame, last_frame)`` of every finalised cluster, in the order of
-        :meth:`all_sizes`: whether it spans the lattice (class docstring) and its first and last
-        frame (0 = the first frame pushed)."""
-        if not self.sizes:
-            return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        return np.concatenate(self.spans), np.concatenate(self.first_frame), np.concatenate(self.last_frame)
+class ThresholdLabeller:
+    """Compiled streaming wave clusters of one member at several activity thresholds in one pass.
 
-    def giant(self) -> np.ndarray:
-        """Which finalised clusters are not avalanches, in the order of :meth:`all_sizes`: those
-        spanning the lattice, and those lasting the whole window (from the first frame pushed to
-        the last), the trace of a realisation that still oscillates. The window test is meant for
-        after :meth:`flush`.
+    Parameters
+    ----------
+    shape : (Ly, Lx)
+        Spatial shape of every frame.
+    thresholds : sequence of float
+        Activity thresholds on the amplitude.
+    neighbours : bool
+        Apply the 4-neighbour condition (periodic, as :func:`neighbour_condition`).
+    periodic : bool
+        Wrap-around adjacency of the clusters in y and x.
 
-        References
-        ----------
-        Ferro, Somazzi & Sornette, Fig. 2d (the avalanche population whose tail is fitted).
-        """
-        spans, t0, t1 = self.all_extents()
-        return spans | ((t0 == 0) & (t1 == self.frames - 1))
+    Notes
+    -----
+    Frame by frame, a Hoshen-Kopelman-style union-find in (t, y, x) with 6-connectivity
+    (:mod:`myometrium.kernels.clusters`): the open clusters of the previous frame and the active
+    sites of the current one are joined, the clusters that no site of the current frame touches
+    are final. Memory is a few L x L arrays per threshold plus the open clusters, whatever the run
+    length. ``records[k]`` holds threshold k's finalised clusters with the interface of
+    :class:`StreamingClusterLabeller` (``all_sizes``, ``all_extents``, ``giant``,
+    ``active_points``, ``frames``); they are the same clusters, finalised at the same frames.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d; J. Hoshen and R. Kopelman (1976), Phys. Rev.
+    B 14, 3438 (cluster labelling with an equivalence forest).
+    """
+
+    def __init__(self, shape: Sequence[int], thresholds: Sequence[float], *, neighbours: bool = True,
+                 periodic: bool = True):
+        from ..kernels import clusters as kc
+
+        self.records = [_ClusterRecords(shape) for _ in thresholds]
+        if not self.records:
+            raise ParameterError("thresholds", "at least one value", thresholds)
+        self.shape = self.records[0].shape
+        self.thresholds = tuple(_check_threshold(t) for t in thresholds)
+        self._kc = kc
+        self._st = kc.new_state(self.shape[0], self.shape[1], self.thresholds, neighbours, periodic)
+        self._dummy = np.zeros((1, 1))
+
+    @property
+    def n_open(self) -> np.ndarray:
+        """Open clusters per threshold."""
+        return self._st.cnt[:, self._kc.N_OPEN].copy()
+
+    def _check(self, a: np.ndarray, name: str) -> np.ndarray:
+        if a.ndim != 3 or a.shape[1:] != self.shape:
+            raise ParameterError(name, f"an array (n, {self.shape[0]}, {self.shape[1]})", a.shape)
+        return a
+
+    def _drain(self) -> None:
+        kc, st = self._kc, self._st
+        for k, rec in enumerate(self.records):
+            n = int(st.cnt[k, kc.N_OUT])
+            if n:
+                o = st.out[k, :n]
+                rec.sizes.append(o[:, kc.OUT_SIZE].copy())
+                rec.spans.append(o[:, kc.OUT_SPANS] != 0)
+                rec.first_frame.append(o[:, kc.OUT_T0].copy())
+                rec.last_frame.append(o[:, kc.OUT_T1].copy())
+                st.cnt[k, kc.N_OUT] = 0
+            rec.active_points = int(st.cnt[k, kc.ACTIVE])
+            rec.frames = int(st.cnt[k, kc.FRAMES])
+
+    def _run(self, src: np.ndarray, is_field: bool, mean: np.ndarray, weight: float, skip: int) -> None:
+        k = 0
+        n = src.shape[0]
+        while k < n:
+            k += int(self._kc.advance(self._st, src[k:], is_field, mean, weight, max(skip - k, 0)))
+            self._drain()
+
+    def push_amplitude(self, amp: np.ndarray) -> None:
+        """Add frames of amplitude ``amp`` (n, Ly, Lx)."""
+        a = self._check(np.ascontiguousarray(amp, dtype=np.float64), "amp")
+        self._run(a, False, self._dummy, 0.0, 0)
+
+    def push_field(self, V: np.ndarray, mean: np.ndarray, weight: float, skip: int = 0) -> None:
+        """Add frames of the field ``V`` (n, Ly, Lx), amplitude ``|V_k - m_{k-1}|`` against the
+        running mean ``mean`` (Ly, Lx, float64 C-contiguous, updated in place as
+        :func:`ema_amplitude` does, to the same bits); frames ``k < skip`` only update the mean."""
+        v = self._check(np.ascontiguousarray(V, dtype=np.float64), "V")
+        if mean.shape != self.shape or mean.dtype != np.float64 or not mean.flags.c_contiguous:
+            raise ParameterError("mean", f"a C-contiguous float64 array {self.shape}", mean.shape)
+        self._run(v, True, mean, float(weight), int(skip))
+
+    def flush(self) -> None:
+        """Finalise the clusters still open (end of the run)."""
+        self._drain()
+        self._kc.flush(self._st)
+        self._drain()
+
+
+class CompiledClusterLabeller(_ClusterRecords):
+    """Connected components of a binary (t, y, x) volume fed chunk by chunk along t, compiled.
+
+    The same interface and the same results as :class:`StreamingClusterLabeller` (sizes, spans,
+    first and last frames, finalised by the same pushes), computed frame by frame by the
+    union-find of :class:`ThresholdLabeller` (a binary frame is its own amplitude, threshold 1/2,
+    no neighbour condition).
+
+    Parameters
+    ----------
+    shape : (Ly, Lx)
+        Spatial shape of every frame.
+    periodic : bool
+        Wrap-around adjacency in y and x.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Sec. 3.1 (wave-cluster size C).
+    """
+
+    def __init__(self, shape: Sequence[int], periodic: bool = True):
+        super().__init__(shape)
+        self.periodic = bool(periodic)
+        self._lab = ThresholdLabeller(self.shape, (0.5,), neighbours=False, periodic=self.periodic)
+        rec = self._lab.records[0]
+        # one record object: the labeller's lists are this object's lists
+        self.sizes, self.spans, self.first_frame, self.last_frame = rec.sizes, rec.spans, rec.first_frame, rec.last_frame
+
+    @property
+    def n_open(self) -> int:
+        return int(self._lab.n_open[0])
+
+    def _sync(self, n0: int) -> np.ndarray:
+        rec = self._lab.records[0]
+        self.active_points, self.frames = rec.active_points, rec.frames
+        new = self.sizes[n0:]
+        return np.concatenate(new) if new else np.zeros(0, dtype=np.int64)
+
+    def push(self, b: np.ndarray) -> np.ndarray:
+        """Add frames ``b`` (n, Ly, Lx) bool; returns the sizes finalised by this chunk."""
+        b = np.asarray(b, dtype=bool)
+        if b.ndim != 3 or b.shape[1:] != self.shape:
+            raise ParameterError("b", f"a bool array (n, {self.shape[0]}, {self.shape[1]})", b.shape)
+        n0 = len(self.sizes)
+        if b.shape[0]:
+            self._lab.push_amplitude(b.astype(np.float64))
+        return self._sync(n0)
+
+    def flush(self) -> np.ndarray:
+        """Finalise the clusters still open (end of the run); returns their sizes."""
+        n0 = len(self.sizes)
+        self._lab.flush()
+        return self._sync(n0)
+
+
+#: The labellers :class:`WaveClusterObserver` and :func:`label_cluster_sizes` can use.
+LABELLERS = {"compiled": CompiledClusterLabeller, "scipy": StreamingClusterLabeller}
+
+
+def _check_labeller(name: str) -> str:
+    if name not in LABELLERS:
+        raise ParameterError("labeller", "one of " + ", ".join(repr(k) for k in LABELLERS), name)
+    return name
 
 
 def _check_chunk(chunk: int | None, n: int) -> int:
@@ -326,11 +497,13 @@ def _check_chunk(chunk: int | None, n: int) -> int:
     return int_at_least("chunk", chunk, 1, allowed="an integer >= 1 or None")
 
 
-def label_cluster_sizes(b: np.ndarray, *, chunk: int | None = None, periodic: bool = True) -> np.ndarray:
+def label_cluster_sizes(b: np.ndarray, *, chunk: int | None = None, periodic: bool = True,
+                        labeller: str = "compiled") -> np.ndarray:
     """Sizes of the 6-connected clusters of a binary (t, y, x) volume, periodic in y and x.
 
-    The volume is fed to :class:`StreamingClusterLabeller` ``chunk`` frames at a time (whole volume
-    if ``None``); the result does not depend on ``chunk``. Sizes are sorted in decreasing order.
+    The volume is fed to the labeller (``"compiled"``: :class:`CompiledClusterLabeller`,
+    ``"scipy"``: :class:`StreamingClusterLabeller`) ``chunk`` frames at a time (whole volume if
+    ``None``); the result depends on neither. Sizes are sorted in decreasing order.
 
     References
     ----------
@@ -340,7 +513,7 @@ def label_cluster_sizes(b: np.ndarray, *, chunk: int | None = None, periodic: bo
     if b.ndim != 3:
         raise ParameterError("b", "a (t, y, x) array", b.shape)
     step = _check_chunk(chunk, b.shape[0])
-    lab = StreamingClusterLabeller(b.shape[1:], periodic=periodic)
+    lab = LABELLERS[_check_labeller(labeller)](b.shape[1:], periodic=periodic)
     for t0 in range(0, b.shape[0], step):
         lab.push(b[t0 : t0 + step])
     lab.flush()
@@ -389,6 +562,7 @@ def wave_cluster_sizes(
     start: int = 0,
     neighbours: bool = True,
     chunk: int | None = None,
+    labeller: str = "compiled",
 ) -> np.ndarray:
     """Wave-cluster sizes C of a full recorded volume V (t, y, x) (offline counterpart of
     :class:`WaveClusterObserver`; same amplitude, same neighbour condition, same labelling).
@@ -400,7 +574,7 @@ def wave_cluster_sizes(
     Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d.
     """
     b = activity_volume(V, threshold, dt=dt, tau_mean=tau_mean, start=start, neighbours=neighbours)
-    return label_cluster_sizes(b, chunk=chunk)
+    return label_cluster_sizes(b, chunk=chunk, labeller=labeller)
 
 
 def _check_threshold(th) -> float:
@@ -432,10 +606,17 @@ class WaveClusterObserver(AbstractObserver):
         Apply the 4-neighbour condition (default True, as in the paper).
     field : {"V", "V_obs"}
         Which recorded field to use.
+    labeller : {"compiled", "scipy"}
+        ``"compiled"`` (default): one :class:`ThresholdLabeller` per member, amplitude, neighbour
+        condition and labelling of every threshold in one compiled pass over each frame;
+        ``"scipy"``: the amplitude in NumPy and one :class:`StreamingClusterLabeller` per member
+        and threshold (``scipy.ndimage.label`` per chunk). Both give the same Dataset.
 
     Output (merged into :func:`myometrium.engine.simulate`'s Dataset)
     -----------------------------------------------------------------
-    ``wave_cluster_size`` (member, activity_threshold, wave_cluster), int64, padded with 0 beyond
+    ``wave_cluster_size`` (member, activity_threshold, wave_cluster), int64, sorted in decreasing
+    order (among equal sizes the giant ones first, so that the layout depends on neither the
+    labeller nor the engine's chunks), padded with 0 beyond
     ``wave_n_clusters`` (member, activity_threshold); ``wave_cluster_giant`` (same dims), bool: the
     cluster spans the lattice or lasts the whole window (:meth:`StreamingClusterLabeller.giant`);
     ``wave_active_points`` (member,
@@ -458,6 +639,7 @@ class WaveClusterObserver(AbstractObserver):
         start: int | None = None,
         neighbours: bool = True,
         field: str = "V",
+        labeller: str = "compiled",
     ):
         ths = [threshold] if np.ndim(threshold) == 0 else list(threshold)
         if not ths:
@@ -473,6 +655,7 @@ class WaveClusterObserver(AbstractObserver):
         self.field = field
         self.fields = (field,)
         self.stride = 1
+        self.labeller = _check_labeller(labeller)
 
     def setup(self, info: RunInfo) -> None:
         super().setup(info)
@@ -484,7 +667,12 @@ class WaveClusterObserver(AbstractObserver):
         self._m: np.ndarray | None = None  # running mean (B, L, L)
         self._sum = np.zeros((B, L, L))
         self._cnt = np.zeros(B, dtype=np.int64)
-        self._lab = [[StreamingClusterLabeller((L, L)) for _ in self.thresholds] for _ in range(B)]
+        if self.labeller == "compiled":
+            self._eng = [ThresholdLabeller((L, L), self.thresholds, neighbours=self.neighbours) for _ in range(B)]
+            self._lab = [eng.records for eng in self._eng]
+        else:
+            self._eng = None
+            self._lab = [[StreamingClusterLabeller((L, L)) for _ in self.thresholds] for _ in range(B)]
         self._frames = np.zeros(B, dtype=np.int64)
         self._flushed = False
 
@@ -497,6 +685,12 @@ class WaveClusterObserver(AbstractObserver):
         j0 = int(np.searchsorted(steps, self._start, side="right"))  # first frame counted
         for b in np.flatnonzero(np.asarray(active, dtype=bool)):
             xb = x[b]
+            if self._eng is not None and self._w is not None:  # fused: mean, amplitude, labels
+                if self._m is None:
+                    self._m = np.array(x[:, 0], dtype=np.float64, order="C")  # a copy, never a view
+                self._eng[b].push_field(xb, self._m[b], self._w, skip=j0)
+                self._frames[b] += max(n - j0, 0)
+                continue
             if self._w is not None:
                 if self._m is None:
                     self._m = x[:, 0].copy()
@@ -512,18 +706,26 @@ class WaveClusterObserver(AbstractObserver):
             if amp.shape[0] == 0:
                 continue
             self._frames[b] += amp.shape[0]
+            if self._eng is not None:
+                self._eng[b].push_amplitude(amp)
+                continue
             for k, th in enumerate(self.thresholds):
                 above = amp > th
                 self._lab[b][k].push(neighbour_condition(above) if self.neighbours else above)
 
     def result(self) -> xr.Dataset:
         if not self._flushed:
-            for row in self._lab:
-                for lab in row:
-                    lab.flush()
+            if self._eng is not None:
+                for eng in self._eng:
+                    eng.flush()
+            else:
+                for row in self._lab:
+                    for lab in row:
+                        lab.flush()
             self._flushed = True
         B, T = len(self._lab), len(self.thresholds)
-        order = [[np.argsort(lab.all_sizes(), kind="stable")[::-1] for lab in row] for row in self._lab]
+        # decreasing size, giant first among equal sizes: a layout fixed by the clusters alone
+        order = [[np.lexsort((~lab.giant(), -lab.all_sizes())) for lab in row] for row in self._lab]
         sizes = [[lab.all_sizes()[o] for lab, o in zip(row, orow)] for row, orow in zip(self._lab, order)]
         giant = [[lab.giant()[o] for lab, o in zip(row, orow)] for row, orow in zip(self._lab, order)]
         counts = np.array([[s.size for s in row] for row in sizes], dtype=np.int64).reshape(B, T)
