@@ -10,8 +10,8 @@ Per frame
 1. ``amp[s]`` for every site s (flat index ``y * Lx + x``); with the neighbour condition,
    ``pmin[s]`` = the minimum of ``amp`` over s and its four periodic nearest neighbours, so that
    ``b_k[s] = pmin[s] > th_k`` for every threshold (``amp[s] > th`` for all five points if and
-   only if their minimum is; a NaN anywhere makes the minimum NaN, hence inactive, as
-   ``NaN > th`` is False). The sites with ``pmin > min(th)`` are listed once (activity is sparse:
+   only if their minimum is; a NaN amplitude is stored as -1, inactive at every threshold >= 0,
+   as ``NaN > th`` is False). The sites with ``pmin > min(th)`` are listed once (activity is sparse:
    0.02-0.4 % of site-time near the boundary), and each threshold walks that list only.
 2. The nodes of a union-find are the clusters still open after the previous frame (ids
    ``0 .. m-1``) and the active sites of this frame (``m + i``). Every active site is joined to its
@@ -58,7 +58,9 @@ class LabelState(NamedTuple):
     ``ccov`` uint64 (T, 2, S, nw): size, first frame and covered rows | columns of the open
     clusters; ``out`` int64 (T, cap, 4): finalised (size, first, last, spans); the rest is
     per-frame work space (``parent``, ``root`` (2S), ``node``, ``cur``, ``gid``, ``amp``,
-    ``pmin``, ``cand`` (S)).
+    ``pmin``, ``cand`` (S)); ``yof``, ``xof`` (S): row and column of each site (a table lookup
+    instead of an integer division per site and threshold). The per-site index arrays are int32
+    (S <= 2^30 is checked), so that a frame's work space stays in the first-level caches at L = 64.
     """
 
     cfg: np.ndarray
@@ -79,6 +81,8 @@ class LabelState(NamedTuple):
     amp: np.ndarray
     pmin: np.ndarray
     cand: np.ndarray
+    yof: np.ndarray
+    xof: np.ndarray
 
 
 def _words(n: int) -> int:
@@ -96,6 +100,8 @@ def new_state(Ly: int, Lx: int, thresholds, neighbours: bool, periodic: bool, ca
     """A fresh :class:`LabelState`; ``capacity`` records per threshold in ``out`` (at least
     ``2 Ly Lx``, so that a drained buffer always takes one frame's finalised clusters)."""
     S = Ly * Lx
+    if 2 * S >= 2**31:
+        raise ValueError(f"lattice of {S} sites: at most 2^30 sites per frame")
     T = len(thresholds)
     nw = _words(Ly) + _words(Lx)
     cap = max(int(capacity), 2 * S, 1024)
@@ -104,20 +110,22 @@ def new_state(Ly: int, Lx: int, thresholds, neighbours: bool, periodic: bool, ca
         ths=np.asarray(thresholds, dtype=np.float64).copy(),
         full=np.array(_full_words(Ly) + _full_words(Lx), dtype=np.uint64),
         cnt=np.zeros((T, 6), dtype=np.int64),
-        ids=np.full((T, S), -1, dtype=np.int64),
-        sites=np.zeros((T, S), dtype=np.int64),
+        ids=np.full((T, S), -1, dtype=np.int32),
+        sites=np.zeros((T, S), dtype=np.int32),
         csize=np.zeros((T, 2, S), dtype=np.int64),
         ct0=np.zeros((T, 2, S), dtype=np.int64),
         ccov=np.zeros((T, 2, S, nw), dtype=np.uint64),
         out=np.zeros((T, cap, 4), dtype=np.int64),
-        parent=np.zeros(2 * S, dtype=np.int64),
-        root=np.full(2 * S, -1, dtype=np.int64),
-        node=np.full(S, -1, dtype=np.int64),
-        cur=np.zeros(S, dtype=np.int64),
-        gid=np.zeros(S, dtype=np.int64),
+        parent=np.zeros(2 * S, dtype=np.int32),
+        root=np.full(2 * S, -1, dtype=np.int32),
+        node=np.full(S, -1, dtype=np.int32),
+        cur=np.zeros(S, dtype=np.int32),
+        gid=np.zeros(S, dtype=np.int32),
         amp=np.zeros(S, dtype=np.float64),
         pmin=np.zeros(S, dtype=np.float64),
-        cand=np.zeros(S, dtype=np.int64),
+        cand=np.zeros(S, dtype=np.int32),
+        yof=np.repeat(np.arange(Ly, dtype=np.int32), Lx),
+        xof=np.tile(np.arange(Lx, dtype=np.int32), Ly),
     )
 
 
@@ -159,7 +167,8 @@ def _spans(full, cov, nwy):  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def _candidates(st):  # pragma: no cover - compiled
     """``pmin`` from ``amp`` (module docstring, step 1) and the list of sites above the lowest
-    threshold; returns its length."""
+    threshold; returns its length. ``amp`` holds no NaN (:func:`advance` maps NaN to -1), so the
+    minimum is plain comparisons, which the compiler turns into vector code along a row."""
     Ly = st.cfg[LY]
     Lx = st.cfg[LX]
     amp = st.amp
@@ -168,41 +177,42 @@ def _candidates(st):  # pragma: no cover - compiled
     lo = st.ths[0]
     for j in range(1, st.ths.size):
         lo = min(lo, st.ths[j])
-    nc = 0
     if st.cfg[NEIGHBOURS]:
         # the neighbour condition is periodic always (np.roll in neighbour_condition), whatever
         # the adjacency of the clusters
         for y in range(Ly):
-            yu = y - 1 if y > 0 else Ly - 1
-            yd = y + 1 if y < Ly - 1 else 0
+            r = y * Lx
+            ru = (y - 1 if y > 0 else Ly - 1) * Lx
+            rd = (y + 1 if y < Ly - 1 else 0) * Lx
             for x in range(Lx):
-                xl = x - 1 if x > 0 else Lx - 1
-                xr = x + 1 if x < Lx - 1 else 0
-                s = y * Lx + x
-                m = amp[s]
-                v = amp[y * Lx + xl]
-                if v < m or v != v:
-                    m = v
-                v = amp[y * Lx + xr]
-                if v < m or v != v:
-                    m = v
-                v = amp[yu * Lx + x]
-                if v < m or v != v:
-                    m = v
-                v = amp[yd * Lx + x]
-                if v < m or v != v:
-                    m = v
-                pmin[s] = m
-                if m > lo:
-                    cand[nc] = s
-                    nc += 1
+                m = amp[r + x]
+                v = amp[ru + x]
+                m = v if v < m else m
+                v = amp[rd + x]
+                m = v if v < m else m
+                pmin[r + x] = m
+            if Lx > 1:
+                for x in range(1, Lx - 1):
+                    m = pmin[r + x]
+                    v = amp[r + x - 1]
+                    m = v if v < m else m
+                    v = amp[r + x + 1]
+                    m = v if v < m else m
+                    pmin[r + x] = m
+                for x in (0, Lx - 1):
+                    m = pmin[r + x]
+                    v = amp[r + (x - 1 if x > 0 else Lx - 1)]
+                    m = v if v < m else m
+                    v = amp[r + (x + 1 if x < Lx - 1 else 0)]
+                    m = v if v < m else m
+                    pmin[r + x] = m
     else:
         for s in range(Ly * Lx):
-            v = amp[s]
-            pmin[s] = v
-            if v > lo:
-                cand[nc] = s
-                nc += 1
+            pmin[s] = amp[s]
+    nc = 0
+    for s in range(Ly * Lx):  # branch-free append
+        cand[nc] = s
+        nc += pmin[s] > lo
     return nc
 
 
@@ -243,15 +253,20 @@ def _label_frame(st, j, nc):  # pragma: no cover - compiled
     for i in range(n):
         s = cur[i]
         a = m + i
-        y = s // Lx
-        x = s - y * Lx
+        y = st.yof[s]
+        x = st.xof[s]
         nb = -1
         if x > 0:
             nb = s - 1
         elif periodic and Lx > 1:
             nb = s + Lx - 1
         if nb >= 0 and node[nb] >= 0:
-            _union(parent, a, node[nb])
+            if x > 0 and x < Lx - 1 and y < Ly - 1:
+                # no wrap-around edge reaches this site from an earlier one, so a is still a tree
+                # of its own: hang it on the neighbour's root
+                parent[a] = _find(parent, node[nb])
+            else:
+                _union(parent, a, node[nb])
         nb = -1
         if y > 0:
             nb = s - Lx
@@ -280,8 +295,8 @@ def _label_frame(st, j, nc):  # pragma: no cover - compiled
                 cov_new[g, w] = np.uint64(0)
         gid[i] = g
         size_new[g] += 1
-        y = s // Lx
-        x = s - y * Lx
+        y = st.yof[s]
+        x = st.xof[s]
         cov_new[g, y >> 6] |= one << np.uint64(y & 63)
         cov_new[g, nwy + (x >> 6)] |= one << np.uint64(x & 63)
 
@@ -344,16 +359,20 @@ def advance(st, src, is_field, mean, weight, skip):  # pragma: no cover - compil
             for j in range(T):
                 if cap - st.cnt[j, N_OUT] < st.cnt[j, N_OPEN]:
                     return k
+        # a NaN amplitude is stored as -1: inactive at every threshold (>= 0), as NaN > th is
+        # False, and the neighbour minimum needs no NaN test
         if is_field:
             for y in range(Ly):
                 for x in range(Lx):
                     d = src[k, y, x] - mean[y, x]
-                    amp[y * Lx + x] = abs(d)
+                    a = abs(d)
+                    amp[y * Lx + x] = a if a == a else -1.0
                     mean[y, x] += d * weight
         elif k >= skip:
             for y in range(Ly):
                 for x in range(Lx):
-                    amp[y * Lx + x] = src[k, y, x]
+                    a = src[k, y, x]
+                    amp[y * Lx + x] = a if a == a else -1.0
         if k < skip:
             continue
         nc = _candidates(st)

@@ -1,0 +1,128 @@
+"""Cost of Fig. 2d's streaming wave-cluster labelling: the compiled labeller against the scipy one.
+
+    python benchmarks/wave_clusters.py [--L 64] [--frames 2000] [--steps 20000] [--rounds 2]
+
+1. A realistic activity field: ``--frames`` frames of V recorded (after ``--burn`` steps) from one
+   noisy run near the phase boundary, the configuration of a Fig. 2d task
+   (:func:`myometrium.experiments.noise.cluster_task`: D = 1, sigma = 0.05, realisation 0 of the
+   phase boundary's seed, alpha = alpha_c(n_c) + 0.01 with ``--nc`` and ``--alpha`` given, by
+   default n_c = 0.7 and alpha = 0.143, the quick profile's alpha_c(0.7) = 0.133 plus 0.01).
+2. Frames per second of the observer's per-frame work (running-mean amplitude, 5 thresholds,
+   neighbour condition, labelling) fed the recorded frames in engine-sized chunks, for both
+   labellers, checked to give the same Dataset; and of the bare labellers on the binary volume of
+   threshold 0.05 (no amplitude).
+3. One Fig. 2d-like task, ``--steps`` steps with T_eq = steps / 5: the simulation alone, with the
+   compiled observer, with the scipy observer, interleaved in ``--rounds`` rounds; prints the
+   wall times and the ratios to the simulation alone.
+The first round compiles if the kernels are not cached (the compiled labeller is warmed first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+THRESHOLDS = (0.03, 0.04, 0.05, 0.06, 0.08)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--L", type=int, default=64)
+    ap.add_argument("--nc", type=float, default=0.7)
+    ap.add_argument("--alpha", type=float, default=0.143)
+    ap.add_argument("--burn", type=int, default=4000)
+    ap.add_argument("--frames", type=int, default=2000)
+    ap.add_argument("--chunk", type=int, default=1024, help="frames per observer update (the engine's chunk)")
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--rounds", type=int, default=2)
+    a = ap.parse_args()
+
+    from myometrium.analysis.wave_clusters import (
+        CompiledClusterLabeller,
+        StreamingClusterLabeller,
+        WaveClusterObserver,
+        activity_volume,
+    )
+    from myometrium.engine import simulate
+    from myometrium.experiments.noise import _config, scale
+    from myometrium.experiments.base import Profile
+    from myometrium.observers import MemoryRecorder, RunInfo
+
+    seed = scale(Profile("quick")).seed
+    base = dict(L=a.L, D=1.0, nc=a.nc, alpha=a.alpha, sigma=0.05, dt=0.1, seed=seed, M=1)
+
+    def cfg(steps: int, eq: int):
+        return _config(dict(base, steps=steps, eq=eq))
+
+    # warm the kernels (the engine's and the labeller's) on a small lattice
+    simulate(_config(dict(base, L=8, steps=50, eq=10)), member_ids=[0],
+             observers=[WaveClusterObserver(THRESHOLDS, tau_mean=20.0)])
+
+    # 1. the recorded activity field
+    t = time.perf_counter()
+    ds = simulate(cfg(a.burn + a.frames, a.burn), member_ids=[0], observers=[MemoryRecorder(("V",), stride=1)])
+    V = ds["rec_V"].values[0]  # (burn + frames, L, L)
+    print(f"recorded {V.shape[0]} frames at L = {a.L} in {time.perf_counter() - t:.1f} s "
+          f"(n_c = {a.nc}, alpha = {a.alpha}, sigma = 0.05)")
+    b05 = activity_volume(V, 0.05, dt=0.1, tau_mean=200.0, start=a.burn)
+    print(f"active fraction of site-time after the burn-in, threshold 0.05: {b05.mean():.2e}")
+
+    # 2. the observer's per-frame work on the recorded frames
+    info = RunInfo(n_members=1, L=a.L, dt=0.1, steps=V.shape[0], t_eq=a.burn,
+                   controlled=np.zeros((1, a.L, a.L), bool), n_p=np.ones((1, a.L, a.L), int))
+    fps, results = {}, {}
+    for r in range(a.rounds):
+        for lab in (("compiled", "scipy") if r % 2 == 0 else ("scipy", "compiled")):
+            obs = WaveClusterObserver(THRESHOLDS, labeller=lab)
+            obs.setup(info)
+            t = time.perf_counter()
+            for k0 in range(0, V.shape[0], a.chunk):
+                obs.update(1 + k0, {"V": V[None, k0 : k0 + a.chunk]}, np.ones(1, bool))
+            res = obs.result()
+            fps.setdefault(lab, []).append(V.shape[0] / (time.perf_counter() - t))
+            results[lab] = res
+    same = results["compiled"].identical(results["scipy"])
+    n_cl = [int(x) for x in results["compiled"]["wave_n_clusters"].values[0]]
+    print(f"observer, {len(THRESHOLDS)} thresholds, frames/s per round: "
+          + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in fps.items()))
+    print(f"  clusters per threshold {n_cl}; identical Datasets: {same}; speed-up "
+          f"{max(fps['compiled']) / max(fps['scipy']):.1f}x (best rounds)")
+    bare = {}
+    for r in range(a.rounds):
+        for name, cls in (("compiled", CompiledClusterLabeller), ("scipy", StreamingClusterLabeller)):
+            lab = cls((a.L, a.L))
+            t = time.perf_counter()
+            for k0 in range(0, b05.shape[0], a.chunk):
+                lab.push(b05[k0 : k0 + a.chunk])
+            lab.flush()
+            bare.setdefault(name, []).append(b05.shape[0] / (time.perf_counter() - t))
+    print("bare labeller, one binary volume (threshold 0.05), frames/s per round: "
+          + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in bare.items()))
+
+    # 3. one Fig. 2d-like task
+    c = cfg(a.steps, a.steps // 5)
+    runs = {
+        "simulation alone": lambda: simulate(c, member_ids=[0]),
+        "with compiled observer": lambda: simulate(c, member_ids=[0], observers=[WaveClusterObserver(THRESHOLDS)]),
+        "with scipy observer": lambda: simulate(c, member_ids=[0],
+                                                observers=[WaveClusterObserver(THRESHOLDS, labeller="scipy")]),
+    }
+    wall: dict[str, list[float]] = {k: [] for k in runs}
+    for r in range(a.rounds):
+        order = list(runs) if r % 2 == 0 else list(runs)[::-1]
+        for k in order:
+            t = time.perf_counter()
+            runs[k]()
+            wall[k].append(time.perf_counter() - t)
+    print(f"Fig. 2d-like task, L = {a.L}, {a.steps} steps (T_eq = {a.steps // 5}), {len(THRESHOLDS)} thresholds:")
+    alone = statistics.median(wall["simulation alone"])
+    for k, v in wall.items():
+        print(f"  {k:24s} " + ", ".join(f"{x:.2f} s" for x in v)
+              + f"  (median {statistics.median(v):.2f} s, {statistics.median(v) / alone:.2f}x the simulation alone)")
+
+
+if __name__ == "__main__":
+    main()
