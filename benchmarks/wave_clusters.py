@@ -47,12 +47,12 @@ def main() -> None:
         activity_volume,
     )
     from myometrium.engine import simulate
-    from myometrium.experiments.noise import _config, scale
     from myometrium.experiments.base import Profile
+    from myometrium.experiments.noise import _config, scale
     from myometrium.observers import MemoryRecorder, RunInfo
 
     seed = scale(Profile("quick")).seed
-    base = dict(L=a.L, D=1.0, nc=a.nc, alpha=a.alpha, sigma=0.05, dt=0.1, seed=seed, M=1)
+    base = {"L": a.L, "D": 1.0, "nc": a.nc, "alpha": a.alpha, "sigma": 0.05, "dt": 0.1, "seed": seed, "M": 1}
 
     def cfg(steps: int, eq: int):
         return _config(dict(base, steps=steps, eq=eq))

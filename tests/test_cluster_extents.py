@@ -7,7 +7,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from myometrium.analysis.wave_clusters import StreamingClusterLabeller
+from myometrium.analysis.wave_clusters import CompiledClusterLabeller, StreamingClusterLabeller
 
 
 def _reference(b: np.ndarray) -> list[tuple[int, bool, int, int]]:
@@ -28,8 +28,8 @@ def _reference(b: np.ndarray) -> list[tuple[int, bool, int, int]]:
     return sorted(out)
 
 
-def _streamed(b: np.ndarray, chunk: int) -> tuple[list[tuple[int, bool, int, int]], StreamingClusterLabeller]:
-    lab = StreamingClusterLabeller(b.shape[1:])
+def _streamed(b: np.ndarray, chunk: int, cls=StreamingClusterLabeller):
+    lab = cls(b.shape[1:])
     for t0 in range(0, b.shape[0], chunk):
         lab.push(b[t0 : t0 + chunk])
     lab.flush()
@@ -37,13 +37,14 @@ def _streamed(b: np.ndarray, chunk: int) -> tuple[list[tuple[int, bool, int, int
     return sorted(zip(lab.all_sizes().tolist(), spans.tolist(), t0.tolist(), t1.tolist())), lab
 
 
+@pytest.mark.parametrize("cls", [CompiledClusterLabeller, StreamingClusterLabeller])
 @pytest.mark.parametrize("seed,density", [(0, 0.2), (1, 0.3), (2, 0.4)])
 @pytest.mark.parametrize("chunk", [1, 4, 50])
-def test_extents_match_networkx(seed, density, chunk):
+def test_extents_match_networkx(seed, density, chunk, cls):
     # densities around 3-D site percolation (~0.31): clusters from single points to ones that wrap
     # around the torus and cross many chunks; every (size, spans, first, last) tuple must agree
     b = np.random.default_rng(seed).random((19, 7, 9)) < density
-    got, lab = _streamed(b, chunk)
+    got, lab = _streamed(b, chunk, cls)
     ref = _reference(b)
     assert got == ref
     assert not all(r[1] for r in ref)
@@ -62,8 +63,9 @@ def test_hand_made_spanning_and_whole_window():
     b[7, 1:5, 8] = True  # 4 of 8 rows: an avalanche
     b[:, 5, 7] = True  # one site active over the whole window: not spanning, lasts the window
     b[0:11, 6, 1] = True  # active from the first frame but ends before the last: an avalanche
-    got, lab = _streamed(b, 5)
+    got, lab = _streamed(b, 5, CompiledClusterLabeller)
     assert got == _reference(b)
+    assert got == _streamed(b, 5)[0]
     by_size = {s: (g, sp) for s, g, sp in zip(lab.all_sizes(), lab.giant(), lab.all_extents()[0])}
     assert by_size == {10: (True, True), 8: (True, True), 15: (False, False), 4: (False, False),
                        12: (True, False), 11: (False, False)}

@@ -10,6 +10,7 @@ from scipy import ndimage
 
 from myometrium.analysis.wave_clusters import (
     STRUCTURE,
+    CompiledClusterLabeller,
     StreamingClusterLabeller,
     WaveClusterObserver,
     activity_volume,
@@ -47,26 +48,28 @@ def _reference_label_then_merge(b: np.ndarray) -> np.ndarray:
     return np.sort([int(sizes[list(c)].sum()) for c in nx.connected_components(g)])[::-1]
 
 
+@pytest.mark.parametrize("labeller", ["compiled", "scipy"])
 @pytest.mark.parametrize("seed,density", [(0, 0.25), (1, 0.32), (2, 0.45)])
 @pytest.mark.parametrize("chunk", [1, 3, 7, None])
-def test_streaming_matches_whole_volume_references(seed, density, chunk):
+def test_streaming_matches_whole_volume_references(seed, density, chunk, labeller):
     # densities straddle the 3-D site-percolation threshold (~0.31), so clusters span many chunks
     # and wrap around; the size multisets must agree exactly (integers, no tolerance)
     rng = np.random.default_rng(seed)
     b = rng.random((23, 9, 11)) < density
     ref = _reference_label_then_merge(b)
     np.testing.assert_array_equal(ref, _reference_networkx(b))
-    got = label_cluster_sizes(b, chunk=chunk)
+    got = label_cluster_sizes(b, chunk=chunk, labeller=labeller)
     np.testing.assert_array_equal(got, ref)
     assert got.sum() == b.sum()
 
 
-def test_non_periodic_matches_ndimage_label():
+@pytest.mark.parametrize("labeller", ["compiled", "scipy"])
+def test_non_periodic_matches_ndimage_label(labeller):
     rng = np.random.default_rng(5)
     b = rng.random((30, 8, 8)) < 0.3
     lab, _ = ndimage.label(b, structure=STRUCTURE)
     ref = np.sort(np.bincount(lab.ravel())[1:])[::-1]
-    np.testing.assert_array_equal(label_cluster_sizes(b, chunk=4, periodic=False), ref)
+    np.testing.assert_array_equal(label_cluster_sizes(b, chunk=4, periodic=False, labeller=labeller), ref)
 
 
 def test_hand_made_clusters_across_chunks_and_periodic_edge():
@@ -83,13 +86,15 @@ def test_hand_made_clusters_across_chunks_and_periodic_edge():
     b[5, 4, 2:5] = True
     expected = sorted([6, 3, 1, 2, 7], reverse=True)
     for chunk in (1, 2, 4, 6, None):
-        lab_sizes = label_cluster_sizes(b, chunk=chunk)
-        np.testing.assert_array_equal(lab_sizes, expected)
+        for labeller in ("compiled", "scipy"):
+            lab_sizes = label_cluster_sizes(b, chunk=chunk, labeller=labeller)
+            np.testing.assert_array_equal(lab_sizes, expected)
 
 
-def test_two_open_clusters_merged_later_and_finalised_once():
+@pytest.mark.parametrize("cls", [CompiledClusterLabeller, StreamingClusterLabeller])
+def test_two_open_clusters_merged_later_and_finalised_once(cls):
     # two columns open at the end of chunk 1 that join in chunk 2: one cluster, reported once
-    lab = StreamingClusterLabeller((5, 5))
+    lab = cls((5, 5))
     c1 = np.zeros((3, 5, 5), dtype=bool)
     c1[:, 1, 1] = c1[:, 1, 3] = True
     assert lab.push(c1).size == 0 and lab.n_open == 2

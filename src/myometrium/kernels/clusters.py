@@ -31,6 +31,7 @@ might not fit). Integer work only past the amplitude, so the results are exact.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -187,24 +188,24 @@ def _candidates(st):  # pragma: no cover - compiled
             for x in range(Lx):
                 m = amp[r + x]
                 v = amp[ru + x]
-                m = v if v < m else m
+                m = min(m, v)
                 v = amp[rd + x]
-                m = v if v < m else m
+                m = min(m, v)
                 pmin[r + x] = m
             if Lx > 1:
                 for x in range(1, Lx - 1):
                     m = pmin[r + x]
                     v = amp[r + x - 1]
-                    m = v if v < m else m
+                    m = min(m, v)
                     v = amp[r + x + 1]
-                    m = v if v < m else m
+                    m = min(m, v)
                     pmin[r + x] = m
                 for x in (0, Lx - 1):
                     m = pmin[r + x]
                     v = amp[r + (x - 1 if x > 0 else Lx - 1)]
-                    m = v if v < m else m
+                    m = min(m, v)
                     v = amp[r + (x + 1 if x < Lx - 1 else 0)]
-                    m = v if v < m else m
+                    m = min(m, v)
                     pmin[r + x] = m
     else:
         for s in range(Ly * Lx):
@@ -315,8 +316,7 @@ def _label_frame(st, j, nc):  # pragma: no cover - compiled
             cnt[j, N_OUT] = o + 1
         else:
             size_new[g] += size_old[a]
-            if t0_old[a] < t0_new[g]:
-                t0_new[g] = t0_old[a]
+            t0_new[g] = min(t0_new[g], t0_old[a])
             for w in range(nw):
                 cov_new[g, w] |= cov_old[a, w]
 
@@ -366,13 +366,13 @@ def advance(st, src, is_field, mean, weight, skip):  # pragma: no cover - compil
                 for x in range(Lx):
                     d = src[k, y, x] - mean[y, x]
                     a = abs(d)
-                    amp[y * Lx + x] = a if a == a else -1.0
+                    amp[y * Lx + x] = -1.0 if math.isnan(a) else a
                     mean[y, x] += d * weight
         elif k >= skip:
             for y in range(Ly):
                 for x in range(Lx):
                     a = src[k, y, x]
-                    amp[y * Lx + x] = a if a == a else -1.0
+                    amp[y * Lx + x] = -1.0 if math.isnan(a) else a
         if k < skip:
             continue
         nc = _candidates(st)
