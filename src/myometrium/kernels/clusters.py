@@ -166,54 +166,41 @@ def _spans(full, cov, nwy):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def _pmin_row(amp, pmin, y, Ly, Lx):  # pragma: no cover - compiled
+    """``pmin`` of row ``y``: the minimum of ``amp`` over each site and its four periodic nearest
+    neighbours (module docstring, step 1). ``amp`` holds no NaN (:func:`advance` maps NaN to
+    -1), so plain minima do; row slices and a nested min, so that the interior of a row compiles
+    to vector code. The neighbour condition is periodic always (``np.roll`` in
+    ``neighbour_condition``), whatever the adjacency of the clusters."""
+    r = y * Lx
+    ru = (y - 1 if y > 0 else Ly - 1) * Lx
+    rd = (y + 1 if y < Ly - 1 else 0) * Lx
+    row = amp[r : r + Lx]
+    up = amp[ru : ru + Lx]
+    dn = amp[rd : rd + Lx]
+    out = pmin[r : r + Lx]
+    for x in range(1, Lx - 1):
+        out[x] = min(min(min(row[x], up[x]), min(dn[x], row[x - 1])), row[x + 1])
+    for x in (0, Lx - 1):
+        xl = x - 1 if x > 0 else Lx - 1
+        xr = x + 1 if x < Lx - 1 else 0
+        out[x] = min(min(min(row[x], up[x]), min(dn[x], row[xl])), row[xr])
+
+
+@njit(cache=True, nogil=True)
 def _candidates(st):  # pragma: no cover - compiled
-    """``pmin`` from ``amp`` (module docstring, step 1) and the list of sites above the lowest
-    threshold; returns its length. ``amp`` holds no NaN (:func:`advance` maps NaN to -1), so the
-    minimum is plain comparisons, which the compiler turns into vector code along a row."""
-    Ly = st.cfg[LY]
-    Lx = st.cfg[LX]
-    amp = st.amp
+    """The sites with ``pmin`` above the lowest threshold, in raster order (the order
+    :func:`_label_frame` relies on); returns their number."""
     pmin = st.pmin
     cand = st.cand
     lo = st.ths[0]
     for j in range(1, st.ths.size):
         lo = min(lo, st.ths[j])
-    if st.cfg[NEIGHBOURS]:
-        # the neighbour condition is periodic always (np.roll in neighbour_condition), whatever
-        # the adjacency of the clusters
-        for y in range(Ly):
-            r = y * Lx
-            ru = (y - 1 if y > 0 else Ly - 1) * Lx
-            rd = (y + 1 if y < Ly - 1 else 0) * Lx
-            for x in range(Lx):
-                m = amp[r + x]
-                v = amp[ru + x]
-                m = min(m, v)
-                v = amp[rd + x]
-                m = min(m, v)
-                pmin[r + x] = m
-            if Lx > 1:
-                for x in range(1, Lx - 1):
-                    m = pmin[r + x]
-                    v = amp[r + x - 1]
-                    m = min(m, v)
-                    v = amp[r + x + 1]
-                    m = min(m, v)
-                    pmin[r + x] = m
-                for x in (0, Lx - 1):
-                    m = pmin[r + x]
-                    v = amp[r + (x - 1 if x > 0 else Lx - 1)]
-                    m = min(m, v)
-                    v = amp[r + (x + 1 if x < Lx - 1 else 0)]
-                    m = min(m, v)
-                    pmin[r + x] = m
-    else:
-        for s in range(Ly * Lx):
-            pmin[s] = amp[s]
     nc = 0
-    for s in range(Ly * Lx):  # branch-free append
-        cand[nc] = s
-        nc += pmin[s] > lo
+    for s in range(pmin.size):
+        if pmin[s] > lo:
+            cand[nc] = s
+            nc += 1
     return nc
 
 
@@ -354,6 +341,8 @@ def advance(st, src, is_field, mean, weight, skip):  # pragma: no cover - compil
     T = st.ths.size
     cap = st.out.shape[1]
     amp = st.amp
+    pmin = st.pmin
+    neighbours = st.cfg[NEIGHBOURS] != 0
     for k in range(n):
         if k >= skip:
             for j in range(T):
@@ -361,20 +350,32 @@ def advance(st, src, is_field, mean, weight, skip):  # pragma: no cover - compil
                     return k
         # a NaN amplitude is stored as -1: inactive at every threshold (>= 0), as NaN > th is
         # False, and the neighbour minimum needs no NaN test
+        label = k >= skip
         if is_field:
+            # pmin of row y - 1 right after amp of row y, while both are in the first-level cache
             for y in range(Ly):
                 for x in range(Lx):
                     d = src[k, y, x] - mean[y, x]
                     a = abs(d)
                     amp[y * Lx + x] = -1.0 if math.isnan(a) else a
                     mean[y, x] += d * weight
-        elif k >= skip:
+                if label and neighbours and y >= 2:
+                    _pmin_row(amp, pmin, y - 1, Ly, Lx)
+            if label and neighbours:
+                _pmin_row(amp, pmin, Ly - 1, Ly, Lx)
+                _pmin_row(amp, pmin, 0, Ly, Lx)
+        elif label:
             for y in range(Ly):
                 for x in range(Lx):
                     a = src[k, y, x]
                     amp[y * Lx + x] = -1.0 if math.isnan(a) else a
-        if k < skip:
+            if neighbours:
+                for y in range(Ly):
+                    _pmin_row(amp, pmin, y, Ly, Lx)
+        if not label:
             continue
+        if not neighbours:
+            pmin[:] = amp
         nc = _candidates(st)
         for j in range(T):
             _label_frame(st, j, nc)
