@@ -14,6 +14,8 @@
 3. One Fig. 2d-like task, ``--steps`` steps with T_eq = steps / 5: the simulation alone, with the
    compiled observer, with the scipy observer, interleaved in ``--rounds`` rounds; prints the
    wall times and the ratios to the simulation alone.
+Every timing is given as wall time and as the process's CPU time (``time.process_time``, all
+threads): on a shared, loaded machine the wall time counts the time the process waited for a core.
 The first round compiles if the kernels are not cached (the compiled labeller is warmed first).
 """
 
@@ -73,33 +75,37 @@ def main() -> None:
     # 2. the observer's per-frame work on the recorded frames
     info = RunInfo(n_members=1, L=a.L, dt=0.1, steps=V.shape[0], t_eq=a.burn,
                    controlled=np.zeros((1, a.L, a.L), bool), n_p=np.ones((1, a.L, a.L), int))
-    fps, results = {}, {}
+    fps, cps, results = {}, {}, {}
+    n_lab = V.shape[0] - a.burn  # frames labelled (the others only move the running mean)
     for r in range(a.rounds):
         for lab in (("compiled", "scipy") if r % 2 == 0 else ("scipy", "compiled")):
             obs = WaveClusterObserver(THRESHOLDS, labeller=lab)
             obs.setup(info)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             for k0 in range(0, V.shape[0], a.chunk):
                 obs.update(1 + k0, {"V": V[None, k0 : k0 + a.chunk]}, np.ones(1, bool))
             res = obs.result()
-            fps.setdefault(lab, []).append(V.shape[0] / (time.perf_counter() - t))
+            fps.setdefault(lab, []).append(n_lab / (time.perf_counter() - t))
+            cps.setdefault(lab, []).append(n_lab / (time.process_time() - c))
             results[lab] = res
     same = results["compiled"].identical(results["scipy"])
     n_cl = [int(x) for x in results["compiled"]["wave_n_clusters"].values[0]]
-    print(f"observer, {len(THRESHOLDS)} thresholds, frames/s per round: "
+    print(f"observer, {len(THRESHOLDS)} thresholds, labelled frames per wall second, per round: "
           + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in fps.items()))
+    print("  per CPU second: " + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in cps.items()))
     print(f"  clusters per threshold {n_cl}; identical Datasets: {same}; speed-up "
-          f"{max(fps['compiled']) / max(fps['scipy']):.1f}x (best rounds)")
+          f"{max(fps['compiled']) / max(fps['scipy']):.1f}x wall, {max(cps['compiled']) / max(cps['scipy']):.1f}x CPU "
+          "(best rounds)")
     bare = {}
-    for r in range(a.rounds):
+    for _ in range(a.rounds):
         for name, cls in (("compiled", CompiledClusterLabeller), ("scipy", StreamingClusterLabeller)):
             lab = cls((a.L, a.L))
-            t = time.perf_counter()
+            c = time.process_time()
             for k0 in range(0, b05.shape[0], a.chunk):
                 lab.push(b05[k0 : k0 + a.chunk])
             lab.flush()
-            bare.setdefault(name, []).append(b05.shape[0] / (time.perf_counter() - t))
-    print("bare labeller, one binary volume (threshold 0.05), frames/s per round: "
+            bare.setdefault(name, []).append(b05.shape[0] / (time.process_time() - c))
+    print("bare labeller, one binary volume (threshold 0.05), frames per CPU second, per round: "
           + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in bare.items()))
 
     # 3. one Fig. 2d-like task
@@ -111,17 +117,20 @@ def main() -> None:
                                                 observers=[WaveClusterObserver(THRESHOLDS, labeller="scipy")]),
     }
     wall: dict[str, list[float]] = {k: [] for k in runs}
+    cpu: dict[str, list[float]] = {k: [] for k in runs}
     for r in range(a.rounds):
         order = list(runs) if r % 2 == 0 else list(runs)[::-1]
         for k in order:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             runs[k]()
             wall[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
     print(f"Fig. 2d-like task, L = {a.L}, {a.steps} steps (T_eq = {a.steps // 5}), {len(THRESHOLDS)} thresholds:")
-    alone = statistics.median(wall["simulation alone"])
-    for k, v in wall.items():
-        print(f"  {k:24s} " + ", ".join(f"{x:.2f} s" for x in v)
-              + f"  (median {statistics.median(v):.2f} s, {statistics.median(v) / alone:.2f}x the simulation alone)")
+    for name, tab in (("wall", wall), ("CPU", cpu)):
+        alone = statistics.median(tab["simulation alone"])
+        for k, v in tab.items():
+            print(f"  {name:4s} {k:24s} " + ", ".join(f"{x:.2f} s" for x in v)
+                  + f"  (median {statistics.median(v):.2f} s, {statistics.median(v) / alone:.2f}x the simulation alone)")
 
 
 if __name__ == "__main__":

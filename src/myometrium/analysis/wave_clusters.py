@@ -34,16 +34,32 @@ The alternative ``|V - V*|`` with V* the site's mean over a warm-up window is av
 
 Streaming labelling
 -------------------
-:class:`StreamingClusterLabeller` labels each chunk of time with :func:`scipy.ndimage.label`
-(3-D, 6-connectivity) and merges labels across the periodic edges and across the boundary with the
-previous chunk through :func:`scipy.sparse.csgraph.connected_components` on the label-equivalence
-graph. A cluster is finalised as soon as it no longer touches the last time slice of the current
-chunk, so memory is one chunk plus one L x L slice of open labels, whatever the run length.
+Two implementations give the same clusters (sizes, spans, first and last frames), finalised at the
+same pushes:
+
+* :class:`ThresholdLabeller` (the default of :class:`WaveClusterObserver`, ``labeller="compiled"``)
+  and its binary-volume face :class:`CompiledClusterLabeller`: compiled
+  (:mod:`myometrium.kernels.clusters`), frame by frame, for every threshold of a member in one
+  pass over the frame -- running mean and amplitude, the neighbour condition as the minimum of the
+  amplitude over the five-point stencil, then a Hoshen-Kopelman-style union-find joining the
+  frame's active sites to each other and to the clusters still open from the previous frame. A
+  cluster is final as soon as no site of the current frame joins it; memory is a few L x L
+  arrays per threshold plus the open clusters.
+* :class:`StreamingClusterLabeller` (``labeller="scipy"``, the reference): labels each chunk of
+  time with :func:`scipy.ndimage.label` (3-D, 6-connectivity) and merges labels across the periodic
+  edges and across the boundary with the previous chunk through
+  :func:`scipy.sparse.csgraph.connected_components` on the label-equivalence graph. A cluster is
+  finalised as soon as it no longer touches the last time slice of the current chunk, so memory is
+  one chunk plus one L x L slice of open labels, whatever the run length.
+
+At L = 64 with Fig. 2d's five thresholds the compiled observer is several times faster than the
+scipy one (``benchmarks/wave_clusters.py``, BENCHMARKS.md).
 
 References
 ----------
 Ferro, Somazzi & Sornette, Sec. 3.1 and Fig. 2d; H. Sakaguchi (2024), noise-induced waves in
-excitable media (the cluster definition).
+excitable media (the cluster definition); J. Hoshen and R. Kopelman (1976), Phys. Rev. B 14, 3438
+(cluster labelling with an equivalence forest).
 """
 
 from __future__ import annotations
