@@ -109,11 +109,11 @@ def main() -> None:
           + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in bare.items()))
 
     # 3. one Fig. 2d-like task
-    c = cfg(a.steps, a.steps // 5)
+    task = cfg(a.steps, a.steps // 5)
     runs = {
-        "simulation alone": lambda: simulate(c, member_ids=[0]),
-        "with compiled observer": lambda: simulate(c, member_ids=[0], observers=[WaveClusterObserver(THRESHOLDS)]),
-        "with scipy observer": lambda: simulate(c, member_ids=[0],
+        "simulation alone": lambda: simulate(task, member_ids=[0]),
+        "with compiled observer": lambda: simulate(task, member_ids=[0], observers=[WaveClusterObserver(THRESHOLDS)]),
+        "with scipy observer": lambda: simulate(task, member_ids=[0],
                                                 observers=[WaveClusterObserver(THRESHOLDS, labeller="scipy")]),
     }
     wall: dict[str, list[float]] = {k: [] for k in runs}
