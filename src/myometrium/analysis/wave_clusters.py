@@ -52,8 +52,9 @@ same pushes:
   finalised as soon as it no longer touches the last time slice of the current chunk, so memory is
   one chunk plus one L x L slice of open labels, whatever the run length.
 
-At L = 64 with Fig. 2d's five thresholds the compiled observer is several times faster than the
-scipy one (``benchmarks/wave_clusters.py``, BENCHMARKS.md).
+At L = 64 with Fig. 2d's five thresholds the compiled observer is 7 (oscillating, 8 % of
+site-time active) to 18 (avalanches, 0.2 % active) times faster than the scipy one, and adds about
+0.9 times the kernel's time to a Fig. 2d task (``benchmarks/wave_clusters.py``, BENCHMARKS.md).
 
 References
 ----------
