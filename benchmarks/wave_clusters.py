@@ -14,7 +14,8 @@
    neighbour condition, labelling) fed the recorded frames in engine-sized chunks, for both
    labellers, checked to give the same Dataset; and of the bare labellers on the binary volume of
    threshold 0.05 (no amplitude).
-3. One Fig. 2d-like task, ``--steps`` steps with T_eq = steps / 5: the simulation alone, with an
+3. One Fig. 2d-like task, ``--steps`` steps with T_eq = ``--eq`` (default 4,000 steps, the quick
+   profile's: 2 T_m, so that the running mean has forgotten its start): the simulation alone, with an
    observer that is fed V every step and does nothing (the engine's share: recording, hand-over),
    with the compiled observer, with the scipy observer, interleaved in ``--rounds`` rounds; prints
    the times and the ratios to the simulation alone. ``--threads`` Numba threads (default 1, as
@@ -44,8 +45,9 @@ def main() -> None:
     ap.add_argument("--burn", type=int, default=4000)
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--chunk", type=int, default=1024, help="frames per observer update (the engine's chunk)")
-    ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=12000)
+    ap.add_argument("--eq", type=int, default=4000)
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
 
@@ -134,7 +136,7 @@ def main() -> None:
           + "; ".join(f"{k} {', '.join(f'{x:.0f}' for x in v)}" for k, v in bare.items()))
 
     # 3. one Fig. 2d-like task
-    task = cfg(a.steps, a.steps // 5)
+    task = cfg(a.steps, a.eq)
     runs = {
         "simulation alone": lambda: simulate(task, member_ids=[a.member]),
         "with a do-nothing observer": lambda: simulate(task, member_ids=[a.member], observers=[FedOnly()]),
@@ -151,7 +153,7 @@ def main() -> None:
             runs[k]()
             wall[k].append(time.perf_counter() - t)
             cpu[k].append(time.process_time() - c)
-    print(f"Fig. 2d-like task, L = {a.L}, {a.steps} steps (T_eq = {a.steps // 5}), {len(THRESHOLDS)} thresholds, "
+    print(f"Fig. 2d-like task, L = {a.L}, {a.steps} steps (T_eq = {a.eq}), {len(THRESHOLDS)} thresholds, "
           f"{a.threads} Numba thread(s):")
     for name, tab in (("wall", wall), ("CPU", cpu)):
         alone = statistics.median(tab["simulation alone"])
