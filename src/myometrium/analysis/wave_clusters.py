@@ -53,8 +53,8 @@ same pushes:
   one chunk plus one L x L slice of open labels, whatever the run length.
 
 At L = 64 with Fig. 2d's five thresholds the compiled observer is 7 (oscillating, 8 % of
-site-time active) to 18 (avalanches, 0.2 % active) times faster than the scipy one, and adds about
-0.9 times the kernel's time to a Fig. 2d task (``benchmarks/wave_clusters.py``, BENCHMARKS.md).
+site-time active) to 18 (avalanches, 0.2 % active) times faster than the scipy one, and adds
+0.5-1.1 times the kernel's time to a Fig. 2d task (``benchmarks/wave_clusters.py``, BENCHMARKS.md).
 
 References
 ----------

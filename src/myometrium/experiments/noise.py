@@ -38,17 +38,18 @@ same lattice and the same tissue realisations (same seed).
   clusters per run) per boundary n_c, thresholds {0.03, 0.04, 0.05, 0.06, 0.08}, and the
   own-boundary variant at threshold 0.05. At L = 20: 2.7e8 site-steps for 2c, 2 x 1.5e8 for 2d,
   plus 36 tail fits (1-4 s each). Labelling the wave clusters at 5 thresholds
-  (:class:`~myometrium.analysis.wave_clusters.WaveClusterObserver`, compiled labeller) adds about
-  0.9 times the kernel's time to a task, the scipy labeller about 10 times (L = 64, one thread,
-  CPU time, realisation 2 at alpha = 0.171: 0.30 s of simulation, 0.56 s with the compiled
-  observer, 3.4 s with the scipy one for 6,000 steps; ``benchmarks/wave_clusters.py``,
-  BENCHMARKS.md; 2-core AMD EPYC, shared and loaded). Measured on that machine under a load of ~10
+  (:class:`~myometrium.analysis.wave_clusters.WaveClusterObserver`, compiled labeller) adds
+  0.5-1.1 times the kernel's time to a task, the scipy labeller 6.5-8 times (L = 64, one thread,
+  CPU time of 12,000 steps with T_eq = 4,000: 0.51 s of simulation alone; with the compiled
+  observer 0.77 s for a realisation past its own boundary, 1.07 s for one still oscillating; with
+  the scipy one 3.82 s and 4.60 s; ``benchmarks/wave_clusters.py``, BENCHMARKS.md; 2-core AMD
+  EPYC, shared and loaded). Measured on that machine under a load of ~10
   (so 4-5 times slower than idle cores), with the scipy labeller: 2c 90 s, 2d 240 s. The
   boundary itself (shared with Fig. 2a, cached in the store) is not counted.
 * ``paper``: L = 64 and the paper's window, T = 2^15 time units = 327,680 steps (T_eq = T/2);
   2c on the same (n_c, alpha) grid, 1 realisation per point (the paper does not state its number);
-  2d with M = 10 realisations per n_c (as the boundary), all thresholds: about 0.7 CPU-hours of
-  labelling for ~180 runs with the compiled labeller (about 8.5 with the scipy one).
+  2d with M = 10 realisations per n_c (as the boundary), all thresholds: about 0.3-0.6 CPU-hours
+  of labelling for ~180 runs with the compiled labeller (3.4-4.3 with the scipy one).
 
 References
 ----------
