@@ -49,3 +49,60 @@ def test_bad_folds():
     X = np.zeros((6, 2))
     with pytest.raises(ParameterError, match="folds"):
         out_of_fold_scores(X, np.r_[np.ones(3), np.zeros(3)], np.r_[0, 1, 2, 0, 1, 2], folds=4)
+
+
+def test_spatial_features_join_the_twelve():
+    # the signal sits in the two spatial features only (d = 1 each): the best single feature is one of
+    # them, with AUC Phi(1 / sqrt 2) = 0.760, and the combination reaches Phi(sqrt 2 / sqrt 2) = 0.841
+    from myometrium.analysis.combined import FEATURES
+    from myometrium.analysis.spatial import SPATIAL
+
+    rng = np.random.default_rng(7)
+    M = 300
+    sp = rng.standard_normal((1, 2, M, 2))
+    sp[:, 0] += 1.0
+    sp = xr.DataArray(sp, dims=("nc", "cls", "member", "spatial"),
+                      coords={"nc": [0.7], "cls": ["transition", "null"], "spatial": list(SPATIAL)})
+    ds = combined_sentinel(_tau(M=M, d=0.0, seed=8), spatial_tau=sp, folds=5)
+    assert list(ds["feature"].values) == list(FEATURES)
+    assert str(ds["best_single"].values[0]) in ("moran/all", "spatial_var/all")
+    assert float(ds["auc_best_single"][0]) == pytest.approx(norm.cdf(1 / np.sqrt(2)), abs=0.05)
+    assert float(ds["auc_combined"][0]) == pytest.approx(norm.cdf(1.0), abs=0.05)
+
+
+def test_frozen_model_scores_as_sklearn():
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from myometrium.analysis.combined import FEATURES, fit_combined
+
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((80, 14)) * np.linspace(0.5, 3, 14) + np.linspace(-1, 1, 14)
+    y = (X[:, 0] + 0.5 * X[:, 12] + rng.standard_normal(80) > 0).astype(int)
+    X[:, 3] = 0.25  # a constant feature is dropped
+    m = fit_combined(X, y)
+    assert FEATURES[3] not in m.features and len(m.features) == 13
+    keep = [FEATURES.index(f) for f in m.features]
+    ref = make_pipeline(StandardScaler(), LogisticRegression(max_iter=1000)).fit(X[:, keep], y)
+    Xt = rng.standard_normal((20, 14))
+    np.testing.assert_allclose(m.score(Xt[:, m.index]), ref.decision_function(Xt[:, keep]), rtol=1e-10, atol=1e-10)
+    assert hash(m) == hash(fit_combined(X, y))  # frozen and deterministic: a store key
+
+
+def test_features_are_kendall_taus_of_the_curves():
+    from myometrium.analysis.combined import sentinel_features
+
+    rng = np.random.default_rng(9)
+    ews = rng.standard_normal((3, 10, 4, 3))
+    sp = rng.standard_normal((3, 10, 2))
+    f = sentinel_features(ews, sp)
+    import scipy.stats
+
+    for b in range(3):
+        for j in range(12):
+            ref = scipy.stats.kendalltau(np.arange(10), ews[b, :, j // 3, j % 3]).statistic
+            assert f[b, j] == pytest.approx(ref, abs=1e-15)
+        for q in range(2):
+            assert f[b, 12 + q] == pytest.approx(scipy.stats.kendalltau(np.arange(10), sp[b, :, q]).statistic,
+                                                 abs=1e-15)
