@@ -213,8 +213,14 @@ class CombinedModel:
     def score(self, x: np.ndarray) -> np.ndarray:
         """Decision score of (..., len(features)) features (NaN where any feature is NaN)."""
         x = np.asarray(x, dtype=float)
-        z = (x - np.asarray(self.mean)) / np.asarray(self.scale)
-        return z @ np.asarray(self.coef) + self.intercept
+        if x.shape[-1] != len(self.features):
+            raise ParameterError("x", f"an array (..., {len(self.features)})", x.shape)
+        # summed feature by feature, in order: the same bits whatever the leading shape (a matrix
+        # product's summation order depends on it), so a member scores alike in any batch
+        out = np.full(x.shape[:-1], float(self.intercept))
+        for j in range(len(self.features)):
+            out = out + self.coef[j] * ((x[..., j] - self.mean[j]) / self.scale[j])
+        return out
 
     def to_dict(self) -> dict:
         return {"features": list(self.features), "mean": list(self.mean), "scale": list(self.scale),
