@@ -173,7 +173,61 @@ def test_closed_loop_claims_rows(cl1):
     from myometrium.claims.common import FAILS, HOLDS, NA
 
     rows = claims_CL1(cl1[1])
-    assert len(rows) == 4 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+    # protection, theta, trade-off, effort, and one term row per pulse law (exp, rate)
+    assert len(rows) == 6 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+    assert "exp pulses" in rows[4]["claim"] and "rate pulses" in rows[5]["claim"]
+    assert rows[2]["verdict"] == NA  # one (kappa, w) point only: no trend to measure
+
+
+def test_term_runs_both_pulse_laws(cl1):
+    setup, ds = cl1
+    assert list(ds["loop"].values) == ["open", "closed", "closed-rate"]
+    assert list(ds["term_law"].values) == ["none", "exp", "rate"]
+    dt = setup.dt
+    t = ds["term_decision_step"].values * dt
+    for lp in ("closed", "closed-rate"):
+        p = SentinelParams(**dict(setup.sentinel(law=str(ds["term_law"].sel(loop=lp).values)).to_dict()))
+        assert p.tau_p == pytest.approx(setup.lift / setup.rate) and p.lift == pytest.approx(setup.lift)
+        al = ds["term_alpha"].sel(loop=lp).values
+        al0 = ds["term_alpha"].sel(loop="open").values
+        on = ds["term_pulse_on"].sel(loop=lp).values
+        for m in range(al.shape[0]):
+            exp = al0[m] + sum(pulse_offset(t - t[d], p) for d in np.flatnonzero(on[m]))
+            np.testing.assert_allclose(al[m], exp, rtol=0, atol=1e-12)
+
+
+def test_joint_sweep_variants_are_the_full_grid():
+    import itertools
+
+    from myometrium.experiments.closed_loop import LoopSetup
+
+    s = LoopSetup(thetas=(0.3,), kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0))
+    v = s.variants()
+    k0, w0 = s.lift / (s.stride * s.dt), s.stride * s.dt
+    grid = {(round(p.kappa, 15), round(p.width, 15)) for _, p in v[1:] if p.theta == s.theta}
+    want = {(round(a * k0, 15), round(b * w0, 15)) for a, b in itertools.product((0.5, 1.0, 2.0), repeat=2)}
+    assert grid == want and len(v) == 1 + 9 + 1
+    assert v[0][1].kappa == 0.0 and v[0][1].lift == 0.0  # the open loop pulses nothing
+
+
+def _tradeoff_ds(gain):
+    import xarray as xr
+
+    lift = np.array([0.0, 0.05, 0.025, 0.1, 0.05])
+    n = lift.size
+    return xr.Dataset({"time_gained": ("variant", np.asarray(gain, float)),
+                       "effort_transition": ("variant", 1.0 + lift),
+                       "false_pulse_frac": ("variant", np.zeros(n))},
+                      coords={"theta": ("variant", np.full(n, 0.5)), "lift": ("variant", lift),
+                              "kappa": ("variant", lift / 5), "width": ("variant", np.full(n, 5.0))})
+
+
+def test_tradeoff_claim_reads_the_trend():
+    from myometrium.claims.closed_loop import claim_tradeoff
+    from myometrium.claims.common import FAILS, HOLDS
+
+    assert claim_tradeoff(_tradeoff_ds([0, 100, 50, 300, 120]))["verdict"] == HOLDS
+    assert claim_tradeoff(_tradeoff_ds([0, 100, 150, 20, 90]))["verdict"] == FAILS
 
 
 def _cli(args, capsys):
@@ -185,7 +239,10 @@ def _cli(args, capsys):
 
 
 @pytest.mark.parametrize("bad", [["--theta", "1.5"], ["--theta", "-2"], ["--kappa", "-1"], ["--width", "0"],
-                                 ["--decision-stride", "100"], ["--nc", "0", "--subset", "controlled"]])
+                                 ["--width", "-3"], ["--decision-stride", "100"], ["--decision-stride", "0"],
+                                 ["--nc", "0", "--subset", "controlled"], ["--nc", "1", "--subset", "uncontrolled"],
+                                 ["--law", "step"], ["--term-law", "pulse"], ["--kappa-factors", "0.5,-1"],
+                                 ["--width-factors", "0"], ["--W", "2"]])
 def test_cli_bad_input_one_line_exit_2_nothing_written(bad, tmp_path, capsys):
     out = tmp_path / "o"
     args = ["--nc", "0.5", "--L", "8", "--alpha-c", "0.1", "--out", str(out), "--json", *bad]
@@ -222,3 +279,17 @@ def test_exponential_law_alpha():
         ts = ds["pulse_time"].values[ds["pulse_member"].values == b]
         exp = SCHED.alpha(t) + sum(np.where(t >= s, 0.08 * np.exp(-(t - s) / 30.0), 0.0) for s in ts)
         np.testing.assert_allclose(ds["ctrl_alpha"].values[b], exp, rtol=0, atol=1e-12)
+
+
+def test_closed_loop_figure_draws_every_term_law(cl1):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from myometrium.plotting.closed_loop import plot_closed_loop
+
+    fig = plot_closed_loop(cl1[1])
+    labels = [t.get_text() for t in fig.axes[3].get_legend().get_texts()]
+    assert labels == ["exp pulses", "rate pulses"]
+    # panel (b): one trade-off curve per width, through the grid's points at the default theta
+    line = fig.axes[1].get_lines()[0]
+    np.testing.assert_array_equal(line.get_xdata(), cl1[1]["false_pulse_frac"].values[[1]])

@@ -74,28 +74,64 @@ def claim_effort_measured(ds: xr.Dataset) -> dict[str, str]:
     return row(claim, measured, abs(ec - eo) <= 0.1 * eo)
 
 
-def claim_term_not_blocked(ds: xr.Dataset) -> dict[str, str]:
+def _grid(ds: xr.Dataset) -> list[int]:
+    """Variants of the joint kappa x w sweep: the default theta, closed (the thetas' variants excluded)."""
+    d = _default(ds)
+    return [i for i in range(1, ds.sizes["variant"]) if float(ds["theta"][i]) == float(ds["theta"][d])]
+
+
+def claim_tradeoff(ds: xr.Dataset) -> dict[str, str]:
+    """The joint kappa x w sweep: a larger pulse lift kappa w buys protection at a price in effort --
+    over the grid, Kendall's tau between the lift and the median time gained is > 0 and between the
+    lift and the transition ensemble's mean effort is > 0."""
+    claim = ("Pulse height and length trade protection for effort: across the joint kappa x w sweep "
+             "a larger lift kappa w gains more time and costs more effort (Sec. 4)")
+    from scipy.stats import kendalltau
+
+    g = _grid(ds)
+    lift = np.array([float(ds["lift"][i]) for i in g]) if "lift" in ds else \
+        np.array([float(ds["kappa"][i] * ds["width"][i]) for i in g])
+    if np.unique(lift).size < 3:
+        return row(claim, f"{np.unique(lift).size} distinct lifts (need 3 for a trend)", None)
+    gain = np.array([float(ds["time_gained"][i]) for i in g])
+    eff = np.array([float(ds["effort_transition"][i]) for i in g])
+    fal = np.array([float(ds["false_pulse_frac"][i]) for i in g])
+    tg = kendalltau(lift, gain).statistic
+    te = kendalltau(lift, eff).statistic
+    order = np.argsort(lift, kind="stable")
+    pts = "; ".join(f"kappa w={lift[j]:.3g} (kappa={float(ds['kappa'][g[j]]):.3g}, w={float(ds['width'][g[j]]):g}): "
+                    f"gained {gain[j]:.4g}, false {fal[j]:.2f}, effort {eff[j]:.4g}" for j in order)
+    measured = f"tau(lift, time gained) = {tg:+.2f}, tau(lift, effort) = {te:+.2f} over {len(g)} points; {pts}"
+    if not np.isfinite(gain).any():
+        return row(claim, measured, None)
+    return row(claim, measured, bool(np.isfinite(tg) and tg > 0 and np.isfinite(te) and te > 0))
+
+
+def claim_term_not_blocked(ds: xr.Dataset, loop: str = "closed") -> dict[str, str]:
     """Term: with control withdrawn fast, every member reaches global oscillation with the loop
-    closed as with it open (the sentinel does not block labour)."""
+    closed as with it open (the sentinel does not block labour). ``loop``: "closed" (the term
+    experiment's pulse law) or "closed-<law>" (the other law, side by side)."""
+    law = str(ds["term_law"].sel(loop=loop).values) if "term_law" in ds.coords else "rate"
     claim = ("The sentinel does not block labour: a fast withdrawal of control gives global "
-             "oscillation with the loop closed (Sec. 4, the active release of the brake)")
+             f"oscillation with the loop closed ({law} pulses; Sec. 4, the active release of the brake)")
     ro = ds["term_reached"].sel(loop="open").values
-    rc = ds["term_reached"].sel(loop="closed").values
+    rc = ds["term_reached"].sel(loop=loop).values
     o = ds["term_onset_time"].sel(loop="open").values
-    c = ds["term_onset_time"].sel(loop="closed").values
+    c = ds["term_onset_time"].sel(loop=loop).values
     delay = np.nanmedian(c - o) if np.isfinite(c - o).any() else np.nan
-    pulses = float(ds["term_n_pulses"].sel(loop="closed").mean())
-    measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f}; median delay of onset "
-                f"{delay:.4g} time units; {pulses:.2f} pulses per member")
+    pulses = float(ds["term_n_pulses"].sel(loop=loop).mean())
+    measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f} ({int(rc.sum())}/{rc.size}); median "
+                f"delay of onset {delay:.4g} time units; {pulses:.2f} pulses per member")
     if not ro.any():
         return row(claim, measured + " (no onset even with the loop open)", None)
     return row(claim, measured, bool(rc.mean() >= ro.mean()))
 
 
 def claims_CL1(ds: xr.Dataset) -> list[dict[str, str]]:
-    """All claims of Fig. CL1."""
-    return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_effort_measured(ds),
-            claim_term_not_blocked(ds)]
+    """All claims of Fig. CL1 (one term row per closed-loop pulse law)."""
+    loops = [str(v) for v in ds["loop"].values if str(v) != "open"]
+    return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_tradeoff(ds),
+            claim_effort_measured(ds)] + [claim_term_not_blocked(ds, lp) for lp in loops]
 
 
 def _coarse(ds: xr.Dataset) -> bool:

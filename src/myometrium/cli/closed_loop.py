@@ -27,6 +27,10 @@ def register(app: typer.Typer) -> None:
         subset: Annotated[str, Opt("--subset", help="cells the statistic is averaged on: controlled, uncontrolled, all")] = "controlled",
         metric: Annotated[str, Opt("--metric", help="avgpower, maxpower, avgpeak or maxpeak")] = "avgpower",
         W: Annotated[int, Opt("--W", help="look-back of tau_K in windows")] = 24,
+        law: Annotated[str, Opt("--law", help="pulse law of the protection runs: rate (d alpha/dt = -r + kappa u) or exp")] = "rate",
+        term_law: Annotated[str, Opt("--term-law", help="pulse law of the term runs' closed loop (the other law runs beside it)")] = "exp",
+        kappa_factors: Annotated[str, Opt("--kappa-factors", help="joint sweep: kappa factors 'a,b' (x every --width-factors; empty: none)")] = "",
+        width_factors: Annotated[str, Opt("--width-factors", help="joint sweep: w factors 'a,b' (x every --kappa-factors)")] = "",
         decision_stride: Annotated[int | None, Opt("--decision-stride", help="steps between decisions (a divisor of --stride; default --stride)")] = None,
         sigma_obs: Annotated[float, Opt("--sigma-obs", help="observation noise sigma_V")] = 0.1,
         L: Annotated[int, Opt("--L", help="lattice side")] = 64,
@@ -46,6 +50,7 @@ def register(app: typer.Typer) -> None:
         from ..experiments.base import Profile
         from ..experiments.closed_loop import LoopSetup, check, ensembles
         from ..experiments.ews import resolve_alpha_c
+        from .noise import parse_grid
 
         if not 0.0 <= nc <= 1.0:
             raise ParameterError("--nc", "in [0, 1]", nc)
@@ -55,10 +60,16 @@ def register(app: typer.Typer) -> None:
             raise ParameterError("--kappa", ">= 0", kappa)
         if width is not None and width <= 0:
             raise ParameterError("--width", "> 0", width)
+        kf = parse_grid(kappa_factors, "kappa-factors") if kappa_factors.strip() else []
+        wf = parse_grid(width_factors, "width-factors") if width_factors.strip() else []
+        for name, fs in (("--kappa-factors", kf), ("--width-factors", wf)):
+            if any(not f > 0 for f in fs):
+                raise ParameterError(name, "factors > 0", fs)
         setup = LoopSetup(L=L, D=D, nc=float(nc), members=members, dt=dt, n_burn=n_burn, n_ramp=n_ramp,
                           window=n_win, stride=stride, sigma=sigma, sigma_obs=sigma_obs, W=W, theta=theta,
-                          thetas=(), kappa_factors=(), width_factors=(), kappa0=kappa, width0=width,
-                          decision_stride=decision_stride, metric=metric, subset=subset)
+                          thetas=(), kappa_factors=tuple(kf), width_factors=tuple(wf), kappa0=kappa,
+                          width0=width, decision_stride=decision_stride, metric=metric, subset=subset,
+                          law=law, term_law=term_law, term_laws=tuple(dict.fromkeys((term_law, "exp", "rate"))))
         check(setup)  # bad sentinel parameters or an empty subset: refused before anything is written
         with run_context(out, prefix="myometrium-closed-loop-", workers=workers, progress=not as_json) as ctx:
             root = Path(ctx.out)
@@ -85,7 +96,13 @@ def register(app: typer.Typer) -> None:
                 r = res[loop]
                 typer.echo(f"{loop:<6} reached {r['frac_reached']:.2f}  pulses/member {r['pulses_transition']:.2f}  "
                            f"false-pulse fraction {r['false_pulse_frac']:.2f}  effort {r['effort_transition']:.4g}  "
-                           f"term reached {r['term_frac_reached']:.2f}")
+                           f"term reached {r['term_frac_reached']:.2f} ({r['term_law']} pulses)")
+            for lp, r in res["term_other_laws"].items():
+                typer.echo(f"term with {r['term_law']} pulses: reached {r['term_frac_reached']:.2f}")
+            for v in res["variants"][2:]:
+                typer.echo(f"variant {v['name']}: reached {v['frac_reached']:.2f}  time gained "
+                           f"{v['time_gained']:.4g}  false-pulse fraction {v['false_pulse_frac']:.2f}  "
+                           f"effort {v['effort_transition']:.4g}")
             typer.echo(f"median time gained {res['closed']['time_gained']:.4g}; alpha_c={res['alpha_c']:.4f}; "
                        f"wall {wall:.1f} s")
 
@@ -112,10 +129,26 @@ def _summary(ds) -> dict:
             "pulse_times_transition": [(ds["decision_step"].values[np.flatnonzero(p)] * ds.attrs["dt"]).tolist()
                                        for p in tr["pulse_on"].values],
             "term_frac_reached": float(te["term_reached"].mean()),
+            "term_law": str(te["term_law"].values),
             "term_onset_time": te["term_onset_time"].values,
             "term_n_pulses": te["term_n_pulses"].values,
             "term_effort": te["term_effort"].values,
         }
+    out["term_other_laws"] = {}
+    for lp in ds["loop"].values[2:]:
+        te = ds.sel(loop=lp)
+        out["term_other_laws"][str(lp)] = {
+            "term_law": str(te["term_law"].values),
+            "term_frac_reached": float(te["term_reached"].mean()),
+            "term_onset_time": te["term_onset_time"].values,
+            "term_n_pulses": te["term_n_pulses"].values,
+        }
+    out["variants"] = [{"name": str(ds["variant"].values[v]), "theta": float(ds["theta"][v]),
+                        "kappa": float(ds["kappa"][v]), "width": float(ds["width"][v]),
+                        "lift": float(ds["lift"][v]),
+                        **{k: float(ds[k][v]) for k in ("frac_reached", "time_gained", "false_pulse_frac",
+                                                         "pulses_transition", "effort_transition", "effort_null")}}
+                       for v in range(ds.sizes["variant"])]
     return out
 
 

@@ -8,14 +8,30 @@ one n_c (D = 1, process noise sigma, observed V with sigma_V):
 **Protection** -- the transition ensemble of Fig. 5 (alpha ramped from alpha_c + 0.2 at the SI's
 rate), continued past alpha_c by ``overshoot`` so that the open loop does reach global oscillation;
 the **null** ensemble the same ramp 0.4 higher (the Fig. 5 null class, as far). Each member runs
-with the loop open and with the loop closed at each sentinel variant (theta, kappa, w varied one at
-a time around the defaults). Open and closed runs of a member share its tissue and noise (common
+with the loop open and with the loop closed at each sentinel variant: theta varied around the
+default, and kappa and w swept *jointly* (every pair of ``kappa_factors`` x ``width_factors`` at the
+default theta), so that protection, false alarms and effort can be drawn as trade-off curves over
+the pulse's height and length. Open and closed runs of a member share its tissue and noise (common
 random numbers), so the time gained is a per-member difference.
 
 **Term** -- control withdrawn on purpose: alpha held at alpha_c + 0.2, then dropped to 0 at
 ``term_factor`` times the SI's rate (the fast release of the brake that the paper's
 robustness-flexibility argument makes the trigger of labour), loop open and closed (default
-sentinel). The claim: labour still happens with the loop closed.
+sentinel), the closed loop with each pulse law of ``term_laws``. The claim: labour still happens with
+the loop closed.
+
+**Which pulse law.** Sec. 4 gives the rate form d alpha/dt = -r + kappa u(t) and calls the transient
+offset alpha + Delta alpha exp(-(t - t*)/tau_p) equivalent. They agree for one pulse over times short
+against tau_p (the rate form is the tau_p -> infinity limit of the offset with Delta alpha = kappa w),
+which is the protection experiment's question: does a pulse arrest the drift for the rest of the
+ramp. They differ in what lasts: under the rate form every pulse shifts the member's whole remaining
+schedule up by kappa w for good, so the pulses are a ratchet -- n false or late pulses undo n kappa w
+of any later withdrawal, and a term withdrawal of alpha_c + 0.2 is blocked by (alpha_c + 0.2) /
+(kappa w) pulses, a handful at the defaults. A hormonal pulse is cleared: the offset relaxes to the
+schedule, so the controller's own withdrawal wins once the alarms stop. The term experiment therefore
+uses the transient offset (``term_law = "exp"``, tau_p = lift / r: the SI's drift time for the lift)
+and also runs the rate form (``term_laws``) so that the two results stand side by side; the
+protection experiment keeps the paper's rate form (``law``).
 
 Measured per member: whether and when the tissue reaches **global oscillation** (the rolling
 avgpower over all cells above ``p_osc``; the observed floor is sigma_V^2 = 0.01 plus the process
@@ -49,7 +65,7 @@ from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfi
 from .base import FigureSpec, Profile, RunContext, lazy, run
 
 __all__ = ["FIGURES", "LoopSetup", "MemberArgs", "check", "compute", "ensembles", "run_member", "setup_for",
-           "summarise"]
+           "summarise", "term_variants"]
 
 CLASSES = ("transition", "null")
 #: master seeds: transition, null, term (member k of a class is member k of that seed, open or closed)
@@ -73,6 +89,11 @@ class LoopSetup:
         start in the burn-in, where the initial state relaxes, are not searched).
     term_factor : the term withdrawal's rate in units of the SI's rate; alpha is held at
         alpha_c + 0.2 for :attr:`term_hold` steps before it.
+    law : the pulse law of the protection experiment ("rate": the paper's d alpha/dt = -r + kappa u).
+    term_law : the pulse law of the term experiment's closed loop ("exp": the transient offset,
+        module docstring), reported as loop "closed".
+    term_laws : the laws the term experiment runs (the others as loops "closed-<law>").
+    tau_factor : tau_p of the exponential law in units of lift / r (1: the drift time for the lift).
     kappa0, width0 : the default pulse height and width (None: lift / (Delta dt) and Delta dt).
     decision_stride : steps between the sentinel's decisions (None: Delta).
     metric, subset : the sentinel's statistic.
@@ -103,6 +124,27 @@ class LoopSetup:
     decision_stride: int | None = None
     metric: str = "avgpower"
     subset: str = "controlled"
+    law: str = "rate"
+    term_law: str = "exp"
+    term_laws: tuple[str, ...] = ("exp", "rate")
+    tau_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        from ..analysis.sentinel import LAWS
+
+        for name, v in (("law", self.law), ("term_law", self.term_law)):
+            if v not in LAWS:
+                raise ParameterError(name, f"one of {LAWS}", v)
+        if not all(v in LAWS for v in self.term_laws) or self.term_law not in self.term_laws:
+            raise ParameterError("term_laws", f"laws from {LAWS} that include term_law ({self.term_law!r})",
+                                 self.term_laws)
+        if len(set(self.term_laws)) != len(self.term_laws):
+            raise ParameterError("term_laws", "distinct laws", self.term_laws)
+        for name, fs in (("kappa_factors", self.kappa_factors), ("width_factors", self.width_factors)):
+            if any(isinstance(f, bool) or not np.isfinite(f) or f <= 0 for f in fs):
+                raise ParameterError(name, "finite factors > 0", fs)
+        if not np.isfinite(self.tau_factor) or self.tau_factor <= 0:
+            raise ParameterError("tau_factor", "> 0", self.tau_factor)
 
     @property
     def term_hold(self) -> int:
@@ -124,23 +166,33 @@ class LoopSetup:
         s = self.n_burn + self.ramp_steps
         return -(-s // self.stride) * self.stride
 
-    def sentinel(self, theta: float | None = None, kappa_factor: float = 1.0, width_factor: float = 1.0
-                 ) -> SentinelParams:
+    def sentinel(self, theta: float | None = None, kappa_factor: float = 1.0, width_factor: float = 1.0,
+                 law: str | None = None) -> SentinelParams:
+        """The sentinel of one variant; the exponential law's lift is the rate law's kappa w and its
+        tau_p = tau_factor * lift / r."""
         w0 = self.stride * self.dt if self.width0 is None else self.width0
         k0 = self.lift / (self.stride * self.dt) if self.kappa0 is None else self.kappa0
+        kappa, width = kappa_factor * k0, width_factor * w0
+        lift = kappa * width if kappa * width > 0 else self.lift
         return SentinelParams(theta=self.theta if theta is None else float(theta),
-                              kappa=kappa_factor * k0, width=width_factor * w0,
+                              kappa=kappa, width=width, law=self.law if law is None else law,
+                              delta_alpha=lift, tau_p=self.tau_factor * lift / self.rate,
                               refractory=self.window * self.dt, W=self.W, window=self.window,
                               ews_stride=self.stride,
                               stride=self.stride if self.decision_stride is None else self.decision_stride,
                               metric=self.metric, subset=self.subset)
 
     def variants(self) -> list[tuple[str, SentinelParams]]:
-        """("open", kappa = 0) then the closed-loop variants, default first, no duplicates."""
-        out = [("open", dataclasses.replace(self.sentinel(), kappa=0.0))]
+        """("open", kappa = 0 and no lift) then the closed-loop variants, default first, no duplicates:
+        the thetas at the default pulse, then every (kappa, w) of the joint grid
+        ``kappa_factors`` x ``width_factors`` (each list with the default factor 1 added) at the
+        default theta."""
+        out = [("open", dataclasses.replace(self.sentinel(law="rate"), kappa=0.0))]
         seen = set()
+        kf = sorted(set(self.kappa_factors) | {1.0}) if self.kappa_factors else [1.0]
+        wf = sorted(set(self.width_factors) | {1.0}) if self.width_factors else [1.0]
         cands = [(None, 1.0, 1.0)] + [(t, 1.0, 1.0) for t in self.thetas] + \
-            [(None, k, 1.0) for k in self.kappa_factors] + [(None, 1.0, w) for w in self.width_factors]
+            [(None, k, w) for w in wf for k in kf]
         for t, k, w in cands:
             p = self.sentinel(t, k, w)
             if p in seen:
@@ -156,7 +208,7 @@ def setup_for(profile: Profile) -> LoopSetup:
         tiny=LoopSetup(L=8, nc=0.7, members=4, n_burn=500, n_ramp=1_500, window=256, stride=64, W=8,
                        thetas=(0.3,), kappa_factors=(), width_factors=()),
         quick=LoopSetup(L=16, nc=0.7, members=8, n_burn=500, n_ramp=10_000, window=1_024, stride=128,
-                        thetas=(0.3, 0.7), kappa_factors=(2.0,), width_factors=()),
+                        thetas=(0.3, 0.7), kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0)),
         paper=LoopSetup(),
     )
 
@@ -283,11 +335,19 @@ def _tasks(setup: LoopSetup, ac: float):
                                **common)
                 prot.append(Task(run_member, a, name=f"closed-loop {name} {cls} #{k}"))
     term_tasks = []
-    for name, sp in variants[:2]:  # open, default closed
+    for name, sp in term_variants(setup):
         for k in range(setup.members):
             a = MemberArgs(schedule=term, steps=term_steps, sentinel=sp, seed=SEEDS["term"], member=k, **common)
             term_tasks.append(Task(run_member, a, name=f"term {name} #{k}"))
     return variants, prot, term_tasks, term
+
+
+def term_variants(setup: LoopSetup) -> list[tuple[str, SentinelParams]]:
+    """The term experiment's loops: ("open", ...), ("closed", default sentinel with ``term_law``),
+    then ("closed-<law>", ...) for the other laws of ``term_laws``."""
+    out = [setup.variants()[0], ("closed", setup.sentinel(law=setup.term_law))]
+    out += [(f"closed-{law}", setup.sentinel(law=law)) for law in setup.term_laws if law != setup.term_law]
+    return out
 
 
 def summarise(prot: xr.Dataset, t_end: float) -> dict[str, np.ndarray]:
@@ -339,9 +399,12 @@ def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed
     prot = xr.concat(blocks, dim="variant").assign_coords(
         variant=[v for v, _ in variants], cls=list(CLASSES),
         theta=("variant", [p.theta for _, p in variants]), kappa=("variant", [p.kappa for _, p in variants]),
-        width=("variant", [p.width for _, p in variants]))
-    termd = xr.concat([xr.concat(res[n + j * M: n + (j + 1) * M], dim="member") for j in range(2)], dim="loop")
-    termd = termd.assign_coords(loop=["open", "closed"]).rename(
+        width=("variant", [p.width for _, p in variants]), lift=("variant", [p.lift for _, p in variants]))
+    tv = term_variants(setup)
+    termd = xr.concat([xr.concat(res[n + j * M: n + (j + 1) * M], dim="member") for j in range(len(tv))],
+                      dim="loop")
+    termd = termd.assign_coords(loop=[v for v, _ in tv],
+                                term_law=("loop", ["none"] + [p.law for _, p in tv[1:]])).rename(
         {"decision": "term_decision", "ctrl_window": "term_window", "decision_step": "term_decision_step",
          "ctrl_window_end_step": "term_window_end_step"})
     termd = termd.rename({v: f"term_{v}" for v in termd.data_vars})
@@ -355,6 +418,8 @@ def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed
         "window_steps": setup.window, "stride_steps": setup.stride, "W": setup.W, "p_osc": setup.p_osc,
         "sigma": setup.sigma, "sigma_obs": setup.sigma_obs, "term_rate": setup.term_factor * setup.rate,
         "term_t_withdraw": term.t_burn, "refractory": setup.window * setup.dt,
+        "law": setup.law, "term_law_closed": setup.term_law,
+        "kappa_factors": list(setup.kappa_factors), "width_factors": list(setup.width_factors),
         "task_sim_wall_s_total": wall,
     }
     return out

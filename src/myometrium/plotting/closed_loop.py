@@ -1,11 +1,11 @@
 """Fig. CL1: the sentinel with the loop closed (claims in :mod:`myometrium.claims.closed_loop`).
 
 Four panels: (a) alpha(t) of the transition members, loop open and closed (default sentinel), with
-the pulses marked; (b) the trade-off of every closed-loop variant: fraction of transition members
-reaching global oscillation against the fraction of null members pulsed (marker area: mean
-effort), the open loop as a reference; (c) mean control effort per variant and class;
-(d) term: onset time of global oscillation with the loop closed against open, per member (a
-member that never oscillates is drawn at the run's end).
+the pulses marked; (b) and (c) the trade-off curves of the joint kappa x w sweep: median time gained
+against the fraction of null members pulsed (false alarms) and against the transition ensemble's
+control effort, one curve per pulse width w through its kappas (other thetas as triangles);
+(d) term: onset time of global oscillation with the loop closed against open, per member and per
+pulse law (a member that never oscillates is drawn at the run's end).
 
 References
 ----------
@@ -43,32 +43,47 @@ def plot_closed_loop(ds: xr.Dataset):
         ax[0].axhline(float(ds.attrs["alpha_c"]), color="0.5", ls=":", lw=0.8)
         ax[0].set(xlabel="t", ylabel="$\\alpha$", title="(a) transition: $\\alpha(t)$")
         ax[0].legend(loc="upper right")
-        fr = ds["frac_reached"].values
+        # (b), (c): trade-off curves of the joint kappa x w sweep, one curve per w through its kappas
         fp = ds["false_pulse_frac"].values
+        gain = ds["time_gained"].values
         eff = ds["effort_transition"].values
-        size = 20 + 200 * eff / max(float(np.nanmax(eff)), 1e-30)
-        ax[1].scatter(fp[1:], fr[1:], s=size[1:], color=OKABE_ITO[1], alpha=0.7, label="closed")
-        ax[1].scatter(fp[:1], fr[:1], s=size[:1], color=OKABE_ITO[0], marker="s", label="open")
-        for i in range(1, fr.size):
-            ax[1].annotate(f"{i}", (fp[i], fr[i]), fontsize=6)
-        ax[1].set(xlabel="null members pulsed (false alarms)", ylabel="transition members oscillating",
-                  xlim=(-0.05, 1.05), ylim=(-0.05, 1.05), title="(b) protection vs false alarms")
-        ax[1].legend(loc="lower right")
-        x = np.arange(fr.size)
-        ax[2].bar(x - 0.2, ds["effort_transition"].values, 0.4, label="transition", color=OKABE_ITO[1])
-        ax[2].bar(x + 0.2, ds["effort_null"].values, 0.4, label="null", color=OKABE_ITO[0])
-        ax[2].set_xticks(x, ["open"] + [str(i) for i in range(1, fr.size)])
-        ax[2].set(xlabel="variant", ylabel="$\\int \\bar\\mu\\,dt$", title="(c) control effort")
-        ax[2].legend()
+        th0 = float(ds["theta"][1])
+        grid = [i for i in range(1, ds.sizes["variant"]) if float(ds["theta"][i]) == th0]
+        widths = sorted({float(ds["width"][i]) for i in grid})
+        for c, w in enumerate(widths):
+            idx = sorted((i for i in grid if float(ds["width"][i]) == w), key=lambda i: float(ds["kappa"][i]))
+            col = OKABE_ITO[(c + 1) % len(OKABE_ITO)]
+            ax[1].plot(fp[idx], gain[idx], "o-", color=col, ms=3, lw=0.9, label=f"w={w:g}")
+            ax[2].plot(eff[idx], gain[idx], "o-", color=col, ms=3, lw=0.9, label=f"w={w:g}")
+            for i in idx:
+                ax[1].annotate(f"{float(ds['kappa'][i]):.2g}", (fp[i], gain[i]), fontsize=5)
+        others = [i for i in range(1, ds.sizes["variant"]) if i not in grid]
+        if others:
+            ax[1].plot(fp[others], gain[others], "^", color="0.4", ms=4, label="other theta")
+            ax[2].plot(eff[others], gain[others], "^", color="0.4", ms=4)
+        ax[2].axvline(float(eff[0]), color="0.5", ls=":", lw=0.8, label="open loop")
+        ax[1].axhline(0.0, color="0.5", ls=":", lw=0.8)
+        ax[1].set(xlabel="null members pulsed (false alarms)", ylabel="median time gained",
+                  xlim=(-0.05, 1.05), title="(b) protection vs false alarms (labels: $\\kappa$)")
+        ax[1].legend(loc="best")
+        ax[2].set(xlabel="effort $\\int \\bar\\mu\\,dt$ (transition)", ylabel="median time gained",
+                  title="(c) protection vs effort")
+        ax[2].legend(loc="best")
         o = ds["term_onset_time"].sel(loop="open").values
-        c = ds["term_onset_time"].sel(loop="closed").values
         tmax = float(ds["term_decision_step"].values[-1] * dt)
-        ax[3].plot(np.nan_to_num(o, nan=tmax), np.nan_to_num(c, nan=tmax), "o", mfc="none", color=OKABE_ITO[2])
-        lo = float(np.nanmin(np.concatenate([o, c, [tmax]])))
+        allv = [o, [tmax]]
+        for j, lp in enumerate(v for v in ds["loop"].values if str(v) != "open"):
+            c = ds["term_onset_time"].sel(loop=lp).values
+            allv.append(c)
+            law = str(ds["term_law"].sel(loop=lp).values) if "term_law" in ds.coords else str(lp)
+            ax[3].plot(np.nan_to_num(o, nan=tmax), np.nan_to_num(c, nan=tmax), "os"[j % 2], mfc="none",
+                       color=OKABE_ITO[(j + 2) % len(OKABE_ITO)], label=f"{law} pulses")
+        lo = float(np.nanmin(np.concatenate([np.asarray(v, float) for v in allv])))
         ax[3].plot([lo, tmax], [lo, tmax], color="0.6", ls=":", lw=0.8)
         ax[3].axvline(float(ds.attrs["term_t_withdraw"]), color="0.7", lw=0.8)
-        ax[3].set(xlabel="onset, loop open", ylabel="onset, loop closed",
-                  title="(d) term: withdrawal still gives labour")
+        ax[3].set(xlabel="onset, loop open", ylabel="onset, loop closed (never: run end)",
+                  title="(d) term: withdrawal and labour")
+        ax[3].legend(loc="best")
         fig.tight_layout()
     return fig
 
