@@ -106,3 +106,39 @@ def test_features_are_kendall_taus_of_the_curves():
         for q in range(2):
             assert f[b, 12 + q] == pytest.approx(scipy.stats.kendalltau(np.arange(10), sp[b, :, q]).statistic,
                                                  abs=1e-15)
+
+
+def test_cl3_experiment_on_a_small_ensemble(tmp_path):
+    from sklearn.metrics import roc_auc_score
+
+    from myometrium.claims.closed_loop import claims_CL3
+    from myometrium.experiments.base import RunContext
+    from myometrium.experiments.combined import evaluate, spatial_ensemble
+    from myometrium.experiments.ews import EwsSetup, run_trajectory, trajectory_tasks
+
+    setup = EwsSetup(L=8, ncs=(0.7,), members=4, n_burn=500, n_ramp=1_500, window=256, stride=64)
+    ctx = RunContext(out=tmp_path, workers=1, executor="serial", progress=False)
+    ens = spatial_ensemble(setup, {0.7: 0.125}, ctx)
+    # the same trajectories as Fig. 5: the 12 curves of member 1 of the null class are Fig. 5's bits
+    t = trajectory_tasks(setup, {0.7: 0.125})[setup.members + 1]
+    assert t.args.cls == "null" and t.args.member == 1
+    np.testing.assert_array_equal(ens["ews"].sel(cls="null").isel(nc=0, member=1).values,
+                                  run_trajectory(t.args)["ews"].isel(member=0).values)
+    ds = evaluate(ens)
+    # W: the windows [64 w, 64 w + 256) that start inside the ramp (step >= 500)
+    assert ds.sizes["feature"] == 14 and ds.attrs["W"] == sum(64 * w >= 500 for w in range((2000 - 256) // 64 + 1))
+    for f in ("avgpower/uncontrolled", "maxpeak/all", "moran/all", "spatial_var/all"):
+        q, sub = f.split("/")
+        x = (ds["tau"].sel(metric=q, subset=sub) if q in METRICS else ds["spatial_tau"].sel(spatial=q)).isel(nc=0)
+        y = np.r_[np.ones(4), np.zeros(4)]
+        ref = roc_auc_score(y, np.r_[x.sel(cls="transition").values, x.sel(cls="null").values])
+        assert float(ds["auc_single"].isel(nc=0).sel(feature=f)) == pytest.approx(ref, abs=1e-12)
+    rows = claims_CL3(ds)
+    assert len(rows) == 2 and all(r["verdict"] in ("holds", "does not hold") for r in rows)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from myometrium.plotting.closed_loop import plot_combined
+
+    fig = plot_combined(ds)
+    np.testing.assert_array_equal(fig.axes[0].get_lines()[0].get_ydata(), ds["auc_combined"].values)

@@ -17,7 +17,7 @@ import xarray as xr
 
 from .common import row
 
-__all__ = ["claims_CL1", "claims_CL2"]
+__all__ = ["claims_CL1", "claims_CL2", "claims_CL3"]
 
 
 def _default(ds: xr.Dataset) -> int:
@@ -189,3 +189,52 @@ def claim_distance_grows_with_lambda(ds: xr.Dataset) -> dict[str, str]:
 def claims_CL2(ds: xr.Dataset) -> list[dict[str, str]]:
     """All claims of Fig. CL2."""
     return [claim_hovers_right_of_boundary(ds), claim_distance_grows_with_lambda(ds)]
+
+
+def claim_combined_beats_single(ds: xr.Dataset) -> dict[str, str]:
+    """Fig. CL3: the combined score (12 metric trends + 2 spatial trends, out of fold) detects the
+    approach at least as well as the best single feature: its AUC is within the sampling error
+    (twice the Hanley-McNeil standard error) of the best single AUC or above it at every n_c, and
+    above it on average over n_c. The best single feature is picked in-sample, so the comparison
+    favours it."""
+    from .ews import auc_se
+
+    claim = ("A combined sentinel (12 metric trends plus Moran's I and spatial variance of the power map) "
+             "detects the approach at least as well as the best single metric (Sec. 4: a single metric "
+             "might be overly simple)")
+    nc = ds["nc"].values
+    M = int(ds.sizes["member"])
+    ac = ds["auc_combined"].values
+    ab = ds["auc_best_single"].values
+    fc = ds["fnr_combined"].values
+    fb = ds["fnr_best_single"].values
+    a12 = ds["auc_combined12"].values if "auc_combined12" in ds else np.full(nc.size, np.nan)
+    parts = [f"n_c={nc[i]:g}: AUC {ac[i]:.3f} (12 only {a12[i]:.3f}) vs best single {ab[i]:.3f} "
+             f"({ds['best_single'].values[i]}); FNR {fc[i]:.2f} vs {fb[i]:.2f}" for i in range(nc.size)]
+    measured = "; ".join(parts) + f" ({M} + {M} trajectories per n_c, out-of-fold)"
+    ok = np.isfinite(ac) & np.isfinite(ab)
+    if not ok.any():
+        return row(claim, measured, None)
+    se = np.array([auc_se(float(ab[i]), M, M) if ok[i] else np.nan for i in range(nc.size)])
+    within = bool(np.all(ac[ok] >= ab[ok] - 2 * se[ok]))
+    return row(claim, measured, within and float(np.mean(ac[ok] - ab[ok])) >= 0)
+
+
+def claim_spatial_adds(ds: xr.Dataset) -> dict[str, str]:
+    """Fig. CL3: the spatial trends add information: the 14-feature combined AUC is at least the
+    12-feature one averaged over n_c."""
+    claim = "Spatial statistics of the power map add to the 12 EWS trends (combined AUC, 14 vs 12 features)"
+    ac = ds["auc_combined"].values
+    a12 = ds["auc_combined12"].values
+    sp = [f"{f}: {float(ds['auc_single'].isel(nc=i).sel(feature=f)):.3f}"
+          for i in range(ds.sizes["nc"]) for f in ("moran/all", "spatial_var/all")]
+    measured = (f"mean AUC 14 features {np.nanmean(ac):.3f}, 12 features {np.nanmean(a12):.3f}; "
+                f"single spatial AUCs per n_c: " + ", ".join(sp))
+    if not (np.isfinite(ac).any() and np.isfinite(a12).any()):
+        return row(claim, measured, None)
+    return row(claim, measured, bool(np.nanmean(ac) >= np.nanmean(a12)))
+
+
+def claims_CL3(ds: xr.Dataset) -> list[dict[str, str]]:
+    """All claims of Fig. CL3."""
+    return [claim_combined_beats_single(ds), claim_spatial_adds(ds)]

@@ -21,6 +21,7 @@ MODULES = (
     "bistable",
     "closed_loop",
     "optimal_gain",
+    "combined",
 )
 
 

@@ -19,7 +19,7 @@ import xarray as xr
 
 from .common import OKABE_ITO, new_figure, style
 
-__all__ = ["plot_closed_loop", "plot_optimal_gain"]
+__all__ = ["plot_closed_loop", "plot_combined", "plot_optimal_gain"]
 
 
 def plot_closed_loop(ds: xr.Dataset):
@@ -110,5 +110,34 @@ def plot_optimal_gain(ds: xr.Dataset):
         axes[1].set_xscale("log")
         axes[1].set(xlabel="$\\lambda$", ylabel="$\\alpha^* - \\alpha_c$", title="(b) distance to the boundary")
         axes[1].legend(fontsize=7)
+        fig.tight_layout()
+    return fig
+
+
+def plot_combined(ds: xr.Dataset):
+    """Fig. CL3 from :func:`myometrium.experiments.combined.compute`: (a) AUC and (b) FNR at
+    FPR < 0.1 against n_c of the combined score (14 features; 12 without the spatial ones) and of the
+    best single feature; (c) every feature's own AUC per n_c."""
+    with style():
+        fig, axes = new_figure(1, 3, width=3.0, height=2.6)
+        nc = ds["nc"].values
+        for key, ax, lab in (("auc", axes[0], "AUC"), ("fnr", axes[1], "FNR at FPR < 0.1")):
+            ax.plot(nc, ds[f"{key}_combined"].values, "o-", color=OKABE_ITO[1], label="combined (14)")
+            ax.plot(nc, ds[f"{key}_combined12"].values, "s--", color=OKABE_ITO[2], label="combined (12)")
+            ax.plot(nc, ds[f"{key}_best_single"].values, "^:", color="k", label="best single")
+            ax.set(xlabel="$n_c$", ylabel=lab)
+        axes[0].axhline(0.5, color="0.6", lw=0.8, ls=":")
+        axes[0].set(ylim=(0.4, 1.02), title="(a) AUC")
+        axes[1].set(ylim=(-0.02, 1.02), title="(b) FNR")
+        axes[0].legend(loc="lower right")
+        feats = [str(f) for f in ds["feature"].values]
+        x = np.arange(len(feats))
+        for i, v in enumerate(nc):
+            axes[2].plot(x, ds["auc_single"].isel(nc=i).values, "o-", ms=3, lw=0.8,
+                         color=OKABE_ITO[i % len(OKABE_ITO)], label=f"$n_c$={v:g}")
+        axes[2].set_xticks(x, feats, rotation=90, fontsize=5)
+        axes[2].axhline(0.5, color="0.6", lw=0.8, ls=":")
+        axes[2].set(ylabel="AUC, feature alone", title="(c) single features")
+        axes[2].legend(loc="lower left", fontsize=6)
         fig.tight_layout()
     return fig
