@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import pytest
 
 from myometrium import bench
 from myometrium.engine import simulate
@@ -148,3 +149,23 @@ def test_bench_refuses_rounds_below_one():
 
     with pytest.raises(ParameterError, match="rounds"):
         bench.run_benchmarks(rounds=0)
+
+
+def test_closed_loop_bench_reports_both_ensembles():
+    from myometrium.bench_closed_loop import TARGET_RATIO, run_closed_loop_bench
+    from myometrium.errors import ParameterError
+
+    r = run_closed_loop_bench(members=2, L=8, n_burn=200, n_ramp=1000, window=256, stride=64)
+    assert len(r["open_s"]) == len(r["closed_s"]) == len(r["combined_s"]) == 2
+    assert r["steps_open"] == r["steps_closed"] == 1200 and r["batch"] == 1
+    assert r["ratio"] == sum(r["closed_s"]) / sum(r["open_s"]) and r["met"] == (r["ratio"] <= TARGET_RATIO)
+    with pytest.raises(ParameterError, match="members"):
+        run_closed_loop_bench(members=0)
+
+
+def test_bench_closed_loop_bad_members_exit_2(capsys):
+    from myometrium.cli import main
+
+    assert main(["bench", "--closed-loop", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1

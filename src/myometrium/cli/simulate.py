@@ -155,6 +155,7 @@ def register(app: typer.Typer) -> None:
         rounds: Annotated[int, Opt("--rounds", help="rounds of timings; each rate is the best over "
                                    "them (>= 1)")] = 3,
         device: Annotated[str, Opt("--device", help="cpu (the engine beside the NumPy reference) or cuda (the GPU backend beside the CPU backend and the device's bandwidth bound)")] = "cpu",
+        closed_loop: Annotated[int, Opt("--closed-loop", help="instead: N members of the closed-loop ensemble beside Fig. 5's open-loop ensemble (L = 64, SI steps; 0: off)")] = 0,
     ) -> None:
         """Measure site-steps per second of the engine and of the NumPy reference, side by side.
 
@@ -164,6 +165,9 @@ def register(app: typer.Typer) -> None:
         the device's memory-bandwidth bound for the kernel's bytes per site-step."""
         from ..bench import run_benchmarks
 
+        if closed_loop:
+            _bench_closed_loop(closed_loop, as_json)
+            return
         if device not in ("cpu", "cuda"):
             raise ParameterError("--device", "cpu or cuda", device)
         if device == "cuda":
@@ -200,6 +204,20 @@ def register(app: typer.Typer) -> None:
                 value = "-" if t["measured"] is None else f"{t['measured']:.3g}"
                 typer.echo(f"  {key:<42} {value:>9} {t['op']} {t['target']:.3g}: {verdict}")
             typer.echo(json.dumps(res["machine"]))
+
+
+def _bench_closed_loop(members: int, as_json: bool) -> None:
+    from ..bench_closed_loop import run_closed_loop_bench
+
+    if members < 1:
+        raise ParameterError("--closed-loop", "a number of members >= 1", members)
+    res = run_closed_loop_bench(members=members, progress=not as_json)
+    if as_json:
+        emit_json(res)
+        return
+    typer.echo(f"closed / open ensemble wall time {res['ratio']:.3f} (target <= {res['target']}; "
+               f"open {res['open_total_s']:.1f} s, closed {res['closed_total_s']:.1f} s, {members} members, "
+               f"L = {res['L']}); combined-sentinel controller {res['ratio_combined']:.3f}")
 
 
 def _bench_cuda(quick: bool, rounds: int, as_json: bool) -> None:
