@@ -142,13 +142,15 @@ def cl1(tmp_path_factory):
     from myometrium.experiments.closed_loop import LoopSetup, ensembles
 
     ctx = RunContext(out=tmp_path_factory.mktemp("cl1"), workers=1, executor="serial", progress=False)
-    return LoopSetup(**TINY), ensembles(LoopSetup(**TINY), 0.125, ctx)
+    setup = LoopSetup(**TINY, combined=True, train_members=4)
+    return setup, ensembles(setup, 0.125, ctx), ctx
 
 
 def test_closed_loop_experiment_records(cl1):
-    setup, ds = cl1
+    setup, ds = cl1[:2]
     dt = setup.dt
-    assert list(ds["variant"].values)[0] == "open" and ds.sizes["variant"] == 3
+    assert list(ds["variant"].values)[0] == "open" and ds.sizes["variant"] == 4
+    assert list(ds["trigger"].values) == ["tau", "tau", "tau", "combined"]
     # the open loop (kappa = 0) follows its schedule exactly: the transition ramp of alpha_c = 0.125
     ramp = BurnInRamp(alpha_start=0.325, alpha_stop=0.025, t_burn=setup.n_burn * dt,
                       t_ramp=setup.ramp_steps * dt)
@@ -173,14 +175,15 @@ def test_closed_loop_claims_rows(cl1):
     from myometrium.claims.common import FAILS, HOLDS, NA
 
     rows = claims_CL1(cl1[1])
-    # protection, theta, trade-off, effort, and one term row per pulse law (exp, rate)
-    assert len(rows) == 6 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
-    assert "exp pulses" in rows[4]["claim"] and "rate pulses" in rows[5]["claim"]
+    # protection, theta, trade-off, effort, combined trigger, and one term row per pulse law (exp, rate)
+    assert len(rows) == 7 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+    assert "exp pulses" in rows[5]["claim"] and "rate pulses" in rows[6]["claim"]
     assert rows[2]["verdict"] == NA  # one (kappa, w) point only: no trend to measure
+    assert "tau_K" in rows[4]["measured"] and "combined" in rows[4]["measured"]
 
 
 def test_term_runs_both_pulse_laws(cl1):
-    setup, ds = cl1
+    setup, ds = cl1[:2]
     assert list(ds["loop"].values) == ["open", "closed", "closed-rate"]
     assert list(ds["term_law"].values) == ["none", "exp", "rate"]
     dt = setup.dt
@@ -293,3 +296,36 @@ def test_closed_loop_figure_draws_every_term_law(cl1):
     # panel (b): one trade-off curve per width, through the grid's points at the default theta
     line = fig.axes[1].get_lines()[0]
     np.testing.assert_array_equal(line.get_xdata(), cl1[1]["false_pulse_frac"].values[[1]])
+
+
+def test_combined_trigger_is_trained_on_the_open_loop_ensembles(cl1):
+    import json
+
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+
+    from myometrium.analysis.ews import sentinel_tau
+    from myometrium.experiments.combined import spatial_ensemble
+    from myometrium.experiments.ews import EwsSetup
+
+    setup, ds, ctx = cl1
+    m = json.loads(ds.attrs["combined_model"])
+    # the training ensembles read back from the store, their features by the offline path (xarray
+    # sentinel_tau over the last W windows), fitted by scikit-learn directly
+    es = EwsSetup(L=8, ncs=(0.7,), members=4, n_burn=500, n_ramp=1_500, window=256, stride=64)
+    ens = spatial_ensemble(es, {0.7: 0.125}, ctx)
+    tail = ens.isel(window=slice(-setup.W, None))
+    tau = sentinel_tau(tail["ews"], dim="window").isel(nc=0)
+    stau = sentinel_tau(tail["spatial_ews"], dim="window").isel(nc=0)
+    cols = {f"{q}/{s_}": tau.sel(metric=q, subset=s_).values for q in tau["metric"].values
+            for s_ in tau["subset"].values}
+    cols.update({f"{q}/all": stau.sel(spatial=q).values for q in stau["spatial"].values})
+    X = np.stack([np.concatenate([cols[f][0], cols[f][1]]) for f in m["features"]], axis=1)
+    y = np.r_[np.ones(4), np.zeros(4)]
+    sc = StandardScaler().fit(X)
+    lr = LogisticRegression(max_iter=1000).fit(sc.transform(X), y)
+    np.testing.assert_allclose(m["coef"], lr.coef_[0], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(m["mean"], sc.mean_, rtol=1e-12)
+    # the combined variant's pulses are those its trigger fired, as for every variant
+    v = list(ds["variant"].values).index("combined")
+    assert (ds["pulse_on"].isel(variant=v).sum("decision") == ds["n_pulses"].isel(variant=v)).all()

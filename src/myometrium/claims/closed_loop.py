@@ -46,7 +46,7 @@ def claim_false_alarms_fall_with_theta(ds: xr.Dataset) -> dict[str, str]:
     smallest (strictly, unless both are 0)."""
     claim = "Raising theta trades protection for fewer false pulses in the null ensemble"
     d = _default(ds)
-    same = [i for i in range(1, ds.sizes["variant"])
+    same = [i for i in _tau_variants(ds)
             if float(ds["kappa"][i]) == float(ds["kappa"][d]) and float(ds["width"][i]) == float(ds["width"][d])]
     th = np.array([float(ds["theta"][i]) for i in same])
     if th.size < 2:
@@ -74,10 +74,36 @@ def claim_effort_measured(ds: xr.Dataset) -> dict[str, str]:
     return row(claim, measured, abs(ec - eo) <= 0.1 * eo)
 
 
+def _tau_variants(ds: xr.Dataset) -> list[int]:
+    """The closed-loop variants triggered by tau_K (the combined trigger's variant excluded)."""
+    trig = ds["trigger"].values if "trigger" in ds.coords else np.full(ds.sizes["variant"], "tau")
+    return [i for i in range(1, ds.sizes["variant"]) if str(trig[i]) == "tau"]
+
+
 def _grid(ds: xr.Dataset) -> list[int]:
     """Variants of the joint kappa x w sweep: the default theta, closed (the thetas' variants excluded)."""
     d = _default(ds)
-    return [i for i in range(1, ds.sizes["variant"]) if float(ds["theta"][i]) == float(ds["theta"][d])]
+    return [i for i in _tau_variants(ds) if float(ds["theta"][i]) == float(ds["theta"][d])]
+
+
+def claim_combined_trigger(ds: xr.Dataset) -> dict[str, str]:
+    """The combined sentinel as the trigger (default pulse): it protects at least as well as the
+    tau_K sentinel (median time gained not smaller) with no more false alarms (fraction of null
+    members pulsed not larger)."""
+    claim = ("The combined sentinel as trigger protects at least as well as the single-metric tau_K "
+             "sentinel, with no more false alarms (Sec. 4)")
+    trig = ds["trigger"].values if "trigger" in ds.coords else np.array([])
+    if "combined" not in [str(t) for t in trig]:
+        return row(claim, "no combined-trigger variant in this run", None)
+    c = [str(t) for t in trig].index("combined")
+    d = _default(ds)
+    vals = {k: (float(ds[k][d]), float(ds[k][c])) for k in
+            ("frac_reached", "time_gained", "false_pulse_frac", "effort_transition", "effort_null")}
+    measured = "; ".join(f"{k.replace('_', ' ')}: tau_K {a:.4g}, combined {b:.4g}" for k, (a, b) in vals.items())
+    g, f = vals["time_gained"], vals["false_pulse_frac"]
+    if not (np.isfinite(g[0]) and np.isfinite(g[1])):
+        return row(claim, measured, None)
+    return row(claim, measured, g[1] >= g[0] and f[1] <= f[0])
 
 
 def claim_tradeoff(ds: xr.Dataset) -> dict[str, str]:
@@ -131,7 +157,7 @@ def claims_CL1(ds: xr.Dataset) -> list[dict[str, str]]:
     """All claims of Fig. CL1 (one term row per closed-loop pulse law)."""
     loops = [str(v) for v in ds["loop"].values if str(v) != "open"]
     return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_tradeoff(ds),
-            claim_effort_measured(ds)] + [claim_term_not_blocked(ds, lp) for lp in loops]
+            claim_effort_measured(ds), claim_combined_trigger(ds)] + [claim_term_not_blocked(ds, lp) for lp in loops]
 
 
 def _coarse(ds: xr.Dataset) -> bool:

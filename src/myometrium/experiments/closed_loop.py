@@ -33,6 +33,14 @@ uses the transient offset (``term_law = "exp"``, tau_p = lift / r: the SI's drif
 and also runs the rate form (``term_laws``) so that the two results stand side by side; the
 protection experiment keeps the paper's rate form (``law``).
 
+**Combined trigger** (``combined``) -- one more protection variant whose pulse fires when the
+combined sentinel's score crosses ``combined_threshold``
+(:class:`myometrium.analysis.combined_sentinel.CombinedSentinelController`). Its classifier is
+trained before the loop runs, on the open-loop ensembles of Fig. 5 at this n_c (the same windows, its
+own seeds, ``train_members`` per class; :func:`combined_model`): the features of each trajectory
+are the 14 tau_K over the sentinel's look-back W at the ramp's end (alpha = alpha_c for the
+transition class), and the fitted coefficients are frozen into the controller.
+
 Measured per member: whether and when the tissue reaches **global oscillation** (the rolling
 avgpower over all cells above ``p_osc``; the observed floor is sigma_V^2 = 0.01 plus the process
 noise's share, developed waves give 0.05 .. 0.5 depending on L and N_win), the pulses (count and
@@ -53,12 +61,15 @@ directions"), Fig. 5.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
 
+from ..analysis.combined import CombinedModel
+from ..analysis.combined_sentinel import CombinedParams, CombinedSentinelController
 from ..analysis.sentinel import SentinelController, SentinelParams
 from ..errors import ParameterError
 from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
@@ -94,6 +105,9 @@ class LoopSetup:
         module docstring), reported as loop "closed".
     term_laws : the laws the term experiment runs (the others as loops "closed-<law>").
     tau_factor : tau_p of the exponential law in units of lift / r (1: the drift time for the lift).
+    combined : add the combined-sentinel trigger as a protection variant ("combined").
+    combined_threshold : its score threshold (0: log-odds 0). train_members : members per class of
+        the open-loop training ensembles.
     kappa0, width0 : the default pulse height and width (None: lift / (Delta dt) and Delta dt).
     decision_stride : steps between the sentinel's decisions (None: Delta).
     metric, subset : the sentinel's statistic.
@@ -128,6 +142,9 @@ class LoopSetup:
     term_law: str = "exp"
     term_laws: tuple[str, ...] = ("exp", "rate")
     tau_factor: float = 1.0
+    combined: bool = False
+    combined_threshold: float = 0.0
+    train_members: int = 100
 
     def __post_init__(self) -> None:
         from ..analysis.sentinel import LAWS
@@ -208,8 +225,9 @@ def setup_for(profile: Profile) -> LoopSetup:
         tiny=LoopSetup(L=8, nc=0.7, members=4, n_burn=500, n_ramp=1_500, window=256, stride=64, W=8,
                        thetas=(0.3,), kappa_factors=(), width_factors=()),
         quick=LoopSetup(L=16, nc=0.7, members=8, n_burn=500, n_ramp=10_000, window=1_024, stride=128,
-                        thetas=(0.3, 0.7), kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0)),
-        paper=LoopSetup(),
+                        thetas=(0.3, 0.7), kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0),
+                        combined=True, train_members=16),
+        paper=LoopSetup(kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0), combined=True),
     )
 
 
@@ -225,7 +243,7 @@ class MemberArgs:
     dt: float
     sigma: float
     sigma_obs: float
-    sentinel: SentinelParams
+    sentinel: SentinelParams | CombinedParams
     p_osc: float
     settle: int
     seed: int
@@ -251,7 +269,9 @@ def run_member(args: MemberArgs) -> xr.Dataset:
         schedule=args.schedule, seed=args.seed, members=1,
     )
     t0 = time.perf_counter()
-    ds = simulate(cfg, member_ids=[args.member], controller=SentinelController(args.sentinel))
+    ctrl = CombinedSentinelController(args.sentinel) if isinstance(args.sentinel, CombinedParams) \
+        else SentinelController(args.sentinel)
+    ds = simulate(cfg, member_ids=[args.member], controller=ctrl)
     wall = time.perf_counter() - t0
     return _summary(ds, args.p_osc, args.settle, args.dt, wall)
 
@@ -310,7 +330,37 @@ def check(setup: LoopSetup) -> None:
                                      setup.subset)
 
 
-def _tasks(setup: LoopSetup, ac: float):
+def _pulse(p: SentinelParams | CombinedParams) -> SentinelParams:
+    return p.sentinel if isinstance(p, CombinedParams) else p
+
+
+def combined_model(setup: LoopSetup, ac: float, ctx: RunContext) -> CombinedModel:
+    """The combined trigger's classifier, fitted on the open-loop Fig. 5 ensembles at n_c = ``setup.nc``.
+
+    The ensembles (:func:`myometrium.experiments.combined.spatial_ensemble`: Fig. 5's trajectories,
+    seeds and windows with this setup's scales, ``train_members`` per class) give each trajectory the
+    14 features over the last W windows, which end where the transition ramp reaches alpha_c; the
+    standardised logistic regression fitted on all of them is frozen
+    (:func:`myometrium.analysis.combined.fit_combined`)."""
+    from ..analysis.combined import FEATURES, fit_combined, sentinel_features
+    from .combined import spatial_ensemble
+    from .ews import EwsSetup
+
+    es = EwsSetup(L=setup.L, D=setup.D, ncs=(float(setup.nc),), members=setup.train_members, dt=setup.dt,
+                  n_burn=setup.n_burn, n_ramp=setup.n_ramp, window=setup.window, stride=setup.stride,
+                  sigma=setup.sigma, sigma_obs=setup.sigma_obs)
+    if es.n_windows < setup.W:
+        raise ParameterError("W", f"at most the training trajectories' {es.n_windows} windows", setup.W)
+    ens = spatial_ensemble(es, {float(setup.nc): ac}, ctx, label="combined trigger training")
+    e = ens["ews"].isel(nc=0).values[:, :, -setup.W:]  # (cls, member, W, metric, subset)
+    sp = ens["spatial_ews"].isel(nc=0).values[:, :, -setup.W:]
+    f = sentinel_features(e, sp)  # (cls, member, 14)
+    X = np.concatenate([f[0], f[1]])
+    y = np.r_[np.ones(f.shape[1], int), np.zeros(f.shape[1], int)]
+    return fit_combined(X, y, FEATURES)
+
+
+def _tasks(setup: LoopSetup, ac: float, model: CombinedModel | None = None):
     from ..runtime import Task
 
     dt = setup.dt
@@ -327,6 +377,9 @@ def _tasks(setup: LoopSetup, ac: float):
     common = dict(L=setup.L, D=setup.D, nc=float(setup.nc), dt=dt, sigma=setup.sigma,
                   sigma_obs=setup.sigma_obs, p_osc=setup.p_osc, settle=setup.n_burn)
     variants = setup.variants()
+    if model is not None:
+        variants.append(("combined", CombinedParams(model=model, threshold=float(setup.combined_threshold),
+                                                    sentinel=setup.sentinel())))
     prot = []
     for name, sp in variants:
         for cls in CLASSES:
@@ -382,9 +435,11 @@ def compute(profile: Profile, ctx: RunContext, setup: LoopSetup | None = None) -
 
 def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed loop",
               profile: str = "") -> xr.Dataset:
-    """Run (or read back) the protection and term ensembles of ``setup`` at alpha_c = ``ac``."""
+    """Run (or read back) the protection and term ensembles of ``setup`` at alpha_c = ``ac`` (and,
+    with ``setup.combined``, first the combined trigger's training ensembles)."""
     check(setup)
-    variants, prot_tasks, term_tasks, term = _tasks(setup, ac)
+    model = combined_model(setup, ac, ctx) if setup.combined else None
+    variants, prot_tasks, term_tasks, term = _tasks(setup, ac, model)
     res = run(prot_tasks + term_tasks, ctx, label)
     M = setup.members
     n = len(prot_tasks)
@@ -398,8 +453,11 @@ def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed
         blocks.append(xr.concat(per_cls, dim="cls"))
     prot = xr.concat(blocks, dim="variant").assign_coords(
         variant=[v for v, _ in variants], cls=list(CLASSES),
-        theta=("variant", [p.theta for _, p in variants]), kappa=("variant", [p.kappa for _, p in variants]),
-        width=("variant", [p.width for _, p in variants]), lift=("variant", [p.lift for _, p in variants]))
+        theta=("variant", [_pulse(p).theta for _, p in variants]),
+        kappa=("variant", [_pulse(p).kappa for _, p in variants]),
+        width=("variant", [_pulse(p).width for _, p in variants]),
+        lift=("variant", [_pulse(p).lift for _, p in variants]),
+        trigger=("variant", ["combined" if isinstance(p, CombinedParams) else "tau" for _, p in variants]))
     tv = term_variants(setup)
     termd = xr.concat([xr.concat(res[n + j * M: n + (j + 1) * M], dim="member") for j in range(len(tv))],
                       dim="loop")
@@ -420,6 +478,8 @@ def ensembles(setup: LoopSetup, ac: float, ctx: RunContext, label: str = "closed
         "term_t_withdraw": term.t_burn, "refractory": setup.window * setup.dt,
         "law": setup.law, "term_law_closed": setup.term_law,
         "kappa_factors": list(setup.kappa_factors), "width_factors": list(setup.width_factors),
+        "combined_threshold": float(setup.combined_threshold),
+        "combined_model": "" if model is None else json.dumps(model.to_dict()),
         "task_sim_wall_s_total": wall,
     }
     return out

@@ -3,7 +3,8 @@
 Four panels: (a) alpha(t) of the transition members, loop open and closed (default sentinel), with
 the pulses marked; (b) and (c) the trade-off curves of the joint kappa x w sweep: median time gained
 against the fraction of null members pulsed (false alarms) and against the transition ensemble's
-control effort, one curve per pulse width w through its kappas (other thetas as triangles);
+control effort, one curve per pulse width w through its kappas (other thetas as triangles, the
+combined-sentinel trigger as a star);
 (d) term: onset time of global oscillation with the loop closed against open, per member and per
 pulse law (a member that never oscillates is drawn at the run's end).
 
@@ -48,7 +49,9 @@ def plot_closed_loop(ds: xr.Dataset):
         gain = ds["time_gained"].values
         eff = ds["effort_transition"].values
         th0 = float(ds["theta"][1])
-        grid = [i for i in range(1, ds.sizes["variant"]) if float(ds["theta"][i]) == th0]
+        trig = [str(t) for t in ds["trigger"].values] if "trigger" in ds.coords else ["tau"] * ds.sizes["variant"]
+        grid = [i for i in range(1, ds.sizes["variant"]) if float(ds["theta"][i]) == th0 and trig[i] == "tau"]
+        comb = [i for i in range(1, ds.sizes["variant"]) if trig[i] == "combined"]
         widths = sorted({float(ds["width"][i]) for i in grid})
         for c, w in enumerate(widths):
             idx = sorted((i for i in grid if float(ds["width"][i]) == w), key=lambda i: float(ds["kappa"][i]))
@@ -57,7 +60,10 @@ def plot_closed_loop(ds: xr.Dataset):
             ax[2].plot(eff[idx], gain[idx], "o-", color=col, ms=3, lw=0.9, label=f"w={w:g}")
             for i in idx:
                 ax[1].annotate(f"{float(ds['kappa'][i]):.2g}", (fp[i], gain[i]), fontsize=5)
-        others = [i for i in range(1, ds.sizes["variant"]) if i not in grid]
+        if comb:
+            ax[1].plot(fp[comb], gain[comb], "*", color="k", ms=7, label="combined trigger")
+            ax[2].plot(eff[comb], gain[comb], "*", color="k", ms=7)
+        others = [i for i in range(1, ds.sizes["variant"]) if i not in grid and i not in comb]
         if others:
             ax[1].plot(fp[others], gain[others], "^", color="0.4", ms=4, label="other theta")
             ax[2].plot(eff[others], gain[others], "^", color="0.4", ms=4)
