@@ -22,7 +22,13 @@ from myometrium.analysis.spatial import rolling_spatial
 from myometrium.engine import simulate
 from myometrium.errors import ParameterError
 from myometrium.observers import MemoryRecorder
-from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from myometrium.params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
 
 SCHED = BurnInRamp(alpha_start=1.0, alpha_stop=0.0, t_burn=20.0, t_ramp=400.0)
 SP = SentinelParams(window=256, ews_stride=64, stride=64, W=6, kappa=0.01, width=6.4, refractory=25.6)

@@ -28,7 +28,13 @@ from myometrium.analysis.spatial import (
 from myometrium.engine import simulate
 from myometrium.errors import ParameterError
 from myometrium.observers import MemoryRecorder
-from myometrium.params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+from myometrium.params import (
+    BurnInRamp,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+)
 
 
 def _moran_direct(x: np.ndarray) -> float:
