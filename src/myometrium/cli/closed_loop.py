@@ -96,7 +96,8 @@ def register(app: typer.Typer) -> None:
                 r = res[loop]
                 typer.echo(f"{loop:<6} reached {r['frac_reached']:.2f}  pulses/member {r['pulses_transition']:.2f}  "
                            f"false-pulse fraction {r['false_pulse_frac']:.2f}  effort {r['effort_transition']:.4g}  "
-                           f"term reached {r['term_frac_reached']:.2f} ({r['term_law']} pulses)")
+                           f"term reached {r['term_frac_reached']:.2f}"
+                           + (f" ({r['term_law']} pulses)" if loop == "closed" else ""))
             for r in res["term_other_laws"].values():
                 typer.echo(f"term with {r['term_law']} pulses: reached {r['term_frac_reached']:.2f}")
             for v in res["variants"][2:]:
