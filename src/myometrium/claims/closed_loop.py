@@ -146,8 +146,11 @@ def claim_term_not_blocked(ds: xr.Dataset, loop: str = "closed") -> dict[str, st
     c = ds["term_onset_time"].sel(loop=loop).values
     delay = np.nanmedian(c - o) if np.isfinite(c - o).any() else np.nan
     pulses = float(ds["term_n_pulses"].sel(loop=loop).mean())
+    a_end = float(np.median(ds["term_alpha"].sel(loop=loop).values[:, -1])) if "term_alpha" in ds else np.nan
+    ac = float(ds.attrs.get("alpha_c", np.nan))
     measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f} ({int(rc.sum())}/{rc.size}); median "
-                f"delay of onset {delay:.4g} time units; {pulses:.2f} pulses per member")
+                f"delay of onset {delay:.4g} time units; {pulses:.2f} pulses per member; median alpha at the "
+                f"run's end {a_end:.3g} (alpha_c {ac:.3g})")
     if not ro.any():
         return row(claim, measured + " (no onset even with the loop open)", None)
     return row(claim, measured, bool(rc.mean() >= ro.mean()))
