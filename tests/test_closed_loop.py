@@ -245,7 +245,7 @@ def _cli(args, capsys):
                                  ["--width", "-3"], ["--decision-stride", "100"], ["--decision-stride", "0"],
                                  ["--nc", "0", "--subset", "controlled"], ["--nc", "1", "--subset", "uncontrolled"],
                                  ["--law", "step"], ["--term-law", "pulse"], ["--kappa-factors", "0.5,-1"],
-                                 ["--width-factors", "0"], ["--W", "2"]])
+                                 ["--width-factors", "0"], ["--W", "2"], ["--term-tail", "0"]])
 def test_cli_bad_input_one_line_exit_2_nothing_written(bad, tmp_path, capsys):
     out = tmp_path / "o"
     args = ["--nc", "0.5", "--L", "8", "--alpha-c", "0.1", "--out", str(out), "--json", *bad]

@@ -29,6 +29,7 @@ def register(app: typer.Typer) -> None:
         W: Annotated[int, Opt("--W", help="look-back of tau_K in windows")] = 24,
         law: Annotated[str, Opt("--law", help="pulse law of the protection runs: rate (d alpha/dt = -r + kappa u) or exp")] = "rate",
         term_law: Annotated[str, Opt("--term-law", help="pulse law of the term runs' closed loop (the other law runs beside it)")] = "exp",
+        term_tail: Annotated[int, Opt("--term-tail", help="windows the term runs go on at alpha = 0 after the drop")] = 12,
         kappa_factors: Annotated[str, Opt("--kappa-factors", help="joint sweep: kappa factors 'a,b' (x every --width-factors; empty: none)")] = "",
         width_factors: Annotated[str, Opt("--width-factors", help="joint sweep: w factors 'a,b' (x every --kappa-factors)")] = "",
         decision_stride: Annotated[int | None, Opt("--decision-stride", help="steps between decisions (a divisor of --stride; default --stride)")] = None,
@@ -69,7 +70,7 @@ def register(app: typer.Typer) -> None:
                           window=n_win, stride=stride, sigma=sigma, sigma_obs=sigma_obs, W=W, theta=theta,
                           thetas=(), kappa_factors=tuple(kf), width_factors=tuple(wf), kappa0=kappa,
                           width0=width, decision_stride=decision_stride, metric=metric, subset=subset,
-                          law=law, term_law=term_law, term_laws=tuple(dict.fromkeys((term_law, "exp", "rate"))))
+                          law=law, term_law=term_law, term_tail=term_tail, term_laws=tuple(dict.fromkeys((term_law, "exp", "rate"))))
         check(setup)  # bad sentinel parameters or an empty subset: refused before anything is written
         with run_context(out, prefix="myometrium-closed-loop-", workers=workers, progress=not as_json) as ctx:
             root = Path(ctx.out)

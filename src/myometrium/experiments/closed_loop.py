@@ -31,7 +31,10 @@ of any later withdrawal, and a term withdrawal of alpha_c + 0.2 is blocked by (a
 schedule, so the controller's own withdrawal wins once the alarms stop. The term experiment therefore
 uses the transient offset (``term_law = "exp"``, tau_p = lift / r: the SI's drift time for the lift)
 and also runs the rate form (``term_laws``) so that the two results stand side by side; the
-protection experiment keeps the paper's rate form (``law``).
+protection experiment keeps the paper's rate form (``law``). The withdrawal itself raises the
+statistic (the oscillation it lets in is the trend the sentinel reads), so the term runs do fire
+pulses: under the rate form each one is kept, under the offset each one relaxes, and the run goes on
+``term_tail`` windows after the drop so that an onset the last pulses delay is still seen.
 
 **Combined trigger** (``combined``) -- one more protection variant whose pulse fires when the
 combined sentinel's score crosses ``combined_threshold``
@@ -105,6 +108,11 @@ class LoopSetup:
         module docstring), reported as loop "closed".
     term_laws : the laws the term experiment runs (the others as loops "closed-<law>").
     tau_factor : tau_p of the exponential law in units of lift / r (1: the drift time for the lift).
+    term_tail : windows the term run goes on at alpha = 0 after the drop. 12: the pulses that labour's
+        own rising trend fires relax over tau_p = lift / r, 2.4 windows at every profile's scaling
+        (1,000 time units against N_win dt = 409.6 in the SI), so that 12 windows are five tau_p: an
+        onset delayed by the last pulses still falls inside the run, while a rate-law pulse's lift
+        never relaxes.
     combined : add the combined-sentinel trigger as a protection variant ("combined").
     combined_threshold : its score threshold (0: log-odds 0). train_members : members per class of
         the open-loop training ensembles.
@@ -142,6 +150,7 @@ class LoopSetup:
     term_law: str = "exp"
     term_laws: tuple[str, ...] = ("exp", "rate")
     tau_factor: float = 1.0
+    term_tail: int = 12
     combined: bool = False
     combined_threshold: float = 0.0
     train_members: int = 100
@@ -162,6 +171,9 @@ class LoopSetup:
                 raise ParameterError(name, "finite factors > 0", fs)
         if not np.isfinite(self.tau_factor) or self.tau_factor <= 0:
             raise ParameterError("tau_factor", "> 0", self.tau_factor)
+        if isinstance(self.term_tail, bool) or not isinstance(self.term_tail, (int, np.integer)) \
+                or self.term_tail < 1:
+            raise ParameterError("term_tail", "an integer >= 1 (windows)", self.term_tail)
 
     @property
     def term_hold(self) -> int:
@@ -371,9 +383,9 @@ def _tasks(setup: LoopSetup, ac: float, model: CombinedModel | None = None):
     a0 = round(ac + 0.2, 12)
     term = BurnInRamp(alpha_start=a0, alpha_stop=0.0, t_burn=setup.term_hold * dt,
                       t_ramp=a0 / (setup.term_factor * setup.rate))
-    # after the drop, alpha = 0 is held for four windows: time for the oscillation to show
-    term_steps = -(-(setup.term_hold + int(np.ceil(term.t_ramp / dt)) + 4 * setup.window) // setup.stride) \
-        * setup.stride
+    # after the drop, alpha = 0 is held for term_tail windows: time for the oscillation to show
+    term_steps = -(-(setup.term_hold + int(np.ceil(term.t_ramp / dt)) + setup.term_tail * setup.window)
+                   // setup.stride) * setup.stride
     common = dict(L=setup.L, D=setup.D, nc=float(setup.nc), dt=dt, sigma=setup.sigma,
                   sigma_obs=setup.sigma_obs, p_osc=setup.p_osc, settle=setup.n_burn)
     variants = setup.variants()
