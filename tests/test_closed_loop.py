@@ -142,13 +142,15 @@ def cl1(tmp_path_factory):
     from myometrium.experiments.closed_loop import LoopSetup, ensembles
 
     ctx = RunContext(out=tmp_path_factory.mktemp("cl1"), workers=1, executor="serial", progress=False)
-    return LoopSetup(**TINY), ensembles(LoopSetup(**TINY), 0.125, ctx)
+    setup = LoopSetup(**TINY, combined=True, train_members=4)
+    return setup, ensembles(setup, 0.125, ctx), ctx
 
 
 def test_closed_loop_experiment_records(cl1):
-    setup, ds = cl1
+    setup, ds = cl1[:2]
     dt = setup.dt
-    assert list(ds["variant"].values)[0] == "open" and ds.sizes["variant"] == 3
+    assert list(ds["variant"].values)[0] == "open" and ds.sizes["variant"] == 4
+    assert list(ds["trigger"].values) == ["tau", "tau", "tau", "combined"]
     # the open loop (kappa = 0) follows its schedule exactly: the transition ramp of alpha_c = 0.125
     ramp = BurnInRamp(alpha_start=0.325, alpha_stop=0.025, t_burn=setup.n_burn * dt,
                       t_ramp=setup.ramp_steps * dt)
@@ -173,7 +175,62 @@ def test_closed_loop_claims_rows(cl1):
     from myometrium.claims.common import FAILS, HOLDS, NA
 
     rows = claims_CL1(cl1[1])
-    assert len(rows) == 4 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+    # protection, theta, trade-off, effort, combined trigger, and one term row per pulse law (exp, rate)
+    assert len(rows) == 7 and all(r["verdict"] in (HOLDS, FAILS, NA) for r in rows)
+    assert "exp pulses" in rows[5]["claim"] and "rate pulses" in rows[6]["claim"]
+    assert rows[2]["verdict"] == NA  # one (kappa, w) point only: no trend to measure
+    assert "tau_K" in rows[4]["measured"] and "combined" in rows[4]["measured"]
+
+
+def test_term_runs_both_pulse_laws(cl1):
+    setup, ds = cl1[:2]
+    assert list(ds["loop"].values) == ["open", "closed", "closed-rate"]
+    assert list(ds["term_law"].values) == ["none", "exp", "rate"]
+    dt = setup.dt
+    t = ds["term_decision_step"].values * dt
+    for lp in ("closed", "closed-rate"):
+        p = SentinelParams(**dict(setup.sentinel(law=str(ds["term_law"].sel(loop=lp).values)).to_dict()))
+        assert p.tau_p == pytest.approx(setup.lift / setup.rate) and p.lift == pytest.approx(setup.lift)
+        al = ds["term_alpha"].sel(loop=lp).values
+        al0 = ds["term_alpha"].sel(loop="open").values
+        on = ds["term_pulse_on"].sel(loop=lp).values
+        for m in range(al.shape[0]):
+            exp = al0[m] + sum(pulse_offset(t - t[d], p) for d in np.flatnonzero(on[m]))
+            np.testing.assert_allclose(al[m], exp, rtol=0, atol=1e-12)
+
+
+def test_joint_sweep_variants_are_the_full_grid():
+    import itertools
+
+    from myometrium.experiments.closed_loop import LoopSetup
+
+    s = LoopSetup(thetas=(0.3,), kappa_factors=(0.5, 2.0), width_factors=(0.5, 2.0))
+    v = s.variants()
+    k0, w0 = s.lift / (s.stride * s.dt), s.stride * s.dt
+    grid = {(round(p.kappa, 15), round(p.width, 15)) for _, p in v[1:] if p.theta == s.theta}
+    want = {(round(a * k0, 15), round(b * w0, 15)) for a, b in itertools.product((0.5, 1.0, 2.0), repeat=2)}
+    assert grid == want and len(v) == 1 + 9 + 1
+    assert v[0][1].kappa == 0.0 and v[0][1].lift == 0.0  # the open loop pulses nothing
+
+
+def _tradeoff_ds(gain):
+    import xarray as xr
+
+    lift = np.array([0.0, 0.05, 0.025, 0.1, 0.05])
+    n = lift.size
+    return xr.Dataset({"time_gained": ("variant", np.asarray(gain, float)),
+                       "effort_transition": ("variant", 1.0 + lift),
+                       "false_pulse_frac": ("variant", np.zeros(n))},
+                      coords={"theta": ("variant", np.full(n, 0.5)), "lift": ("variant", lift),
+                              "kappa": ("variant", lift / 5), "width": ("variant", np.full(n, 5.0))})
+
+
+def test_tradeoff_claim_reads_the_trend():
+    from myometrium.claims.closed_loop import claim_tradeoff
+    from myometrium.claims.common import FAILS, HOLDS
+
+    assert claim_tradeoff(_tradeoff_ds([0, 100, 50, 300, 120]))["verdict"] == HOLDS
+    assert claim_tradeoff(_tradeoff_ds([0, 100, 150, 20, 90]))["verdict"] == FAILS
 
 
 def _cli(args, capsys):
@@ -185,7 +242,10 @@ def _cli(args, capsys):
 
 
 @pytest.mark.parametrize("bad", [["--theta", "1.5"], ["--theta", "-2"], ["--kappa", "-1"], ["--width", "0"],
-                                 ["--decision-stride", "100"], ["--nc", "0", "--subset", "controlled"]])
+                                 ["--width", "-3"], ["--decision-stride", "100"], ["--decision-stride", "0"],
+                                 ["--nc", "0", "--subset", "controlled"], ["--nc", "1", "--subset", "uncontrolled"],
+                                 ["--law", "step"], ["--term-law", "pulse"], ["--kappa-factors", "0.5,-1"],
+                                 ["--width-factors", "0"], ["--W", "2"], ["--term-tail", "0"]])
 def test_cli_bad_input_one_line_exit_2_nothing_written(bad, tmp_path, capsys):
     out = tmp_path / "o"
     args = ["--nc", "0.5", "--L", "8", "--alpha-c", "0.1", "--out", str(out), "--json", *bad]
@@ -222,3 +282,50 @@ def test_exponential_law_alpha():
         ts = ds["pulse_time"].values[ds["pulse_member"].values == b]
         exp = SCHED.alpha(t) + sum(np.where(t >= s, 0.08 * np.exp(-(t - s) / 30.0), 0.0) for s in ts)
         np.testing.assert_allclose(ds["ctrl_alpha"].values[b], exp, rtol=0, atol=1e-12)
+
+
+def test_closed_loop_figure_draws_every_term_law(cl1):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from myometrium.plotting.closed_loop import plot_closed_loop
+
+    fig = plot_closed_loop(cl1[1])
+    labels = [t.get_text() for t in fig.axes[3].get_legend().get_texts()]
+    assert labels == ["exp pulses", "rate pulses"]
+    # panel (b): one trade-off curve per width, through the grid's points at the default theta
+    line = fig.axes[1].get_lines()[0]
+    np.testing.assert_array_equal(line.get_xdata(), cl1[1]["false_pulse_frac"].values[[1]])
+
+
+def test_combined_trigger_is_trained_on_the_open_loop_ensembles(cl1):
+    import json
+
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+
+    from myometrium.analysis.ews import sentinel_tau
+    from myometrium.experiments.combined import spatial_ensemble
+    from myometrium.experiments.ews import EwsSetup
+
+    setup, ds, ctx = cl1
+    m = json.loads(ds.attrs["combined_model"])
+    # the training ensembles read back from the store, their features by the offline path (xarray
+    # sentinel_tau over the last W windows), fitted by scikit-learn directly
+    es = EwsSetup(L=8, ncs=(0.7,), members=4, n_burn=500, n_ramp=1_500, window=256, stride=64)
+    ens = spatial_ensemble(es, {0.7: 0.125}, ctx)
+    tail = ens.isel(window=slice(-setup.W, None))
+    tau = sentinel_tau(tail["ews"], dim="window").isel(nc=0)
+    stau = sentinel_tau(tail["spatial_ews"], dim="window").isel(nc=0)
+    cols = {f"{q}/{s_}": tau.sel(metric=q, subset=s_).values for q in tau["metric"].values
+            for s_ in tau["subset"].values}
+    cols.update({f"{q}/all": stau.sel(spatial=q).values for q in stau["spatial"].values})
+    X = np.stack([np.concatenate([cols[f][0], cols[f][1]]) for f in m["features"]], axis=1)
+    y = np.r_[np.ones(4), np.zeros(4)]
+    sc = StandardScaler().fit(X)
+    lr = LogisticRegression(max_iter=1000).fit(sc.transform(X), y)
+    np.testing.assert_allclose(m["coef"], lr.coef_[0], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(m["mean"], sc.mean_, rtol=1e-12)
+    # the combined variant's pulses are those its trigger fired, as for every variant
+    v = list(ds["variant"].values).index("combined")
+    assert (ds["pulse_on"].isel(variant=v).sum("decision") == ds["n_pulses"].isel(variant=v)).all()

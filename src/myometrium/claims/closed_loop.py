@@ -17,7 +17,7 @@ import xarray as xr
 
 from .common import row
 
-__all__ = ["claims_CL1", "claims_CL2"]
+__all__ = ["claims_CL1", "claims_CL2", "claims_CL3"]
 
 
 def _default(ds: xr.Dataset) -> int:
@@ -46,7 +46,7 @@ def claim_false_alarms_fall_with_theta(ds: xr.Dataset) -> dict[str, str]:
     smallest (strictly, unless both are 0)."""
     claim = "Raising theta trades protection for fewer false pulses in the null ensemble"
     d = _default(ds)
-    same = [i for i in range(1, ds.sizes["variant"])
+    same = [i for i in _tau_variants(ds)
             if float(ds["kappa"][i]) == float(ds["kappa"][d]) and float(ds["width"][i]) == float(ds["width"][d])]
     th = np.array([float(ds["theta"][i]) for i in same])
     if th.size < 2:
@@ -74,28 +74,93 @@ def claim_effort_measured(ds: xr.Dataset) -> dict[str, str]:
     return row(claim, measured, abs(ec - eo) <= 0.1 * eo)
 
 
-def claim_term_not_blocked(ds: xr.Dataset) -> dict[str, str]:
+def _tau_variants(ds: xr.Dataset) -> list[int]:
+    """The closed-loop variants triggered by tau_K (the combined trigger's variant excluded)."""
+    trig = ds["trigger"].values if "trigger" in ds.coords else np.full(ds.sizes["variant"], "tau")
+    return [i for i in range(1, ds.sizes["variant"]) if str(trig[i]) == "tau"]
+
+
+def _grid(ds: xr.Dataset) -> list[int]:
+    """Variants of the joint kappa x w sweep: the default theta, closed (the thetas' variants excluded)."""
+    d = _default(ds)
+    return [i for i in _tau_variants(ds) if float(ds["theta"][i]) == float(ds["theta"][d])]
+
+
+def claim_combined_trigger(ds: xr.Dataset) -> dict[str, str]:
+    """The combined sentinel as the trigger (default pulse): it protects at least as well as the
+    tau_K sentinel (median time gained not smaller) with no more false alarms (fraction of null
+    members pulsed not larger)."""
+    claim = ("The combined sentinel as trigger protects at least as well as the single-metric tau_K "
+             "sentinel, with no more false alarms (Sec. 4)")
+    trig = ds["trigger"].values if "trigger" in ds.coords else np.array([])
+    if "combined" not in [str(t) for t in trig]:
+        return row(claim, "no combined-trigger variant in this run", None)
+    c = [str(t) for t in trig].index("combined")
+    d = _default(ds)
+    vals = {k: (float(ds[k][d]), float(ds[k][c])) for k in
+            ("frac_reached", "time_gained", "false_pulse_frac", "effort_transition", "effort_null")}
+    measured = "; ".join(f"{k.replace('_', ' ')}: tau_K {a:.4g}, combined {b:.4g}" for k, (a, b) in vals.items())
+    g, f = vals["time_gained"], vals["false_pulse_frac"]
+    if not (np.isfinite(g[0]) and np.isfinite(g[1])):
+        return row(claim, measured, None)
+    return row(claim, measured, g[1] >= g[0] and f[1] <= f[0])
+
+
+def claim_tradeoff(ds: xr.Dataset) -> dict[str, str]:
+    """The joint kappa x w sweep: a larger pulse lift kappa w buys protection at a price in effort --
+    over the grid, Kendall's tau between the lift and the median time gained is > 0 and between the
+    lift and the transition ensemble's mean effort is > 0."""
+    claim = ("Pulse height and length trade protection for effort: across the joint kappa x w sweep "
+             "a larger lift kappa w gains more time and costs more effort (Sec. 4)")
+    from scipy.stats import kendalltau
+
+    g = _grid(ds)
+    lift = np.array([float(ds["lift"][i]) for i in g]) if "lift" in ds else \
+        np.array([float(ds["kappa"][i] * ds["width"][i]) for i in g])
+    if np.unique(lift).size < 3:
+        return row(claim, f"{np.unique(lift).size} distinct lifts (need 3 for a trend)", None)
+    gain = np.array([float(ds["time_gained"][i]) for i in g])
+    eff = np.array([float(ds["effort_transition"][i]) for i in g])
+    fal = np.array([float(ds["false_pulse_frac"][i]) for i in g])
+    tg = kendalltau(lift, gain).statistic
+    te = kendalltau(lift, eff).statistic
+    order = np.argsort(lift, kind="stable")
+    pts = "; ".join(f"kappa w={lift[j]:.3g} (kappa={float(ds['kappa'][g[j]]):.3g}, w={float(ds['width'][g[j]]):g}): "
+                    f"gained {gain[j]:.4g}, false {fal[j]:.2f}, effort {eff[j]:.4g}" for j in order)
+    measured = f"tau(lift, time gained) = {tg:+.2f}, tau(lift, effort) = {te:+.2f} over {len(g)} points; {pts}"
+    if not np.isfinite(gain).any():
+        return row(claim, measured, None)
+    return row(claim, measured, bool(np.isfinite(tg) and tg > 0 and np.isfinite(te) and te > 0))
+
+
+def claim_term_not_blocked(ds: xr.Dataset, loop: str = "closed") -> dict[str, str]:
     """Term: with control withdrawn fast, every member reaches global oscillation with the loop
-    closed as with it open (the sentinel does not block labour)."""
+    closed as with it open (the sentinel does not block labour). ``loop``: "closed" (the term
+    experiment's pulse law) or "closed-<law>" (the other law, side by side)."""
+    law = str(ds["term_law"].sel(loop=loop).values) if "term_law" in ds.coords else "rate"
     claim = ("The sentinel does not block labour: a fast withdrawal of control gives global "
-             "oscillation with the loop closed (Sec. 4, the active release of the brake)")
+             f"oscillation with the loop closed ({law} pulses; Sec. 4, the active release of the brake)")
     ro = ds["term_reached"].sel(loop="open").values
-    rc = ds["term_reached"].sel(loop="closed").values
+    rc = ds["term_reached"].sel(loop=loop).values
     o = ds["term_onset_time"].sel(loop="open").values
-    c = ds["term_onset_time"].sel(loop="closed").values
+    c = ds["term_onset_time"].sel(loop=loop).values
     delay = np.nanmedian(c - o) if np.isfinite(c - o).any() else np.nan
-    pulses = float(ds["term_n_pulses"].sel(loop="closed").mean())
-    measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f}; median delay of onset "
-                f"{delay:.4g} time units; {pulses:.2f} pulses per member")
+    pulses = float(ds["term_n_pulses"].sel(loop=loop).mean())
+    a_end = float(np.median(ds["term_alpha"].sel(loop=loop).values[:, -1])) if "term_alpha" in ds else np.nan
+    ac = float(ds.attrs.get("alpha_c", np.nan))
+    measured = (f"reached: open {ro.mean():.2f}, closed {rc.mean():.2f} ({int(rc.sum())}/{rc.size}); median "
+                f"delay of onset {delay:.4g} time units; {pulses:.2f} pulses per member; median alpha at the "
+                f"run's end {a_end:.3g} (alpha_c {ac:.3g})")
     if not ro.any():
         return row(claim, measured + " (no onset even with the loop open)", None)
     return row(claim, measured, bool(rc.mean() >= ro.mean()))
 
 
 def claims_CL1(ds: xr.Dataset) -> list[dict[str, str]]:
-    """All claims of Fig. CL1."""
-    return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_effort_measured(ds),
-            claim_term_not_blocked(ds)]
+    """All claims of Fig. CL1 (one term row per closed-loop pulse law)."""
+    loops = [str(v) for v in ds["loop"].values if str(v) != "open"]
+    return [claim_protection(ds), claim_false_alarms_fall_with_theta(ds), claim_tradeoff(ds),
+            claim_effort_measured(ds), claim_combined_trigger(ds)] + [claim_term_not_blocked(ds, lp) for lp in loops]
 
 
 def _coarse(ds: xr.Dataset) -> bool:
@@ -153,3 +218,52 @@ def claim_distance_grows_with_lambda(ds: xr.Dataset) -> dict[str, str]:
 def claims_CL2(ds: xr.Dataset) -> list[dict[str, str]]:
     """All claims of Fig. CL2."""
     return [claim_hovers_right_of_boundary(ds), claim_distance_grows_with_lambda(ds)]
+
+
+def claim_combined_beats_single(ds: xr.Dataset) -> dict[str, str]:
+    """Fig. CL3: the combined score (12 metric trends + 2 spatial trends, out of fold) detects the
+    approach at least as well as the best single feature: its AUC is within the sampling error
+    (twice the Hanley-McNeil standard error) of the best single AUC or above it at every n_c, and
+    above it on average over n_c. The best single feature is picked in-sample, so the comparison
+    favours it."""
+    from .ews import auc_se
+
+    claim = ("A combined sentinel (12 metric trends plus Moran's I and spatial variance of the power map) "
+             "detects the approach at least as well as the best single metric (Sec. 4: a single metric "
+             "might be overly simple)")
+    nc = ds["nc"].values
+    M = int(ds.sizes["member"])
+    ac = ds["auc_combined"].values
+    ab = ds["auc_best_single"].values
+    fc = ds["fnr_combined"].values
+    fb = ds["fnr_best_single"].values
+    a12 = ds["auc_combined12"].values if "auc_combined12" in ds else np.full(nc.size, np.nan)
+    parts = [f"n_c={nc[i]:g}: AUC {ac[i]:.3f} (12 only {a12[i]:.3f}) vs best single {ab[i]:.3f} "
+             f"({ds['best_single'].values[i]}); FNR {fc[i]:.2f} vs {fb[i]:.2f}" for i in range(nc.size)]
+    measured = "; ".join(parts) + f" ({M} + {M} trajectories per n_c, out-of-fold)"
+    ok = np.isfinite(ac) & np.isfinite(ab)
+    if not ok.any():
+        return row(claim, measured, None)
+    se = np.array([auc_se(float(ab[i]), M, M) if ok[i] else np.nan for i in range(nc.size)])
+    within = bool(np.all(ac[ok] >= ab[ok] - 2 * se[ok]))
+    return row(claim, measured, within and float(np.mean(ac[ok] - ab[ok])) >= 0)
+
+
+def claim_spatial_adds(ds: xr.Dataset) -> dict[str, str]:
+    """Fig. CL3: the spatial trends add information: the 14-feature combined AUC is at least the
+    12-feature one averaged over n_c."""
+    claim = "Spatial statistics of the power map add to the 12 EWS trends (combined AUC, 14 vs 12 features)"
+    ac = ds["auc_combined"].values
+    a12 = ds["auc_combined12"].values
+    sp = [f"{f}: {float(ds['auc_single'].isel(nc=i).sel(feature=f)):.3f}"
+          for i in range(ds.sizes["nc"]) for f in ("moran/all", "spatial_var/all")]
+    measured = (f"mean AUC 14 features {np.nanmean(ac):.3f}, 12 features {np.nanmean(a12):.3f}; "
+                f"single spatial AUCs per n_c: " + ", ".join(sp))
+    if not (np.isfinite(ac).any() and np.isfinite(a12).any()):
+        return row(claim, measured, None)
+    return row(claim, measured, bool(np.nanmean(ac) >= np.nanmean(a12)))
+
+
+def claims_CL3(ds: xr.Dataset) -> list[dict[str, str]]:
+    """All claims of Fig. CL3."""
+    return [claim_combined_beats_single(ds), claim_spatial_adds(ds)]
