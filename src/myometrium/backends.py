@@ -17,11 +17,11 @@ import importlib.util
 import os
 from abc import ABC, abstractmethod
 
-from .errors import ParameterError
+from .errors import ParameterError, UnsupportedModelError
 from .kernels import cell as C
 from .kernels import lattice as K
 from .kernels import sweep as SW
-from .kernels.layout import ChunkArgs, RunArrays
+from .kernels.layout import S_GAIN, ChunkArgs, RunArrays
 
 __all__ = [
     "CPU_ONLY",
@@ -171,6 +171,12 @@ class Cuda(AbstractBackend):
         return members * L * L >= CUDA_MIN_SITES and gpu_present()
 
     def workspace(self, run, nthreads):
+        n = run.L * run.L
+        if run.events or (run.P[:, S_GAIN, :n] != 1.0).any():
+            raise UnsupportedModelError(
+                "the 'cuda' backend does not run the per-site control (gain sensitivities other than "
+                "1, release times, refractory intervals: ControlMapParams); use a CPU backend "
+                "(backend='cpu')")
         why = cuda_unavailable()
         if why is not None:
             raise ParameterError("backend", f"'cuda' only where it can run: {why}", "cuda")

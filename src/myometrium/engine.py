@@ -40,13 +40,14 @@ from .controllers import AbstractController, ScheduleGains
 from ._numerics import zeros_aligned
 from .errors import ParameterError, SimulationDiverged
 from .kernels.layout import N_SLOTS, PAD, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
+from .kernels.layout import S_CBASE, S_GAIN, S_KCROSS, S_TREL, S_VLAST
 from .kernels.layout import STATUS_OK, ChunkArgs, RunArrays
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
 from .model.equations import pack_params
 from .model.stability import check_dt
 from .observers import AbstractObserver, RunInfo
 from .params import AbstractSchedule, SimulationConfig
-from .tissue import Tissue, member_rng, noise_key, realise_tissue
+from .tissue import Tissue, member_rng, noise_key, realise_control_map, realise_tissue
 
 __all__ = ["simulate", "BACKENDS", "DEFAULT_P_TH", "RECORD_BUDGET", "ScheduleGains", "fraction_oscillating",
            "tissues_for"]
@@ -72,8 +73,16 @@ BACKENDS = _backends.names()
 
 
 def tissues_for(config: SimulationConfig, member_ids: Sequence[int]) -> list[Tissue]:
-    """The tissue realisations of members ``member_ids`` of ``config`` (stream 0 of each member)."""
-    return [realise_tissue(config.tissue, member_rng(config.seed, k, 0)) for k in member_ids]
+    """The tissue realisations of members ``member_ids`` of ``config`` (stream 0 of each member),
+    with the gain sensitivities and release times of ``config.control_map`` (stream 2)."""
+    out = []
+    cmap = config.control_map
+    for k in member_ids:
+        t = realise_tissue(config.tissue, member_rng(config.seed, k, 0))
+        if cmap.sensitivity != "uniform" or cmap.release != "none":
+            t = t.with_control(*realise_control_map(cmap, t.L, member_rng(config.seed, k, 2)))
+        out.append(t)
+    return out
 
 
 def fraction_oscillating(power: np.ndarray, p_th: float = DEFAULT_P_TH) -> np.ndarray:
@@ -114,6 +123,12 @@ def _resolve(cfg: SimulationConfig, tissues, schedules, member_ids, noise_keys) 
     B = len(member_ids)
     if B == 0:
         raise ParameterError("members", ">= 1", 0)
+    cmap = cfg.control_map
+    if tissues is not None and (cmap.sensitivity != "uniform" or cmap.release != "none"):
+        raise ParameterError("control_map", "sensitivity 'uniform' and release 'none' when tissues are "
+                             "given (their maps are the tissues' own)",
+                             f"sensitivity={cmap.sensitivity!r}, release={cmap.release!r}",
+                             "pass the maps on the tissues: Tissue.with_control(gain, release)")
     tlist = tissues_for(cfg, member_ids) if tissues is None else _as_list(tissues, B, "tissues")
     L = tlist[0].L
     if any(t.L != L for t in tlist):
@@ -217,6 +232,14 @@ def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed) -> RunA
         P[:, slot, :n_site] = np.stack([t.init[i] for t in batch.tissues]).reshape(B, n_site)
     P[:, S_NP, :n_site] = (np.stack([t.n_p for t in batch.tissues]) * cfg.cell.Cr).reshape(B, n_site)
     P[:, S_C, :n_site] = (np.stack([t.ctrl for t in batch.tissues]) * cfg.control.gamma).reshape(B, n_site)
+    # the per-site control (ControlMapParams): gain sensitivity, release time, crossing record
+    P[:, S_GAIN, :n_site] = np.stack([t.gain for t in batch.tissues]).reshape(B, n_site)
+    P[:, S_TREL, :n_site] = np.stack([t.release for t in batch.tissues]).reshape(B, n_site)
+    P[:, S_KCROSS, :n_site] = -np.inf
+    P[:, S_VLAST, :n_site] = P[:, S_V, :n_site]
+    P[:, S_CBASE, :n_site] = P[:, S_C, :n_site]
+    cmap = cfg.control_map
+    events = bool(cmap.refractory_t > 0 or any(np.isfinite(t.release).any() for t in batch.tissues))
     dt, tau = cfg.integration.dt, cfg.control.tau
     tau_steps = tau / dt
     if tau > 0:
@@ -232,6 +255,7 @@ def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed) -> RunA
         rec_stride=feed.stride, recV=feed.recV, recMu=feed.recMu, rec_mu_on=feed.mu_on,
         status=np.zeros(B, dtype=np.int64), bad_step=np.zeros(B, dtype=np.int64),
         bad_site=np.zeros(B, dtype=np.int64),
+        events=events, ev_vr=float(cmap.refractory_V), ev_tr=float(cmap.refractory_t) / dt,
     )
 
 
@@ -475,6 +499,10 @@ def simulate(
     run = _allocate(cfg, batch, feed)
     nthreads = numba.get_num_threads()
     chosen = _backends.select(backend, batch.L, len(batch.member_ids), nthreads)
+    if backend == "auto" and chosen.name == "cuda" and (
+            run.events or any((t.gain != 1.0).any() for t in batch.tissues)):
+        # the GPU kernel does not run the per-site control: "auto" keeps to the CPU
+        chosen = _backends.select(_backends.CPU_ONLY, batch.L, len(batch.member_ids), nthreads)
     ws = chosen.workspace(run, nthreads)
 
     bar = _Bar(ip.steps) if progress else None

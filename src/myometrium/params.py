@@ -34,6 +34,7 @@ __all__ = [
     "BurnInRamp",
     "CellParams",
     "Constant",
+    "ControlMapParams",
     "ControlParams",
     "IntegrationParams",
     "NoiseParams",
@@ -159,6 +160,137 @@ class ControlParams(_Params):
         _check_range("gamma", self.gamma, 0.0, lo_open=True)
         _check_range("tau", self.tau, 0.0, 1.0e4)
         _check_finite("V_T", self.VT)
+
+
+def _as_map(name: str, value: Any) -> tuple[tuple[float, ...], ...] | None:
+    """An (L, L) map given as nested sequences or an array, as a tuple of tuples of floats (hashable);
+    None stays None. Its shape is checked against the lattice by :class:`SimulationConfig`."""
+    if value is None:
+        return None
+    a = np.asarray(value, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
+        raise ParameterError(name, "a square (L, L) map", a.shape)
+    return tuple(tuple(float(v) for v in row) for row in a)
+
+
+@dataclass(frozen=True)
+class ControlMapParams(_Params):
+    """Control that differs from site to site and switches off: the per-site extensions of the mu
+    equation of Eq. (1) (the law is stated in :mod:`myometrium.model.equations`).
+
+    Three independent features, each off by default (and then every result is the same bits as
+    without them):
+
+    * gain sensitivity s_i (``sensitivity``): d mu_i/dt = c_i gamma (alpha s_i r_i - mu_i), a mosaic
+      of progesterone resistance (the paper's remark after Eq. 2 allows alpha_i = alpha s_i).
+      ``"uniform"``: s_i = 1. ``"lognormal"``: s_i i.i.d. lognormal with mean 1 and coefficient of
+      variation ``sensitivity_cv`` (log-sd sqrt(ln(1 + cv^2)), log-mean -ln(1 + cv^2)/2).
+      ``"gradient"``: s(y) = 1 + ``sensitivity_gradient`` ((y + 1/2)/L - 1/2) along the
+      fundus-cervix axis y (row 0 the fundal edge; |gradient| <= 2 keeps s >= 0). ``"map"``: the
+      (L, L) array ``sensitivity_map`` (finite, >= 0).
+    * release times t_i (``release``, regional progesterone withdrawal): from the first step that
+      starts at t >= t_i the site's gain is zero and its mu relaxes to zero at rate c_i gamma.
+      ``"none"``: t_i = +inf. ``"uniform"``: t_i i.i.d. uniform in [``release_t0``,
+      ``release_t1``]. ``"front"``: a front leaves the fundal edge at ``release_t0`` and moves
+      along y at ``release_speed`` sites per time unit, t_i = t0 + (y + 1/2) / speed. ``"map"``:
+      the (L, L) array ``release_map`` (>= 0; +inf: never).
+    * refractory controller (``refractory_t`` > 0): when V_i is found to have crossed
+      ``refractory_V`` upward (V below the level at one step end and at or above it at the next),
+      the site's controller is disabled (d mu_i/dt = 0) for the steps that start within
+      ``refractory_t`` of that step end; a crossing inside the interval starts it again.
+      ``refractory_t = 0`` (default): never disabled.
+
+    The random maps are drawn per member from the member's stream 2 (:func:`myometrium.tissue.
+    member_rng`), so they are fixed by ``(seed, member)`` and do not move the tissue's own draws.
+    The switches act at step boundaries: the paper leaves the timing implicit, and a step-wise
+    switch keeps every RK4 stage of a step on one smooth right-hand side (fourth order between
+    switches); the error of a switch is at most one step ``dt`` in its time.
+
+    References
+    ----------
+    Ferro, Somazzi & Sornette, Eq. (1) (last line) and the remark on differential sensitivity after
+    Eq. (2).
+    """
+
+    sensitivity: str = "uniform"
+    sensitivity_cv: float = 0.0
+    sensitivity_gradient: float = 0.0
+    sensitivity_map: tuple | None = None
+    release: str = "none"
+    release_t0: float = 0.0
+    release_t1: float = 0.0
+    release_speed: float = 1.0
+    release_map: tuple | None = None
+    refractory_V: float = 0.5
+    refractory_t: float = 0.0
+
+    SENSITIVITIES: ClassVar[tuple[str, ...]] = ("uniform", "lognormal", "gradient", "map")
+    RELEASES: ClassVar[tuple[str, ...]] = ("none", "uniform", "front", "map")
+
+    def __post_init__(self) -> None:
+        if self.sensitivity not in self.SENSITIVITIES:
+            raise ParameterError("sensitivity", "one of " + ", ".join(self.SENSITIVITIES), self.sensitivity)
+        if self.release not in self.RELEASES:
+            raise ParameterError("release", "one of " + ", ".join(self.RELEASES), self.release)
+        _check_range("sensitivity_cv", self.sensitivity_cv, 0.0, 10.0)
+        _check_range("sensitivity_gradient", self.sensitivity_gradient, -2.0, 2.0)
+        _check_range("release_t0", self.release_t0, 0.0)
+        _check_range("release_t1", self.release_t1, float(self.release_t0))
+        _check_range("release_speed", self.release_speed, 0.0, lo_open=True)
+        _check_finite("refractory_V", self.refractory_V)
+        _check_range("refractory_t", self.refractory_t, 0.0)
+        smap = _as_map("sensitivity_map", self.sensitivity_map)
+        rmap = _as_map("release_map", self.release_map)
+        if (smap is None) != (self.sensitivity != "map"):
+            raise ParameterError("sensitivity_map", "given exactly when sensitivity = 'map'",
+                                 "None" if smap is None else "a map")
+        if (rmap is None) != (self.release != "map"):
+            raise ParameterError("release_map", "given exactly when release = 'map'",
+                                 "None" if rmap is None else "a map")
+        if smap is not None:
+            a = np.asarray(smap)
+            if not (np.isfinite(a).all() and (a >= 0).all()):
+                raise ParameterError("sensitivity_map", "finite and >= 0 everywhere",
+                                     float(a[~(np.isfinite(a) & (a >= 0))][0]))
+        if rmap is not None:
+            a = np.asarray(rmap)
+            if np.isnan(a).any() or (a < 0).any():
+                raise ParameterError("release_map", "in [0, inf] everywhere (inf: never released)",
+                                     float(a[np.isnan(a) | (a < 0)][0]))
+        object.__setattr__(self, "sensitivity_map", smap)
+        object.__setattr__(self, "release_map", rmap)
+
+    @property
+    def is_default(self) -> bool:
+        """Every feature off: s_i = 1, no release, no refractory interval."""
+        return self.sensitivity == "uniform" and self.release == "none" and self.refractory_t == 0
+
+    @property
+    def events(self) -> bool:
+        """Whether a run needs the per-step switch pass (release times or a refractory interval)."""
+        return self.release != "none" or self.refractory_t > 0
+
+    def map_size(self) -> int | None:
+        """The L of a given map (None without one)."""
+        for m in (self.sensitivity_map, self.release_map):
+            if m is not None:
+                return len(m)
+        return None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in super().to_dict().items() if v is not None}
+        for k in ("sensitivity_map", "release_map"):
+            if k in d:  # JSON/TOML: lists; +inf (never released) as the string "inf"
+                d[k] = [[v if np.isfinite(v) else "inf" for v in row] for row in d[k]]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ControlMapParams:
+        d = dict(d)
+        for k in ("sensitivity_map", "release_map"):
+            if d.get(k) is not None:
+                d[k] = [[float(v) for v in row] for row in d[k]]
+        return super().from_dict(d)
 
 
 @dataclass(frozen=True)
@@ -374,6 +506,7 @@ class SimulationConfig:
     noise: NoiseParams = field(default_factory=NoiseParams)
     integration: IntegrationParams = field(default_factory=IntegrationParams)
     schedule: AbstractSchedule | None = None
+    control_map: ControlMapParams = field(default_factory=ControlMapParams)
     seed: int = 0
     members: int = 1
 
@@ -383,11 +516,18 @@ class SimulationConfig:
         "control": ControlParams,
         "noise": NoiseParams,
         "integration": IntegrationParams,
+        "control_map": ControlMapParams,
     }
 
     def __post_init__(self) -> None:
         _check_int("seed", self.seed, 0, 2**63 - 1)
         _check_int("members", self.members, 1, 1_000_000)
+        if not isinstance(self.control_map, ControlMapParams):
+            raise ParameterError("control_map", "a ControlMapParams", type(self.control_map).__name__)
+        n = self.control_map.map_size()
+        if n is not None and n != self.tissue.L:
+            raise ParameterError("control_map maps", f"of shape ({self.tissue.L}, {self.tissue.L}) (the lattice)",
+                                 (n, n))
 
     @property
     def alpha_schedule(self) -> AbstractSchedule:
@@ -395,6 +535,8 @@ class SimulationConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {name: getattr(self, name).to_dict() for name in self._SECTIONS}
+        if self.control_map.is_default:  # absent by default: parameter hashes stay what they were
+            del d["control_map"]
         d["schedule"] = self.alpha_schedule.to_dict()
         d["seed"] = self.seed
         d["members"] = self.members

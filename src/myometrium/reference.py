@@ -2,7 +2,10 @@
 
 It shares no code with the compiled kernels except the counter-based noise generator (so that a
 run "with the same noise" can be compared sample for sample). It integrates one member at a time
-with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi.
+with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi. The per-site
+control (:class:`~myometrium.params.ControlMapParams`: the tissue's gain sensitivities and release
+times, a refractory interval) follows the rules of :mod:`myometrium.kernels.control`, written here
+again as array operations.
 Feedback delay is not supported here (tau = 0); the delay buffer is tested against an exact DDE
 solution instead.
 
@@ -16,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels.rng import STREAM_PROCESS, normals
-from .params import AbstractSchedule, CellParams, ControlParams
+from .params import AbstractSchedule, CellParams, ControlMapParams, ControlParams
 from .tissue import Tissue
 
 
@@ -25,9 +28,15 @@ def laplacian(V: np.ndarray) -> np.ndarray:
     return np.roll(V, 1, 0) + np.roll(V, -1, 0) + np.roll(V, 1, 1) + np.roll(V, -1, 1) - 4.0 * V
 
 
-def rhs(state, alpha, tissue: Tissue, cell: CellParams, control: ControlParams, D: float):
-    """Right-hand side of Eq. (1) (tau = 0) for the whole lattice; ``state`` = (V, g, Vp, mu)."""
+def rhs(state, alpha, tissue: Tissue, cell: CellParams, control: ControlParams, D: float,
+        gain=None, cg=None):
+    """Right-hand side of Eq. (1) (tau = 0) for the whole lattice; ``state`` = (V, g, Vp, mu).
+
+    ``gain`` (L, L) the gain sensitivities s_i (default the tissue's), ``cg`` the control rates
+    c_i gamma (default ``tissue.ctrl * control.gamma``)."""
     V, g, Vp, mu = state
+    gain = tissue.gain if gain is None else gain
+    cg = tissue.ctrl * control.gamma if cg is None else cg
     n_p = tissue.n_p
     dV = (
         cell.A * V * (V - cell.omega) * (1.0 - V)
@@ -38,7 +47,7 @@ def rhs(state, alpha, tissue: Tissue, cell: CellParams, control: ControlParams, 
     )
     dg = cell.eps * (V - g)
     dVp = cell.K * (cell.VpR - Vp) - cell.Cr * (Vp - V)
-    dmu = tissue.ctrl * control.gamma * (alpha * (V - control.VT) - mu)
+    dmu = cg * (alpha * gain * (V - control.VT) - mu)
     return np.stack([dV, dg, dVp, dmu])
 
 
@@ -53,24 +62,39 @@ def integrate(
     sigma: float = 0.0,
     noise_key: int = 0,
     increments=None,
+    control_map: ControlMapParams | None = None,
 ) -> np.ndarray:
     """Integrate ``steps`` steps; returns the final state (4, L, L).
 
     ``increments``, if given, is a callable ``k -> (L, L)`` array of standard normals replacing the
     counter-based generator (used to test the noise scheme with a chosen Brownian path).
+    ``control_map`` gives the refractory level and interval (the gain sensitivities and release
+    times are the tissue's).
     """
     if control.tau != 0:
         raise ValueError("the NumPy reference supports tau = 0 only")
     y = np.array(tissue.init, dtype=float)
     L = tissue.L
     sq = sigma * np.sqrt(dt)
+    cm = control_map if control_map is not None else ControlMapParams()
+    gain = np.array(tissue.gain, dtype=float)
+    cbase = tissue.ctrl * control.gamma
+    cg = cbase
+    vlast = y[0].copy()
+    kcross = np.full((L, L), -np.inf)
+    events = cm.refractory_t > 0 or np.isfinite(tissue.release).any()
     for k in range(steps):
         t = k * dt
+        if events:  # the switches at the start of the step (kernels.control)
+            gain = np.where(k * dt >= tissue.release, 0.0, gain)
+            kcross = np.where((vlast < cm.refractory_V) & (y[0] >= cm.refractory_V), float(k), kcross)
+            vlast = y[0].copy()
+            cg = np.where(k - kcross < cm.refractory_t / dt, 0.0, cbase)
         a0, ah, a1 = schedule.alpha(np.array([t, t + 0.5 * dt, t + dt]))
-        k1 = rhs(y, a0, tissue, cell, control, D)
-        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, D)
-        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, D)
-        k4 = rhs(y + dt * k3, a1, tissue, cell, control, D)
+        k1 = rhs(y, a0, tissue, cell, control, D, gain, cg)
+        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, D, gain, cg)
+        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, D, gain, cg)
+        k4 = rhs(y + dt * k3, a1, tissue, cell, control, D, gain, cg)
         y = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if sigma > 0:
             xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L)

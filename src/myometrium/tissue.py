@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
-from .params import TissueParams
+from .params import ControlMapParams, TissueParams
 
-__all__ = ["Tissue", "as_generator", "controlled_fraction_profile", "member_rng", "noise_key", "realise_tissue"]
+__all__ = ["Tissue", "as_generator", "controlled_fraction_profile", "member_rng", "noise_key",
+           "realise_control_map", "realise_tissue"]
 
 
 def as_generator(rng: np.random.Generator | int | np.random.SeedSequence) -> np.random.Generator:
@@ -52,11 +53,17 @@ class Tissue:
     ctrl : (L, L) float array, control weight of each site (1 in C, 0 outside; values in between
         model the paper's remark on differential sensitivity, Eq. 2).
     init : (4, L, L) float array, initial (V, g, V_p, mu); mu(0) = 0.
+    gain : (L, L) float array, the gain sensitivity s_i of each site (alpha_i = alpha s_i; >= 0,
+        finite); None (default): 1 everywhere. See :class:`~myometrium.params.ControlMapParams`.
+    release : (L, L) float array, the release time t_i of each site (in [0, inf]; inf: never);
+        None (default): inf everywhere.
     """
 
     n_p: np.ndarray
     ctrl: np.ndarray
     init: np.ndarray
+    gain: np.ndarray | None = None
+    release: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n_p = np.ascontiguousarray(self.n_p, dtype=np.int64)
@@ -75,7 +82,17 @@ class Tissue:
             raise ParameterError("ctrl", "in [0, 1] everywhere", float(ctrl.min()))
         if not np.isfinite(init).all():
             raise ParameterError("init", "finite", "non-finite entries")
-        for name, arr in (("n_p", n_p), ("ctrl", ctrl), ("init", init)):
+        gain = np.ones((L, L)) if self.gain is None else np.ascontiguousarray(self.gain, dtype=np.float64)
+        release = (np.full((L, L), np.inf) if self.release is None
+                   else np.ascontiguousarray(self.release, dtype=np.float64))
+        for name, arr in (("gain", gain), ("release", release)):
+            if arr.shape != (L, L):
+                raise ParameterError(name, f"of shape ({L}, {L})", arr.shape)
+        if not (np.isfinite(gain) & (gain >= 0)).all():
+            raise ParameterError("gain", "finite and >= 0 everywhere", float(gain[~(np.isfinite(gain) & (gain >= 0))][0]))
+        if (np.isnan(release) | (release < 0)).any():
+            raise ParameterError("release", "in [0, inf] everywhere", float(release[np.isnan(release) | (release < 0)][0]))
+        for name, arr in (("n_p", n_p), ("ctrl", ctrl), ("init", init), ("gain", gain), ("release", release)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
@@ -91,6 +108,11 @@ class Tissue:
     @property
     def nc(self) -> float:
         return float(self.controlled.mean())
+
+    def with_control(self, gain: np.ndarray | None = None, release: np.ndarray | None = None) -> Tissue:
+        """This tissue with the gain sensitivities and release times given (None: keep this one's)."""
+        return Tissue(self.n_p, self.ctrl, self.init, self.gain if gain is None else gain,
+                      self.release if release is None else release)
 
     @classmethod
     def homogeneous(
@@ -146,3 +168,43 @@ def realise_tissue(params: TissueParams, rng: np.random.Generator | int) -> Tiss
     init = np.zeros((4, L, L))
     init[:3] = rng.uniform(0.0, params.init_amplitude, size=(3, L, L)) if params.init_amplitude > 0 else 0.0
     return Tissue(n_p.reshape(L, L), ctrl.reshape(L, L), init)
+
+
+def realise_control_map(params: ControlMapParams, L: int,
+                        rng: np.random.Generator | int) -> tuple[np.ndarray, np.ndarray]:
+    """The (L, L) gain sensitivities s_i and release times t_i of one member, drawn as ``params``
+    says (:class:`~myometrium.params.ControlMapParams`). The defaults (s = 1, t = inf) draw nothing.
+
+    Examples
+    --------
+    >>> from myometrium.params import ControlMapParams
+    >>> s, t = realise_control_map(ControlMapParams(sensitivity="gradient", sensitivity_gradient=1.0), 4, 0)
+    >>> s[:, 0].tolist(), bool(np.isinf(t).all())
+    ([0.625, 0.875, 1.125, 1.375], True)
+
+    References
+    ----------
+    Paper, Eq. (1) and the remark on differential sensitivity after Eq. (2).
+    """
+    rng = as_generator(rng)
+    y = ((np.arange(L) + 0.5) / L)[:, None] * np.ones((1, L))
+    if params.sensitivity == "uniform":
+        gain = np.ones((L, L))
+    elif params.sensitivity == "lognormal":
+        s2 = np.log1p(params.sensitivity_cv**2)
+        gain = rng.lognormal(-0.5 * s2, np.sqrt(s2), size=(L, L)) if s2 > 0 else np.ones((L, L))
+    elif params.sensitivity == "gradient":
+        gain = 1.0 + params.sensitivity_gradient * (y - 0.5)
+    else:
+        gain = np.array(params.sensitivity_map, dtype=float)
+    if params.release == "none":
+        release = np.full((L, L), np.inf)
+    elif params.release == "uniform":
+        release = rng.uniform(params.release_t0, params.release_t1, size=(L, L))
+    elif params.release == "front":
+        release = params.release_t0 + (y * L) / params.release_speed
+    else:
+        release = np.array(params.release_map, dtype=float)
+    if gain.shape != (L, L) or release.shape != (L, L):
+        raise ParameterError("control_map maps", f"of shape ({L}, {L}) (the lattice)", gain.shape)
+    return np.maximum(gain, 0.0), release

@@ -5,7 +5,7 @@ Each ``claims_<figure id>`` reads the Dataset of :mod:`myometrium.experiments.eh
 References
 ----------
 Ferro, Somazzi & Sornette, Discussion (4 x 4 EHG grids undersample the cluster-size power law;
-weakly controlled fundal regions carry the earliest warnings).
+weakly controlled fundal regions carry the earliest warnings); Eq. (2) remark (alpha_i = alpha s_i).
 """
 
 from __future__ import annotations
@@ -75,4 +75,44 @@ def claims_EHG2(ds: xr.Dataset) -> list[dict[str, str]]:
                                  f"{float(ds['nc_under'].where(ds['grid_row'] == 3, drop=True).mean()):.2f}; "
                                  f"{int(ds.attrs['members'])} members per class)",
                      "verdict": verdict})
+    if "auc_mosaic" in ds:
+        rows += _claims_mosaic(ds)
+    return rows
+
+
+def _claims_mosaic(ds: xr.Dataset) -> list[dict[str, str]]:
+    """The mosaic tissue (uniform n_c, lognormal gain sensitivities alpha_i = alpha s_i) at the end
+    of the ramp: with no axis in the control, the fundal row should warn no better than the cervical
+    row (their difference within two standard errors, as in :func:`claims_EHG2`), and the grid as a
+    whole should still tell the transition from the null ensemble (mean AUC above 0.5 by more than
+    two standard errors of one AUC: the electrodes see overlapping tissue, so their mean is no more
+    precise than one)."""
+    auc = ds["auc_mosaic"].sel(kind="avgpower").isel(fraction=-1)
+    M = int(ds.attrs["members"])
+    cv = float(ds.attrs["mosaic_cv"])
+    t = float(auc.where(ds["grid_row"] == 0, drop=True).mean("electrode"))
+    b = float(auc.where(ds["grid_row"] == 3, drop=True).mean("electrode"))
+    mean = float(auc.mean("electrode"))
+    rows = []
+    ok = math.isfinite(t) and math.isfinite(b)
+    se = math.hypot(auc_se(t, M, M), auc_se(b, M, M)) if ok else math.nan
+    rows.append({"claim": f"with a mosaic of gain sensitivities (lognormal, CV {cv:g}) and uniform n_c, no row of "
+                          "electrodes warns better: sentinel AUC (avgpower, end of ramp) of the fundal row within "
+                          "2 s.e. of the cervical row",
+                 "measured": f"AUC fundal row {t:.2f}, cervical row {b:.2f}, difference {t - b:+.2f} +- "
+                             f"{2 * se:.2f} (2 s.e.; {M} members per class)",
+                 "verdict": ("not measurable at this scale" if not ok else
+                             "holds" if abs(t - b) <= 2 * se else "does not hold")})
+    se1 = auc_se(mean, M, M) if math.isfinite(mean) else math.nan
+    if not math.isfinite(mean):
+        verdict = "not measurable at this scale"
+    elif abs(mean - 0.5) <= 2 * se1:
+        verdict = "not measurable at this scale"
+    else:
+        verdict = "holds" if mean > 0.5 else "does not hold"
+    rows.append({"claim": f"the sentinel still detects the transition over a mosaic of gain sensitivities (CV {cv:g}): "
+                          "mean AUC of the grid above 0.5",
+                 "measured": f"mean AUC {mean:.2f} +- {2 * se1:.2f} (2 s.e. of one AUC); gradient tissue "
+                             f"{float(ds['auc'].sel(kind='avgpower').isel(fraction=-1).mean('electrode')):.2f}",
+                 "verdict": verdict})
     return rows

@@ -56,7 +56,7 @@ def build_config(
 def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate_cmd(
-        config: Annotated[Path | None, Opt("--config", help=r"TOML file with \[cell], \[tissue], \[control], \[noise], \[integration], \[schedule] tables")] = None,
+        config: Annotated[Path | None, Opt("--config", help=r"TOML file with \[cell], \[tissue], \[control], \[noise], \[integration], \[schedule], \[control_map] tables")] = None,
         L: Annotated[int | None, Opt("--L", help="lattice side")] = None,
         D: Annotated[float | None, Opt("--D", help="diffusive coupling")] = None,
         f: Annotated[float | None, Opt("--f", help="mean number of passive cells (Poisson)")] = None,
@@ -81,6 +81,15 @@ def register(app: typer.Typer) -> None:
         record_stride: Annotated[int, Opt("--record-stride", help="record every N-th step (>= 1)")] = 1,
         record_out: Annotated[Path | None, Opt("--record-out", help="Zarr store (.zarr) of the recorded fields (member, time, y, x)")] = None,
         device: Annotated[str, Opt("--device", help="auto (the GPU only where present and the batch is large), cpu, or cuda (numba-cuda and a CUDA GPU)")] = "auto",
+        sensitivity: Annotated[str | None, Opt("--sensitivity", help="per-site gain sensitivity s_i (alpha_i = alpha s_i): uniform, lognormal (mean 1, --sensitivity-cv) or gradient (along the fundus-cervix axis, --sensitivity-gradient); a map via the TOML [control_map] table")] = None,
+        sensitivity_cv: Annotated[float | None, Opt("--sensitivity-cv", help="coefficient of variation of the lognormal s_i")] = None,
+        sensitivity_gradient: Annotated[float | None, Opt("--sensitivity-gradient", help="s(y) = 1 + G ((y + 1/2)/L - 1/2), |G| <= 2")] = None,
+        release: Annotated[str | None, Opt("--release", help="release times t_i (gain 0 from t_i on): none, uniform (in [--release-t0, --release-t1]) or front (from the fundal edge at --release-t0, --release-speed sites per unit time)")] = None,
+        release_t0: Annotated[float | None, Opt("--release-t0", help="earliest release time")] = None,
+        release_t1: Annotated[float | None, Opt("--release-t1", help="latest release time (uniform)")] = None,
+        release_speed: Annotated[float | None, Opt("--release-speed", help="speed of the release front (sites per unit time)")] = None,
+        refractory_V: Annotated[float | None, Opt("--refractory-V", help="level V_r whose upward crossing disables a site's controller")] = None,
+        refractory_t: Annotated[float | None, Opt("--refractory-t", help="how long the controller stays disabled after a crossing (0: never)")] = None,
         as_json: Annotated[bool, Opt("--json", help="print one JSON object")] = False,
     ) -> None:
         """Simulate the lattice of Eq. (1) and report f_o and the control effort.
@@ -96,6 +105,11 @@ def register(app: typer.Typer) -> None:
             "cell": {"Cr": Cr},
             "noise": {"sigma": sigma, "sigma_obs": sigma_obs},
             "integration": {"dt": dt, "steps": steps, "equilibration": equilibration},
+            "control_map": {"sensitivity": sensitivity, "sensitivity_cv": sensitivity_cv,
+                            "sensitivity_gradient": sensitivity_gradient, "release": release,
+                            "release_t0": release_t0, "release_t1": release_t1,
+                            "release_speed": release_speed, "refractory_V": refractory_V,
+                            "refractory_t": refractory_t},
         }
         cfg = build_config(config, overrides, seed, members)
         if device not in DEVICES:

@@ -22,10 +22,11 @@ so the sentinel's windows are Fig. 5's windows), with 10 uV of measurement noise
 quantisation. The sentinel (rolling ``avgpower`` / ``maxpeak`` + Kendall tau_K) runs on every
 electrode, and its AUC over the two ensembles is mapped over the grid, evaluated at the end of the
 ramp and earlier (the sentinel run on the windows up to 50 % and 75 % of the ramp): do electrodes
-over the weakly controlled (fundal) rows warn earlier and better?
-
-Not done here: a continuous distribution of sensitivities alpha_i = alpha s_i (a mosaic of
-progesterone resistance) needs a per-site gain in the compiled kernels.
+over the weakly controlled (fundal) rows warn earlier and better? A second tissue has the
+paper's uniform n_c and a mosaic of progesterone resistance instead: continuous gain
+sensitivities alpha_i = alpha s_i, s_i lognormal with mean 1 and coefficient of variation
+``mosaic_cv`` (:class:`~myometrium.params.ControlMapParams`), drawn per member; its AUC map
+(``auc_mosaic``) asks whether continuous sensitivities without an axis single out any electrode.
 
 Scale
 -----
@@ -230,6 +231,7 @@ class FundalSetup:
     noise_mV: float = 0.01
     fs: float = 200.0
     fractions: tuple[float, ...] = (0.5, 0.75, 1.0)
+    mosaic_cv: float = 0.5
 
 
 def fundal_setup(profile: Profile) -> FundalSetup:
@@ -241,20 +243,26 @@ def fundal_setup(profile: Profile) -> FundalSetup:
 
 
 def fundal_task(a: dict) -> xr.Dataset:
-    """One ramped trajectory of the gradient tissue recorded by the Icelandic grid: the sentinel's
-    metric curves per electrode."""
+    """One ramped trajectory of the gradient tissue (or, with ``a["tissue"] == "mosaic"``, of the
+    uniform tissue with lognormal gain sensitivities of CV ``a["mosaic_cv"]``) recorded by the
+    Icelandic grid: the sentinel's metric curves per electrode."""
     from ..analysis.ehg_features import sentinel
     from ..engine import simulate
     from ..instruments.ehg import Acquisition, EHGObserver, PhysicalScale, acquire, make_layout
-    from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
+    from ..params import (BurnInRamp, ControlMapParams, IntegrationParams, NoiseParams, SimulationConfig,
+                          TissueParams)
 
     L = int(a["L"])
     sched = BurnInRamp(alpha_start=float(a["alpha_start"]), alpha_stop=float(a["alpha_stop"]),
                        t_burn=int(a["n_burn"]) * float(a["dt"]), t_ramp=int(a["n_ramp"]) * float(a["dt"]))
-    cfg = SimulationConfig(tissue=TissueParams(L=L, D=1.0, nc=float(a["nc"]), nc_gradient=float(a["gradient"])),
+    mosaic = a.get("tissue", "gradient") == "mosaic"
+    cmap = (ControlMapParams(sensitivity="lognormal", sensitivity_cv=float(a["mosaic_cv"])) if mosaic
+            else ControlMapParams())
+    cfg = SimulationConfig(tissue=TissueParams(L=L, D=1.0, nc=float(a["nc"]),
+                                               nc_gradient=0.0 if mosaic else float(a["gradient"])),
                            noise=NoiseParams(sigma=float(a["sigma"])),
                            integration=IntegrationParams(dt=float(a["dt"]), steps=int(a["n_burn"]) + int(a["n_ramp"])),
-                           schedule=sched, seed=int(a["seed"]))
+                           schedule=sched, seed=int(a["seed"]), control_map=cmap)
     scale = PhysicalScale(mm_per_site=TISSUE_MM / L)
     lay = make_layout("icelandic-4x4", L, scale, z_mm=Z_MM)
     obs = EHGObserver(lay, fs=float(a["fs"]), scale=scale)
@@ -269,25 +277,12 @@ def fundal_task(a: dict) -> xr.Dataset:
                       attrs={"wall_s": float(ds.attrs["wall_s"])})
 
 
-def compute_fundal(profile: Profile, ctx: RunContext) -> xr.Dataset:
-    """EHG2 data: sentinel AUC per electrode of the 4 x 4 grid over a fundus-cervix gradient."""
+def _fundal_auc(res: list[xr.Dataset], fs_: FundalSetup, electrodes: list[str]):
+    """The metrics, Kendall tau (cls, member, electrode, kind, fraction) and the classifier's
+    evaluation of one tissue's trajectories (``res`` in class-major order)."""
     from ..analysis.ews import evaluate_classifier, kendall_tau
-    from ..instruments.ehg import PhysicalScale, make_layout
-    from ..params import TissueParams
-    from ..runtime import Task, run_tasks
-    from ..tissue import controlled_fraction_profile
-    from .ews import CLASSES, OFFSETS, resolve_alpha_c
+    from .ews import CLASSES
 
-    fs_ = fundal_setup(profile)
-    ac = resolve_alpha_c(profile, ctx, (fs_.nc,))[fs_.nc]
-    tasks = []
-    for ci, cls in enumerate(CLASSES):
-        a0, a1 = OFFSETS[cls]
-        for m in range(fs_.members):
-            args = {k: v for k, v in asdict(fs_).items() if k not in ("members", "fractions")}
-            args.update(alpha_start=round(ac + a0, 12), alpha_stop=round(ac + a1, 12), seed=7_000 + ci, m=m, cls=cls)
-            tasks.append(Task(fundal_task, args, name=f"EHG2 {cls} #{m}"))
-    res = run_tasks(tasks, ctx, label="EHG fundal sentinels")
     met = np.stack([r["metric"].values for r in res]).reshape((2, fs_.members) + res[0]["metric"].shape)
     ends = res[0]["window_end_step"].values
     starts = ends - fs_.window
@@ -299,24 +294,56 @@ def compute_fundal(profile: Profile, ctx: RunContext) -> xr.Dataset:
         taus.append(kendall_tau(met[:, :, :, sel, :], axis=3) if sel.size >= 2 else
                     np.full(met.shape[:3] + met.shape[4:], np.nan))
     tau = np.stack(taus, axis=-1)  # cls, member, electrode, kind, fraction
-    lay = make_layout("icelandic-4x4", fs_.L, PhysicalScale(mm_per_site=TISSUE_MM / fs_.L), z_mm=Z_MM)
     da = xr.DataArray(tau, dims=("cls", "member", "electrode", "kind", "fraction"),
                       coords={"cls": list(CLASSES), "member": np.arange(fs_.members),
-                              "electrode": list(lay.electrodes), "kind": list(res[0]["kind"].values),
+                              "electrode": electrodes, "kind": list(res[0]["kind"].values),
                               "fraction": list(fs_.fractions)})
-    ev = evaluate_classifier(da)
+    return met, ends, da, evaluate_classifier(da)
+
+
+def compute_fundal(profile: Profile, ctx: RunContext) -> xr.Dataset:
+    """EHG2 data: sentinel AUC per electrode of the 4 x 4 grid over a fundus-cervix gradient of n_c
+    (``auc``) and over a uniform tissue with a lognormal mosaic of gain sensitivities
+    (``auc_mosaic``)."""
+    from ..instruments.ehg import PhysicalScale, make_layout
+    from ..params import TissueParams
+    from ..runtime import Task, run_tasks
+    from ..tissue import controlled_fraction_profile
+    from .ews import CLASSES, OFFSETS, resolve_alpha_c
+
+    fs_ = fundal_setup(profile)
+    ac = resolve_alpha_c(profile, ctx, (fs_.nc,))[fs_.nc]
+    tasks = []
+    for tissue in ("gradient", "mosaic"):
+        for ci, cls in enumerate(CLASSES):
+            a0, a1 = OFFSETS[cls]
+            for m in range(fs_.members):
+                args = {k: v for k, v in asdict(fs_).items() if k not in ("members", "fractions", "mosaic_cv")}
+                args.update(alpha_start=round(ac + a0, 12), alpha_stop=round(ac + a1, 12), seed=7_000 + ci, m=m, cls=cls)
+                if tissue == "mosaic":  # the gradient tissue's task arguments (its store keys) stay as they were
+                    args.update(tissue="mosaic", mosaic_cv=fs_.mosaic_cv)
+                tasks.append(Task(fundal_task, args, name=f"EHG2 {tissue} {cls} #{m}"))
+    res = run_tasks(tasks, ctx, label="EHG fundal sentinels")
+    half = len(res) // 2
+    lay = make_layout("icelandic-4x4", fs_.L, PhysicalScale(mm_per_site=TISSUE_MM / fs_.L), z_mm=Z_MM)
+    met, ends, da, ev = _fundal_auc(res[:half], fs_, list(lay.electrodes))
+    met_m, _, da_m, ev_m = _fundal_auc(res[half:], fs_, list(lay.electrodes))
     prof = controlled_fraction_profile(TissueParams(L=fs_.L, nc=fs_.nc, nc_gradient=fs_.gradient))
     row_of_site = np.minimum((lay.xy_mm[:, 1] / (TISSUE_MM / fs_.L)).astype(int), fs_.L - 1)
+    mosaic = {"long_name": f"mosaic tissue: uniform n_c, lognormal gain sensitivities (CV {fs_.mosaic_cv:g})"}
     return xr.Dataset(
         {"auc": ev["auc"], "fnr_at_fpr": ev["fnr_at_fpr"], "tau": da,
+         "auc_mosaic": ev_m["auc"].assign_attrs(mosaic), "fnr_at_fpr_mosaic": ev_m["fnr_at_fpr"],
+         "tau_mosaic": da_m,
          "nc_under": ("electrode", prof[row_of_site], {"long_name": "n_c(y) of the row under the electrode"}),
          "grid_row": ("electrode", np.repeat(np.arange(4), 4)), "grid_col": ("electrode", np.tile(np.arange(4), 4)),
-         "metric": (("cls", "member", "electrode", "window", "kind"), met)},
+         "metric": (("cls", "member", "electrode", "window", "kind"), met),
+         "metric_mosaic": (("cls", "member", "electrode", "window", "kind"), met_m)},
         coords={"window_end_step": ("window", ends)},
         attrs={"L": fs_.L, "nc": fs_.nc, "gradient": fs_.gradient, "alpha_c": ac, "members": fs_.members,
                "n_burn": fs_.n_burn, "n_ramp": fs_.n_ramp, "window_steps": fs_.window, "stride_steps": fs_.stride,
                "sigma": fs_.sigma, "noise_mV": fs_.noise_mV, "fs": fs_.fs, "z_mm": Z_MM,
-               "mm_per_site": TISSUE_MM / fs_.L, "profile": profile.name},
+               "mm_per_site": TISSUE_MM / fs_.L, "mosaic_cv": fs_.mosaic_cv, "profile": profile.name},
     )
 
 
@@ -326,6 +353,6 @@ FIGURES = {
                        lazy("plotting.ehg", "plot_undersampling"),
                        lazy("claims.ehg", "claims_EHG1"), depends=("2a",)),
     "EHG2": FigureSpec("EHG2", "Virtual EHG: sentinel AUC per electrode of the 4x4 grid over a fundus-cervix "
-                       "gradient of n_c", compute_fundal,
+                       "gradient of n_c and over a mosaic of gain sensitivities", compute_fundal,
                        lazy("plotting.ehg", "plot_fundal"), lazy("claims.ehg", "claims_EHG2"), depends=("2a",)),
 }

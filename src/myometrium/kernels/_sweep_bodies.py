@@ -17,15 +17,17 @@ from ._sweep_sites import (
     _s1, _s2, _s4,
 )
 from .lattice import _FAST
-from .layout import PAD, S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
+from .layout import (
+    PAD, S_C, S_G, S_GAIN, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF,
+)
 from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["_band_step", "_sweep_step", "_sweep_step_flat"]
 
 
 @njit(**_FAST)
-def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, RD, XI, k, a0,
-                ah, a1, prm, key, tau_steps, acc_on):
+def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, RD, XI, k,
+                a0, ah, a1, prm, key, tau_steps, acc_on):
     """One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
 
     Every array argument is a distinct allocation or a disjoint part of one (``noalias`` is valid).
@@ -84,12 +86,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
                 for x in range(L):
-                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                        prm, VT)
+                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo,
+                        a0 * gs[y, x], half, prm, VT)
             else:
                 for x in range(L):
                     _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC,
-                        bo, a0, half, prm, VT)
+                        bo, a0 * gs[y, x], half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -105,12 +107,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah,
-                        half, prm, VT)
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo,
+                        ah * gs[y, x], half, prm, VT)
             else:
                 for x in range(L):
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0, ah, half, prm, VT)
+                        R2, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -126,12 +128,12 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                        prm, VT)
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo,
+                        ah * gs[y, x], h, prm, VT)
             else:
                 for x in range(L):
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, h, prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -155,7 +157,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -164,7 +166,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -197,6 +199,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
     oV, oG, oP, oM = uint64(S_V) * S, uint64(S_G) * S, uint64(S_VP) * S, uint64(S_MU) * S
     oN, oC, oX = uint64(S_NP) * S, uint64(S_C) * S, uint64(S_NOISE) * S
     oR, o1, o2, o3 = uint64(S_VREF) * S, uint64(S_S1) * S, uint64(S_S2) * S, uint64(S_SMU2) * S
+    oS = uint64(S_GAIN) * S
     # the row copies (into ring R0, into the delay history) loop to the run-time row length: with
     # L a constant LLVM unrolls them fully, into 64 scalar loads and stores, before its loop
     # vectoriser runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they
@@ -245,7 +248,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c1(x, R0, om, o, oq, Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q],
-                    R1, LOC, bo, a0, half, prm, VT)
+                    R1, LOC, bo, a0 * Pf[oS + q], half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -262,7 +265,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c2(x, R1, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q],
-                    Pf[oC + q], R2, LOC, bo, a0, ah, half, prm, VT)
+                    Pf[oC + q], R2, LOC, bo, a0 * Pf[oS + q], ah * Pf[oS + q], half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -279,7 +282,8 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c3(x, R1, R2, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q],
-                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, a0 * Pf[oS + q], ah * Pf[oS + q], half, h,
+                    prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -302,8 +306,8 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
         if acc_on:
             for x in range(L):
                 q = qy + uint64(x)
-                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6,
-                             prm, VT, sq)
+                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo,
+                             a1 * Pf[oS + q], h6, prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - Pf[oR + q]
                 Pf[o1 + q] += dv
@@ -312,7 +316,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
         else:
             for x in range(L):
                 vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC,
-                             bo, a1, h6, prm, VT, sq)
+                             bo, a1 * Pf[oS + qy + uint64(x)], h6, prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -323,8 +327,8 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
 
 
 @njit(**_FAST)
-def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC,
-               RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on):
+def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
+               LOC, RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on):
     """Rows [y0, y1) of one RK4 step, in place: the sweep of :func:`_sweep_step` on a band of rows.
     A band computes the stage values of the three rows on either side that its own rows need (stage
     1 on rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows)
@@ -376,12 +380,12 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
             for x in range(L):
-                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                    prm, VT)
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo,
+                    a0 * gs[y, x], half, prm, VT)
         else:
             for x in range(L):
                 _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC, bo,
-                    a0, half, prm, VT)
+                    a0 * gs[y, x], half, prm, VT)
         _halo(R1, o, L)
         # ---- stage 2 on row i - 1
         r = i - 1
@@ -394,12 +398,12 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah,
-                        half, prm, VT)
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo,
+                        ah * gs[y, x], half, prm, VT)
             else:
                 for x in range(L):
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0, ah, half, prm, VT)
+                        R2, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, prm, VT)
             _halo(R2, o, L)
         # ---- stage 3 on row i - 2
         r = i - 2
@@ -412,12 +416,12 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                        prm, VT)
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo,
+                        ah * gs[y, x], h, prm, VT)
             else:
                 for x in range(L):
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, h, prm, VT)
             _halo(R3, o, L)
         # ---- stage 4 and finish on row i - 3 (the band's rows: in place, or deferred)
         r = i - 3
@@ -443,7 +447,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             if acc_on:
                 for x in range(L):
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
                     dv = vn - vref[y, x]
                     s1[y, x] += dv
@@ -452,7 +456,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             else:
                 for x in range(L):
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
             if nb > 0 and bad < 0:
                 for x in range(L):
@@ -470,7 +474,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -479,7 +483,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):

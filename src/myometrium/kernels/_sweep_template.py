@@ -28,6 +28,10 @@ kernels run), so Numba compiles the same kernels and every result keeps its bits
 file ``OLD.py`` (``git show REV:src/myometrium/kernels/sweep.py > OLD.py``) against the template's:
 run it before committing a change to the template that is meant to change no compiled code.
 
+Each site's gain is alpha s_i, s_i its gain sensitivity (slot ``S_GAIN``, ``gs``; 1 by default,
+and alpha * 1.0 is alpha exactly, so the default run keeps its bits): the template multiplies the
+stage's alpha by the site's s_i where it hands alpha to a stage function.
+
 Lines the template writes whole are wrapped at the project's line length by :func:`wrap`, at the
 commas between a call's (or a signature's) arguments, which changes no statement.
 
@@ -52,14 +56,14 @@ LINE = 100
 #: The slot offsets of the flat view (:func:`._sweep_bodies._sweep_step_flat`) of each per-site
 #: array the 2D bodies index as ``a[y, x]``.
 FLAT = {"V": "oV", "g": "oG", "Vp": "oP", "mu": "oM", "npb": "oN", "cb": "oC", "vref": "oR",
-        "s1": "o1", "s2": "o2", "smu2": "o3"}
+        "s1": "o1", "s2": "o2", "smu2": "o3", "gs": "oS"}
 
 #: Per body: its signature's arguments and its docstring.
 SIGNATURES = {
-    "step": ("_sweep_step", ("V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, "
+    "step": ("_sweep_step", ("V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, "
                              "RD, XI, k, a0, ah, a1, prm, key, tau_steps, acc_on")),
     "flat": ("_sweep_step_flat", "Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on, SS"),
-    "band": ("_band_step", ("V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, R0, R1, "
+    "band": ("_band_step", ("V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, "
                             "R2, R3, LOC, RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on")),
 }
 
@@ -119,7 +123,9 @@ from ._sweep_sites import (
     _s1, _s2, _s4,
 )
 from .lattice import _FAST
-from .layout import PAD, S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
+from .layout import (
+    PAD, S_C, S_G, S_GAIN, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF,
+)
 from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["_band_step", "_sweep_step", "_sweep_step_flat"]
@@ -132,9 +138,10 @@ TEMPLATE = r'''
 {% macro stage_loops(n) %}
 {% set src = ["R0", "R1", "R2"][n - 1] %}
 {% set dst = ["R1", "R2", "R3"][n - 1] %}
-{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, a0, half, prm, VT",
-                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, a0, ah, half, prm, VT",
-                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, a0, ah, half, h, prm, VT"}[n] %}
+{% set s = " * " ~ at("gs") %}
+{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, a0" ~ s ~ ", half, prm, VT",
+                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, a0" ~ s ~ ", ah" ~ s ~ ", half, prm, VT",
+                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, a0" ~ s ~ ", ah" ~ s ~ ", half, h, prm, VT"}[n] %}
 {% if flat %}
 qy = uint64(y * L)
 for x in range(L):
@@ -145,9 +152,9 @@ if delayed:
     _delayed_row(RD, hist, k, tau_steps, {{ ["0.0", "0.5", "0.5"][n - 1] }}, y, L)
     for x in range(L):
 {% if n == 1 %}
-        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, prm, VT)
+        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0 * gs[y, x], half, prm, VT)
 {% else %}
-        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, ah, {{ "half" if n == 2 else "h" }}, prm, VT)
+        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, ah * gs[y, x], {{ "half" if n == 2 else "h" }}, prm, VT)
 {% endif %}
 else:
     for x in range(L):
@@ -178,13 +185,13 @@ oq = _WRAP if r == L - 1 else (r + 1) & 3
 for x in range(L):
 {% if acc %}
     q = qy + uint64(x)
-    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm, VT, sq)
+    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1 * Pf[oS + q], h6, prm, VT, sq)
 {% else %}
-    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm, VT, sq)
+    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1 * Pf[oS + qy + uint64(x)], h6, prm, VT, sq)
 {% endif %}
 {% else %}
 for x in range(L):
-    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, a1, h6, prm, VT, XI, sq, {{ row }})
+    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, {{ row }})
 {% endif %}
     nb += 0 if abs(vn) < vmax else 1
 {% if acc %}
@@ -223,6 +230,7 @@ def {{ name }}({{ args }}):
     oV, oG, oP, oM = uint64(S_V) * S, uint64(S_G) * S, uint64(S_VP) * S, uint64(S_MU) * S
     oN, oC, oX = uint64(S_NP) * S, uint64(S_C) * S, uint64(S_NOISE) * S
     oR, o1, o2, o3 = uint64(S_VREF) * S, uint64(S_S1) * S, uint64(S_S2) * S, uint64(S_SMU2) * S
+    oS = uint64(S_GAIN) * S
 {% endif %}
     # the row copies (into ring R0, into the delay history) loop to the run-time row length: with
     # L a constant LLVM unrolls them fully, into 64 scalar loads and stores, before its loop

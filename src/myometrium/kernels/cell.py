@@ -17,7 +17,11 @@ from numba import njit, prange
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .lattice import _lagrange4
-from .layout import S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK
+from .control import site_events
+from .layout import (
+    S_C, S_CBASE, S_G, S_GAIN, S_KCROSS, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_TREL, S_V, S_VLAST, S_VP,
+    S_VREF, STATUS_DIVERGED, STATUS_OK,
+)
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, normal_pair_fast
 
@@ -44,7 +48,7 @@ def _lap1(v):
 
 @njit(cache=True, error_model="numpy")
 def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec_stride, recV, recMu,
-                rec_mu_on, out):
+                rec_mu_on, out, events, vr, tr_steps):
     V = Pb[S_V, 0]
     g = Pb[S_G, 0]
     Vp = Pb[S_VP, 0]
@@ -55,6 +59,11 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
     s1 = Pb[S_S1, 0]
     s2 = Pb[S_S2, 0]
     smu2 = Pb[S_SMU2, 0]
+    gs = Pb[S_GAIN, 0]  # gain sensitivity s: the cell's gain is alpha s
+    vlast = Pb[S_VLAST, 0]
+    kcross = Pb[S_KCROSS, 0]
+    trel = Pb[S_TREL, 0]
+    cbase = Pb[S_CBASE, 0]
     h = prm[P_DT]
     h6 = prm[P_DT] / 6.0
     VT = prm[P_VT]
@@ -69,6 +78,8 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
         a0 = alpha_row[2 * j]
         ah = alpha_row[2 * j + 1]
         a1 = alpha_row[2 * j + 2]
+        if events:  # the control switches of kernels.control, in registers
+            gs, cb, vlast, kcross = site_events(k, h, V, vlast, trel, kcross, cbase, gs, vr, tr_steps)
         r0 = rh = r1 = 0.0
         if delayed:
             r0 = _delayed(histb, k, tau_steps, 0.0)
@@ -79,15 +90,15 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
             xi, _unused = normal_pair_fast(key, STREAM_PROCESS, k, 0)
         # the four stages of kernels.rk4 on a 1 x 1 periodic lattice (its own four neighbours)
         r = (r0 if delayed else V) - VT
-        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_first(V, g, Vp, mu, _lap1(V), npb, cb, a0, r, 0.5 * h, prm)
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_first(V, g, Vp, mu, _lap1(V), npb, cb, a0 * gs, r, 0.5 * h, prm)
         r = (rh if delayed else sV) - VT
-        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, 0.5 * h,
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah * gs, r, 0.5 * h,
                                                        aV, ag, aVp, amu, V, g, Vp, mu, prm)
         r = (rh if delayed else sV) - VT
-        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah, r, h,
+        aV, ag, aVp, amu, sV, sg, sVp, smu = stage_mid(sV, sg, sVp, smu, _lap1(sV), npb, cb, ah * gs, r, h,
                                                        aV, ag, aVp, amu, V, g, Vp, mu, prm)
         r = (r1 if delayed else sV) - VT
-        V, g, Vp, mu = stage_last(sV, sg, sVp, smu, _lap1(sV), npb, cb, a1, r, h6, aV, ag, aVp, amu,
+        V, g, Vp, mu = stage_last(sV, sg, sVp, smu, _lap1(sV), npb, cb, a1 * gs, r, h6, aV, ag, aVp, amu,
                                   V, g, Vp, mu, xi, sq, prm)
         if not (abs(V) < vmax):
             out[0] = k + 1
@@ -114,6 +125,10 @@ def _cell_chunk(b, Pb, histb, k0, n, alpha_row, prm, key, tau_steps, acc_on, rec
     Pb[S_S1, 0] = s1
     Pb[S_S2, 0] = s2
     Pb[S_SMU2, 0] = smu2
+    Pb[S_GAIN, 0] = gs
+    Pb[S_C, 0] = cb
+    Pb[S_VLAST, 0] = vlast
+    Pb[S_KCROSS, 0] = kcross
     return status
 
 
@@ -144,7 +159,7 @@ def advance_cells(run, chunk):
             continue
         out = np.zeros(2, dtype=np.int64)
         if _cell_chunk(b, P[b], hist[b], k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
-                       rec_stride, recV, recMu, rec_mu_on, out):
+                       rec_stride, recV, recMu, rec_mu_on, out, run.events, run.ev_vr, run.ev_tr):
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]

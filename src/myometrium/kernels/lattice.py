@@ -10,7 +10,10 @@ status per member; the engine validates inputs and raises.
 Numerical scheme (documented choices)
 -------------------------------------
 * Drift: classical RK4 with step h. The gain alpha(t) is evaluated at the stage times t, t + h/2,
-  t + h (the engine tabulates it at half steps), so a ramped schedule keeps fourth order.
+  t + h (the engine tabulates it at half steps), so a ramped schedule keeps fourth order; each
+  site's gain is alpha(t) s_i, with s_i its gain sensitivity (slot ``S_GAIN``; 1 by default,
+  and alpha * 1.0 is alpha exactly). Release times and refractory intervals switch the control
+  slots between steps (:mod:`.control`).
 * Noise: additive, on V only. After the deterministic RK4 update, V += sigma sqrt(h) xi with xi ~ N(0,1)
   from the counter-based generator of :mod:`.rng` (a function of member key, step and site). For additive noise this "RK4 + increment" scheme
   has strong order 1 (the drift error is O(h^4); the noise enters exactly as in Euler--Maruyama,
@@ -39,9 +42,10 @@ from numba import njit, prange
 from .._numerics import FAST
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from .layout import (  # the packed per-member buffer P[b, slot, :L*L + PAD]
-    S_AG, S_AMU, S_AV, S_AVP, S_C, S_D0, S_D1, S_D2, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SA,
-    S_SB, S_SG, S_SMU, S_SMU2, S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
+    S_AG, S_AMU, S_AV, S_AVP, S_C, S_D0, S_D1, S_D2, S_G, S_GAIN, S_MU, S_NOISE, S_NP, S_S1, S_S2,
+    S_SA, S_SB, S_SG, S_SMU, S_SMU2, S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
 )
+from .control import control_events
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
 
@@ -51,38 +55,39 @@ _FAST = FAST  # compile options of the stencil loops (see myometrium._numerics)
 
 @njit(inline="always")
 def _first_site(y, x, ym, yp, xm, xp, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU,
-                npb, cb, rd, use_rd, alpha, coef, prm, VT):
+                npb, cb, gs, rd, use_rd, alpha, coef, prm, VT):
     v = V[y, x]
     lap = laplacian(V[ym, x], V[yp, x], V[y, xm], V[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
     AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], SV[y, x], SG[y, x], SVP[y, x], SMU[y, x] = stage_first(
-        v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef, prm)
+        v, g[y, x], Vp[y, x], mu[y, x], lap, npb[y, x], cb[y, x], alpha * gs[y, x], r, coef, prm)
 
 
 @njit(inline="always")
 def _mid_site(y, x, ym, yp, xm, xp, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-              npb, cb, rd, use_rd, alpha, coef, prm, VT):
+              npb, cb, gs, rd, use_rd, alpha, coef, prm, VT):
     v = SVi[y, x]
     lap = laplacian(SVi[ym, x], SVi[yp, x], SVi[y, xm], SVi[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
     AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], SVo[y, x], SG[y, x], SVP[y, x], SMU[y, x] = stage_mid(
-        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, coef,
+        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha * gs[y, x], r, coef,
         AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], prm)
 
 
 @njit(inline="always")
 def _last_site(y, x, ym, yp, xm, xp, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-               npb, cb, rd, use_rd, alpha, h6, prm, VT, xi, sq):
+               npb, cb, gs, rd, use_rd, alpha, h6, prm, VT, xi, sq):
     v = SVi[y, x]
     lap = laplacian(SVi[ym, x], SVi[yp, x], SVi[y, xm], SVi[y, xp], v)
     r = (rd[y, x] if use_rd else v) - VT
     V[y, x], g[y, x], Vp[y, x], mu[y, x] = stage_last(
-        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha, r, h6,
+        v, SG[y, x], SVP[y, x], SMU[y, x], lap, npb[y, x], cb[y, x], alpha * gs[y, x], r, h6,
         AV[y, x], AG[y, x], AVP[y, x], AMU[y, x], V[y, x], g[y, x], Vp[y, x], mu[y, x], xi, sq, prm)
 
 
 @njit(**_FAST)
-def _stage_first(y0, y1, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, rd, use_rd, alpha, coef, prm):
+def _stage_first(y0, y1, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, gs, rd, use_rd, alpha, coef,
+                 prm):
     """RK4 stage 1 on rows [y0, y1): k1 = F(Y); acc = k1; S = Y + coef k1."""
     L = V.shape[1]
     VT = prm[P_VT]
@@ -90,17 +95,18 @@ def _stage_first(y0, y1, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU, npb, 
         ym = y - 1 if y > 0 else L - 1
         yp = y + 1 if y < L - 1 else 0
         _first_site(y, 0, ym, yp, L - 1, 1 % L, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU,
-                    npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                    npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
         for x in range(1, L - 1):
             _first_site(y, x, ym, yp, x - 1, x + 1, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU,
-                        npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                        npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
         if L > 1:
             _first_site(y, L - 1, ym, yp, L - 2, 0, V, g, Vp, mu, SV, SG, SVP, SMU, AV, AG, AVP, AMU,
-                        npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                        npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
 
 
 @njit(**_FAST)
-def _stage_mid(y0, y1, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, rd, use_rd, alpha, coef, prm):
+def _stage_mid(y0, y1, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, gs, rd, use_rd, alpha,
+               coef, prm):
     """RK4 stages 2 and 3 on rows [y0, y1): k = F(S); acc += 2k; S' = Y + coef k (V goes to SVo)."""
     L = V.shape[1]
     VT = prm[P_VT]
@@ -108,17 +114,17 @@ def _stage_mid(y0, y1, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, n
         ym = y - 1 if y > 0 else L - 1
         yp = y + 1 if y < L - 1 else 0
         _mid_site(y, 0, ym, yp, L - 1, 1 % L, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                  npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                  npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
         for x in range(1, L - 1):
             _mid_site(y, x, ym, yp, x - 1, x + 1, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                      npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                      npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
         if L > 1:
             _mid_site(y, L - 1, ym, yp, L - 2, 0, SVi, SVo, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                      npb, cb, rd, use_rd, alpha, coef, prm, VT)
+                      npb, cb, gs, rd, use_rd, alpha, coef, prm, VT)
 
 
 @njit(**_FAST)
-def _stage_last(y0, y1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, rd, use_rd, alpha, prm,
+def _stage_last(y0, y1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, gs, rd, use_rd, alpha, prm,
                 noise, sq):
     """RK4 stage 4 on rows [y0, y1): Y <- Y + h/6 (acc + F(S)) + sq * noise."""
     L = V.shape[1]
@@ -129,28 +135,29 @@ def _stage_last(y0, y1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, 
         yp = y + 1 if y < L - 1 else 0
         base = y * L
         _last_site(y, 0, ym, yp, L - 1, 1 % L, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                   npb, cb, rd, use_rd, alpha, h6, prm, VT, noise[base], sq)
+                   npb, cb, gs, rd, use_rd, alpha, h6, prm, VT, noise[base], sq)
         for x in range(1, L - 1):
             _last_site(y, x, ym, yp, x - 1, x + 1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                       npb, cb, rd, use_rd, alpha, h6, prm, VT, noise[base + x], sq)
+                       npb, cb, gs, rd, use_rd, alpha, h6, prm, VT, noise[base + x], sq)
         if L > 1:
             _last_site(y, L - 1, ym, yp, L - 2, 0, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU,
-                       npb, cb, rd, use_rd, alpha, h6, prm, VT, noise[base + L - 1], sq)
+                       npb, cb, gs, rd, use_rd, alpha, h6, prm, VT, noise[base + L - 1], sq)
 
 
 @njit(cache=True)
 def _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
-              npb, cb, delayed, a0, ah, a1, prm, noise, sq):
-    """Stage ``stage`` (0..3) of the RK4 step on rows [y0, y1) of one member."""
+              npb, cb, gs, delayed, a0, ah, a1, prm, noise, sq):
+    """Stage ``stage`` (0..3) of the RK4 step on rows [y0, y1) of one member; ``gs`` the gain
+    sensitivities s_i (each site's gain is alpha s_i)."""
     h = prm[P_DT]
     if stage == 0:
-        _stage_first(y0, y1, V, g, Vp, mu, SA, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, D0, delayed, a0, 0.5 * h, prm)
+        _stage_first(y0, y1, V, g, Vp, mu, SA, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, gs, D0, delayed, a0, 0.5 * h, prm)
     elif stage == 1:
-        _stage_mid(y0, y1, SA, SB, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, 0.5 * h, prm)
+        _stage_mid(y0, y1, SA, SB, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, gs, D1, delayed, ah, 0.5 * h, prm)
     elif stage == 2:
-        _stage_mid(y0, y1, SB, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, h, prm)
+        _stage_mid(y0, y1, SB, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, gs, D1, delayed, ah, h, prm)
     else:
-        _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D2, delayed, a1, prm, noise, sq)
+        _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, gs, D2, delayed, a1, prm, noise, sq)
 
 
 @njit(cache=True)
@@ -261,11 +268,13 @@ def _views(Pb, L):
 
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
-                  rec_stride, recV, recMu, rec_mu_on, out):
+                  rec_stride, recV, recMu, rec_mu_on, out, events, vr, tr_steps):
     """Advance member ``b`` (packed buffer ``Pb``) by ``n`` steps; on divergence fill ``out`` =
-    (step, flat site) and return the bad V value's index flag (1), else 0."""
+    (step, flat site) and return the bad V value's index flag (1), else 0. With ``events`` the
+    control switches (:func:`.control.control_events`) run before each step."""
     (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
      vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
+    gs = Pb[S_GAIN, :L * L].reshape((L, L))
     sigma = prm[P_SIGMA]
     sq = sigma * math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
@@ -274,6 +283,8 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
         a0 = alpha_row[2 * j]
         ah = alpha_row[2 * j + 1]
         a1 = alpha_row[2 * j + 2]
+        if events:
+            control_events(Pb, L * L, k, prm[P_DT], vr, tr_steps)
         if delayed:
             _fill_delayed(D0, histb, k, tau_steps, 0.0, 0, L)
             _fill_delayed(D1, histb, k, tau_steps, 0.5, 0, L)
@@ -281,7 +292,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
         _fill_noise(noise, key, k, sigma, 0, 1)
         for stage in range(4):
             _rk4_rows(0, L, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
-                      npb, cb, delayed, a0, ah, a1, prm, noise, sq)
+                      npb, cb, gs, delayed, a0, ah, a1, prm, noise, sq)
         bad = _finish_rows(V, mu, k, 0, L, histb, delayed, acc_on, vref, s1, s2, smu2, prm)
         if bad >= 0:
             out[0] = k + 1
@@ -323,7 +334,7 @@ def advance_members(run, chunk):
             continue
         out = np.zeros(2, dtype=np.int64)
         if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
-                         rec_stride, recV, recMu, rec_mu_on, out):
+                         rec_stride, recV, recMu, rec_mu_on, out, run.events, run.ev_vr, run.ev_tr):
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]

@@ -22,7 +22,13 @@ import numpy as np
 
 (S_V, S_G, S_VP, S_MU, S_NP, S_C, S_SA, S_SB, S_SG, S_SVP, S_SMU, S_AV, S_AG, S_AVP, S_AMU,
  S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2) = range(23)
-N_SLOTS = 23
+#: The per-site control slots (:class:`myometrium.params.ControlMapParams`): ``S_GAIN`` the gain
+#: sensitivity s_i every kernel multiplies alpha by (set to 0 once the site is released);
+#: ``S_TREL`` the release time t_i (inf: never); ``S_KCROSS`` the step index of the last upward
+#: crossing of V_r (-inf: none); ``S_VLAST`` V at the previous step end (for the crossing test);
+#: ``S_CBASE`` c gamma as drawn, which ``S_C`` returns to after a refractory interval.
+S_GAIN, S_TREL, S_KCROSS, S_VLAST, S_CBASE = range(23, 28)
+N_SLOTS = 28
 PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
 
 STATUS_OK = 0
@@ -38,7 +44,9 @@ class RunArrays(NamedTuple):
     L*L + PAD) delay ring buffer ((B, 1, 1) without delay); ``tau_steps`` tau / dt (0: no delay);
     ``rec_stride`` recording stride (0: nothing recorded); ``recV``, ``recMu`` (B, frames, L, L)
     recorders (``rec_mu_on``: whether mu is recorded); ``status``, ``bad_step``, ``bad_site`` (B,)
-    int64, the divergence report."""
+    int64, the divergence report; ``events`` whether the control switches run before each step
+    (:func:`.control.control_events`: release times, refractory intervals), with ``ev_vr`` the
+    crossing level V_r and ``ev_tr`` the refractory interval in steps (t_r / dt)."""
 
     P: np.ndarray
     L: int
@@ -54,6 +62,9 @@ class RunArrays(NamedTuple):
     status: np.ndarray
     bad_step: np.ndarray
     bad_site: np.ndarray
+    events: bool = False
+    ev_vr: float = 0.0
+    ev_tr: float = 0.0
 
 
 class ChunkArgs(NamedTuple):

@@ -73,14 +73,16 @@ import numpy as np
 from numba import njit, prange
 
 from .._numerics import zeros_aligned
-from ..model.equations import P_SIGMA
+from ..model.equations import P_DT, P_SIGMA
 from ._sweep_bodies import _band_step, _sweep_step, _sweep_step_flat
 from ._sweep_sites import (
     _ALIGN, _FIXED_L, _NROW, _ROFF, _W, EDGE, _deferred, _deferred_slot, _row_len,
 )
 from .lattice import _record
+from .control import control_events
 from .layout import (
-    S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
+    S_C, S_G, S_GAIN, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED,
+    STATUS_OK,
 )
 from .rng import STREAM_PROCESS, fill_field
 
@@ -131,7 +133,7 @@ def _rings(wsb, L):
 
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
-                  rec_stride, recV, recMu, rec_mu_on, out, wsb):
+                  rec_stride, recV, recMu, rec_mu_on, out, wsb, events, vr, tr_steps):
     """Advance member ``b`` by ``n`` steps (see lattice._member_chunk); ``wsb`` is its work space.
     Every ring value is written before it is read in a step, so the work space carries nothing from
     one chunk to the next (results do not depend on its contents)."""
@@ -142,6 +144,7 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     mu = Pb[S_MU, :m].reshape((L, L))
     npb = Pb[S_NP, :m].reshape((L, L))
     cb = Pb[S_C, :m].reshape((L, L))
+    gs = Pb[S_GAIN, :m].reshape((L, L))
     vref = Pb[S_VREF, :m].reshape((L, L))
     s1 = Pb[S_S1, :m].reshape((L, L))
     s2 = Pb[S_S2, :m].reshape((L, L))
@@ -151,8 +154,10 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     Pf = Pb.reshape(Pb.shape[0] * Pb.shape[1])  # made here: a reshape inside a noalias kernel loses noalias
     for j in range(n):
         k = k0 + j
+        if events:
+            control_events(Pb, m, k, prm[P_DT], vr, tr_steps)
         if _FIXED_L == 0 or tau_steps > 0.0:
-            bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
+            bad = _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, histb,
                               R0, R1, R2, R3, LOC, RD, XI,
                               k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
                               tau_steps, acc_on)
@@ -197,7 +202,7 @@ def advance_members(run, chunk, ws):
             continue
         out = np.zeros(2, dtype=np.int64)
         if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
-                         rec_stride, recV, recMu, rec_mu_on, out, ws[b]):
+                         rec_stride, recV, recMu, rec_mu_on, out, ws[b], run.events, run.ev_vr, run.ev_tr):
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]
@@ -276,6 +281,7 @@ def advance_rows(run, chunk, ws, nbands, D):
         V, g, Vp, mu = _state(Pb, m, L, S_V, S_G, S_VP, S_MU)
         npb = Pb[S_NP, :m].reshape((L, L))
         cb = Pb[S_C, :m].reshape((L, L))
+        gs = Pb[S_GAIN, :m].reshape((L, L))
         vref = Pb[S_VREF, :m].reshape((L, L))
         s1 = Pb[S_S1, :m].reshape((L, L))
         s2 = Pb[S_S2, :m].reshape((L, L))
@@ -287,12 +293,14 @@ def advance_rows(run, chunk, ws, nbands, D):
             a0 = alpha_tab[b, 2 * j]
             ah = alpha_tab[b, 2 * j + 1]
             a1 = alpha_tab[b, 2 * j + 2]
+            if run.events:
+                control_events(Pb, m, k, prm[P_DT], run.ev_vr, run.ev_tr)
             if sigma != 0.0:
                 for t in prange(G):
                     fill_field(xi_flat, key, STREAM_PROCESS, k, t, G)
             for t in prange(G):
                 LOC, R0, R1, R2, R3, RD = _rings(ws[t], L)
-                bads[t] = _band_step(V, g, Vp, mu, D[t, 0], D[t, 1], D[t, 2], D[t, 3], npb, cb, vref,
+                bads[t] = _band_step(V, g, Vp, mu, D[t, 0], D[t, 1], D[t, 2], D[t, 3], npb, cb, gs, vref,
                                      s1, s2, smu2, histb, R0, R1, R2, R3, LOC, RD, XI,
                                      (t * L) // G, ((t + 1) * L) // G, k, a0, ah, a1, prm, tau_steps,
                                      acc_on)

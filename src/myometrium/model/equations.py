@@ -21,6 +21,19 @@ The control law is linear, d mu/dt = gamma (alpha r - mu) with r = V(t - tau) - 
 polynomial :func:`rest_polynomial` needs the law's rest value mu*(V) to be a polynomial in V; the
 linear law gives degree 1.
 
+Per-site control (:class:`~myometrium.params.ControlMapParams`). At site i the law is
+
+    d mu_i/dt = c_i gamma (alpha(t) s_i(t) r_i - mu_i)      outside a refractory interval,
+    d mu_i/dt = 0                                          inside one,
+
+with s_i(t) = s_i (the gain sensitivity, alpha_i = alpha s_i of the paper's remark after Eq. 2)
+before the site's release time t_i and s_i(t) = 0 from it on, so that a released site's mu relaxes
+to zero, mu_i(t) = mu_i(t_i) exp(-c_i gamma (t - t_i)). A refractory interval of length t_r opens
+when V_i crosses V_r upward. The kernels hand :func:`drift` the site's effective gain alpha s_i(t)
+as ``alpha`` and its effective rate (c_i gamma, or 0 inside a refractory interval) as ``cg``;
+release and crossings are switched at step boundaries (:mod:`myometrium.kernels.control`). With the
+defaults (s_i = 1, t_i = inf, t_r = 0) alpha * 1.0 is alpha exactly and every result keeps its bits.
+
 References
 ----------
 Ferro, Somazzi & Sornette, Eq. (1), Eq. (4) and SI Eqs. (A2)-(A3); cell kinetics of Singh et al.
@@ -59,7 +72,9 @@ def drift(V, g, Vp, mu, lap, npc, cg, alpha, r, prm):
 
     ``lap`` is the discrete Laplacian (sum of the four neighbours minus 4V), ``r`` the measured
     error V(t - tau) - V_T, ``npc`` = n_p C_r the site's passive coupling and ``cg`` = c gamma its
-    control rate (c = 1 in C, 0 outside; the engine stores both products per site).
+    control rate (c = 1 in C, 0 outside; the engine stores both products per site). ``alpha`` is
+    the site's effective gain alpha s_i(t) and ``cg`` is 0 inside a refractory interval (the
+    per-site law of the module docstring).
     Returns (dV, dg, dVp, dmu) of
 
         dV  = A V (V - omega)(1 - V) - g + n_p C_r (Vp - V) + D lap - mu

@@ -8,7 +8,8 @@ initial state has mu = 0). V* solves one sparse nonlinear system in the L^2 unkn
     F_i(V) = A V_i (V_i - omega)(1 - V_i) - V_i + n_p,i Ct (VpR - V_i) + D (lap V)_i
              - chi_i alpha (V_i - V_T) - (1 - chi_i) mu_free = 0,     Ct = K C_r / (K + C_r),
 
-with chi_i = 1 on C and the periodic five-point Laplacian. Its Jacobian ``F_V = diag(f_V(V) - 1 -
+with chi_i = 1 on C and the periodic five-point Laplacian; with gain sensitivities s_i
+(:class:`~myometrium.params.ControlMapParams`) the gain of site i is alpha s_i in place of alpha. Its Jacobian ``F_V = diag(f_V(V) - 1 -
 n_p Ct - chi alpha) + D lap`` is symmetric. :func:`lattice_fixed_point` solves F = 0 by Newton's
 method and :func:`follow_fixed_point` follows the branch in alpha from a large gain downward.
 
@@ -40,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from ..errors import ParameterError
+from ..errors import ParameterError, UnsupportedModelError
 from ..params import CellParams, ControlParams
 from ..tissue import Tissue
 from .cell import _ct, controlled_fixed_points, f_V
@@ -97,12 +98,13 @@ class _Sites:
     cw: np.ndarray  # control weight c_i
     lap: sp.csr_matrix
     L: int
+    gain: np.ndarray  # gain sensitivity s_i (the site's gain is alpha s_i)
 
     @classmethod
     def of(cls, tissue: Tissue) -> _Sites:
         cw = tissue.ctrl.ravel().astype(float)
         return cls(tissue.n_p.ravel().astype(float), (cw > 0).astype(float), cw,
-                   periodic_laplacian(tissue.L), tissue.L)
+                   periodic_laplacian(tissue.L), tissue.L, tissue.gain.ravel().astype(float))
 
 
 def _F(V, s: _Sites, D, alpha, cell, VT, mu_free):
@@ -110,11 +112,11 @@ def _F(V, s: _Sites, D, alpha, cell, VT, mu_free):
     ct = _ct(c)
     cubic = c.A * V * (V - c.omega) * (1.0 - V)
     return (cubic - V + s.n_p * ct * (c.VpR - V) + D * (s.lap @ V)
-            - s.chi * alpha * (V - VT) - (1.0 - s.chi) * mu_free)
+            - s.chi * (alpha * s.gain) * (V - VT) - (1.0 - s.chi) * mu_free)
 
 
 def _FV(V, s: _Sites, D, alpha, cell) -> sp.csc_matrix:
-    d = f_V(V, cell) - 1.0 - s.n_p * _ct(cell) - s.chi * alpha
+    d = f_V(V, cell) - 1.0 - s.n_p * _ct(cell) - s.chi * (alpha * s.gain)
     return (sp.diags(d) + D * s.lap).tocsc()
 
 
@@ -138,16 +140,17 @@ def fixed_point_residual(
 
 def initial_guess(tissue: Tissue, alpha: float, cell: CellParams = _DEFAULT_CELL, VT: float = 0.0) -> np.ndarray:
     """Newton's starting point: every site's own single-cell fixed point (D = 0, Eq. 4) -- at gain
-    alpha on C, at alpha = 0 outside. Shape (L, L)."""
+    alpha s_i on C (s_i the tissue's gain sensitivity), at alpha = 0 outside. Shape (L, L)."""
     alpha = _check_alpha(alpha)
     V = np.empty(tissue.L * tissue.L)
     npv = tissue.n_p.ravel()
     chi = tissue.controlled.ravel()
+    gv = np.where(chi, tissue.gain.ravel(), 0.0)
     for n in np.unique(npv):
-        for ctl in (True, False):
-            m = (npv == n) & (chi == ctl)
+        for gs in np.unique(gv):
+            m = (npv == n) & (gv == gs)
             if m.any():
-                V[m] = controlled_fixed_points([alpha if ctl else 0.0], cell, float(n), VT)[0, 0]
+                V[m] = controlled_fixed_points([alpha * gs], cell, float(n), VT)[0, 0]
     return V.reshape(tissue.L, tissue.L)
 
 
@@ -184,7 +187,7 @@ class LatticeFixedPoint:
 def _state(V: np.ndarray, tissue: Tissue, alpha: float, cell: CellParams, VT: float, mu_free: float) -> np.ndarray:
     c = cell
     Vp = (c.K * c.VpR + c.Cr * V) / (c.K + c.Cr) if c.K + c.Cr > 0 else np.full_like(V, c.VpR)
-    mu = np.where(tissue.controlled, alpha * (V - VT), mu_free)
+    mu = np.where(tissue.controlled, (alpha * tissue.gain) * (V - VT), mu_free)
     return np.stack([V, V.copy(), Vp, mu])
 
 
@@ -311,7 +314,7 @@ def follow_fixed_point(
     h = max_step
     while p.alpha > a1:
         V = p.V.ravel()
-        slope = _lu(_FV(V, s, D, p.alpha, cell)).solve(s.chi * (V - VT))  # dV/dalpha
+        slope = _lu(_FV(V, s, D, p.alpha, cell)).solve(s.chi * s.gain * (V - VT))  # dV/dalpha
         while True:
             an = max(a1, p.alpha - h)
             q = lattice_fixed_point(tissue, D, an, cell, VT, V0=(V - (p.alpha - an) * slope).reshape(s.L, s.L),
@@ -354,6 +357,9 @@ class LatticeLinearisation:
 
     def __init__(self, tissue: Tissue, fp: LatticeFixedPoint, cell: CellParams = _DEFAULT_CELL,
                  control: ControlParams = _DEFAULT_CONTROL) -> None:
+        if (tissue.gain != 1.0).any():
+            raise UnsupportedModelError("LatticeLinearisation covers a uniform gain (gain sensitivities "
+                                        "s_i = 1); this tissue has a mosaic")
         self.tissue, self.fp, self.cell = tissue, fp, cell
         self.gamma = float(control.gamma)
         s = _Sites.of(tissue)

@@ -42,20 +42,27 @@ def plot_undersampling(ds: xr.Dataset):
 
 
 def plot_fundal(ds: xr.Dataset):
-    """(a) AUC (avgpower, end of ramp) of every electrode of the 4x4 grid, fundus on top; (b) AUC by
-    grid row (fundus -> cervix) at each evaluation time."""
-    fig, (a, b) = new_figure(1, 2, width=3.3, height=2.6)
+    """(a) AUC (avgpower, end of ramp) of every electrode of the 4x4 grid over the n_c gradient,
+    fundus on top; (b) AUC by grid row (fundus -> cervix) at each evaluation time; (c) the AUC map of
+    the mosaic tissue (uniform n_c, lognormal gain sensitivities), where it was computed."""
+    mosaic = "auc_mosaic" in ds
+    fig, axes = new_figure(1, 3 if mosaic else 2, width=3.3, height=2.6)
+    a, b = axes[0], axes[1]
     auc = ds["auc"].sel(kind="avgpower")
-    last = auc.isel(fraction=-1).values.reshape(4, 4)
-    im = a.imshow(last, vmin=0.0, vmax=1.0, cmap="viridis")
-    for r in range(4):
-        for c in range(4):
-            a.text(c, r, f"{last[r, c]:.2f}", ha="center", va="center", fontsize=6, color="w")
+
+    def grid_map(ax, values, title):
+        last = values.reshape(4, 4)
+        im = ax.imshow(last, vmin=0.0, vmax=1.0, cmap="viridis")
+        for r in range(4):
+            for c in range(4):
+                ax.text(c, r, f"{last[r, c]:.2f}", ha="center", va="center", fontsize=6, color="w")
+        ax.set_xticks([])
+        ax.set_title(title, fontsize=7)
+        fig.colorbar(im, ax=ax, shrink=0.8)
+
+    grid_map(a, auc.isel(fraction=-1).values, "AUC per electrode (fundus on top)")
     nc_rows = ds["nc_under"].values.reshape(4, 4)[:, 0]
     a.set_yticks(range(4), [f"n_c {v:.2f}" for v in nc_rows])
-    a.set_xticks([])
-    a.set_title("AUC per electrode (fundus on top)", fontsize=7)
-    fig.colorbar(im, ax=a, shrink=0.8)
     rows = ds["grid_row"].values
     for i, f in enumerate(ds["fraction"].values):
         v = auc.sel(fraction=f).values
@@ -67,5 +74,10 @@ def plot_fundal(ds: xr.Dataset):
     b.axhline(0.5, color="0.6", lw=0.8, ls=":")
     b.legend(fontsize=6)
     b.set_title(f"L = {ds.attrs['L']}, n_c = {ds.attrs['nc']:g} +- {ds.attrs['gradient'] / 2:g}", fontsize=7)
+    if mosaic:
+        c = axes[2]
+        grid_map(c, ds["auc_mosaic"].sel(kind="avgpower").isel(fraction=-1).values,
+                 f"mosaic: alpha_i = alpha s_i, CV(s) = {ds.attrs['mosaic_cv']:g}")
+        c.set_yticks([])
     fig.tight_layout()
     return fig
