@@ -319,3 +319,54 @@ def test_fundal_task_runs_the_mosaic():
     flat = fundal_task({**a, "mosaic_cv": 0.0})["metric"].values
     assert np.isfinite(mos).all() and mos.shape == flat.shape
     assert not np.allclose(mos, flat)
+
+
+# ----------------------------------------------------------------------------- the CLI
+def test_cli_simulate_takes_the_control_map(tmp_path, capsys):
+    import json
+
+    from myometrium.cli import main
+
+    out = tmp_path / "run.nc"
+    args = ["simulate", "--L", "8", "--steps", "200", "--alpha", "0.5", "--seed", "3", "--sensitivity", "lognormal",
+            "--sensitivity-cv", "0.4", "--release", "uniform", "--release-t0", "5", "--release-t1", "15",
+            "--refractory-t", "2", "--refractory-V", "0.4", "--out", str(out), "--json"]
+    assert main(args) == 0
+    res = json.loads(capsys.readouterr().out)
+    import xarray as xr
+
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    cfg = SimulationConfig.from_dict(json.loads(ds.attrs["config"]))
+    assert cfg.control_map == ControlMapParams(sensitivity="lognormal", sensitivity_cv=0.4, release="uniform",
+                                               release_t0=5.0, release_t1=15.0, refractory_V=0.4,
+                                               refractory_t=2.0)
+    direct = simulate(cfg)
+    np.testing.assert_array_equal(ds.V.values, direct.V.values)
+    assert res["mu_bar"] == pytest.approx(float(direct.mu_bar.values[0]))
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--refractory-t", "-1"], "refractory_t must be in [0, inf]; got -1.0"),
+    (["--sensitivity", "gamma"], "sensitivity must be one of uniform, lognormal, gradient, map; got 'gamma'"),
+    (["--release", "uniform", "--release-t0", "5", "--release-t1", "1"], "release_t1 must be in [5, inf]"),
+])
+def test_cli_bad_control_map_exit_2(tmp_path, capsys, args, needle):
+    from myometrium.cli import main
+
+    out = tmp_path / "never.nc"
+    assert main(["simulate", "--L", "8", "--steps", "20", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_toml_round_trip_of_a_map(tmp_path):
+    rel = np.full((4, 4), np.inf)
+    rel[0] = 3.0
+    cfg = SimulationConfig(tissue=TissueParams(L=4),
+                           control_map=ControlMapParams(release="map", release_map=rel))
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    back = SimulationConfig.from_toml(path)
+    assert back.control_map == cfg.control_map
+    np.testing.assert_array_equal(tissues_for(back, [0])[0].release, rel)

@@ -235,7 +235,8 @@ class ControlMapParams(_Params):
         _check_range("sensitivity_cv", self.sensitivity_cv, 0.0, 10.0)
         _check_range("sensitivity_gradient", self.sensitivity_gradient, -2.0, 2.0)
         _check_range("release_t0", self.release_t0, 0.0)
-        _check_range("release_t1", self.release_t1, float(self.release_t0))
+        # the window [t0, t1] of the uniform draw; t1 is not read by the other kinds
+        _check_range("release_t1", self.release_t1, float(self.release_t0) if self.release == "uniform" else 0.0)
         _check_range("release_speed", self.release_speed, 0.0, lo_open=True)
         _check_finite("refractory_V", self.refractory_V)
         _check_range("refractory_t", self.refractory_t, 0.0)

@@ -81,7 +81,7 @@ def register(app: typer.Typer) -> None:
         record_stride: Annotated[int, Opt("--record-stride", help="record every N-th step (>= 1)")] = 1,
         record_out: Annotated[Path | None, Opt("--record-out", help="Zarr store (.zarr) of the recorded fields (member, time, y, x)")] = None,
         device: Annotated[str, Opt("--device", help="auto (the GPU only where present and the batch is large), cpu, or cuda (numba-cuda and a CUDA GPU)")] = "auto",
-        sensitivity: Annotated[str | None, Opt("--sensitivity", help="per-site gain sensitivity s_i (alpha_i = alpha s_i): uniform, lognormal (mean 1, --sensitivity-cv) or gradient (along the fundus-cervix axis, --sensitivity-gradient); a map via the TOML [control_map] table")] = None,
+        sensitivity: Annotated[str | None, Opt("--sensitivity", help=r"per-site gain sensitivity s_i (alpha_i = alpha s_i): uniform, lognormal (mean 1, --sensitivity-cv) or gradient (along the fundus-cervix axis, --sensitivity-gradient); a map via the TOML \[control_map] table")] = None,
         sensitivity_cv: Annotated[float | None, Opt("--sensitivity-cv", help="coefficient of variation of the lognormal s_i")] = None,
         sensitivity_gradient: Annotated[float | None, Opt("--sensitivity-gradient", help="s(y) = 1 + G ((y + 1/2)/L - 1/2), |G| <= 2")] = None,
         release: Annotated[str | None, Opt("--release", help="release times t_i (gain 0 from t_i on): none, uniform (in [--release-t0, --release-t1]) or front (from the fundal edge at --release-t0, --release-speed sites per unit time)")] = None,
