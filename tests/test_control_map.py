@@ -15,8 +15,17 @@ from myometrium.errors import ParameterError, UnsupportedModelError
 from myometrium.model.equations import rest_polynomial
 from myometrium.model.lattice_fixed_point import lattice_fixed_point
 from myometrium.observers import MemoryRecorder
-from myometrium.params import (CellParams, Constant, ControlMapParams, ControlParams, IntegrationParams,
-                               NoiseParams, SimulationConfig, TissueParams, config_hash)
+from myometrium.params import (
+    CellParams,
+    Constant,
+    ControlMapParams,
+    ControlParams,
+    IntegrationParams,
+    NoiseParams,
+    SimulationConfig,
+    TissueParams,
+    config_hash,
+)
 from myometrium.tissue import Tissue, realise_control_map
 
 DATA = Path(__file__).with_name("data")
@@ -295,7 +304,7 @@ def _ehg2(auc_mosaic_rows, members=16):
 
 def test_mosaic_claims_follow_the_hanley_mcneil_errors():
     """Hand-made AUC maps: equal rows at 0.9 (2 s.e. of the row difference 0.16 at 16 members per
-    class) hold both claims; a fundal row at 0.95 against a cervical row at 0.5 (difference 0.45)
+    class, below the 0.2 the claim must resolve) hold both claims; a fundal row at 0.95 against a cervical row at 0.5 (difference 0.45)
     breaks the first; a grid at chance (0.5) leaves the second not measurable."""
     from myometrium.claims.ehg import claims_EHG2
 
@@ -305,6 +314,8 @@ def test_mosaic_claims_follow_the_hanley_mcneil_errors():
     assert apart[3]["verdict"] == "does not hold"
     chance = claims_EHG2(_ehg2([0.5, 0.5, 0.5, 0.5]))
     assert chance[4]["verdict"] == "not measurable at this scale"
+    # 4 members per class: 2 s.e. of the row difference ~0.4 cannot resolve 0.2, equal rows prove nothing
+    assert claims_EHG2(_ehg2([0.9, 0.9, 0.9, 0.9], members=4))[3]["verdict"] == "not measurable at this scale"
 
 
 def test_fundal_task_runs_the_mosaic():
@@ -312,9 +323,9 @@ def test_fundal_task_runs_the_mosaic():
     differ from the same member's at CV 0 (s = 1, the uniform tissue, same seed and noise)."""
     from myometrium.experiments.ehg import fundal_task
 
-    a = dict(L=8, nc=0.7, gradient=0.4, dt=0.1, n_burn=100, n_ramp=400, window=128, stride=64, sigma=0.05,
-             noise_mV=0.01, fs=200.0, alpha_start=0.9, alpha_stop=0.5, seed=3, m=0, cls="transition",
-             tissue="mosaic", mosaic_cv=0.5)
+    a = {"L": 8, "nc": 0.7, "gradient": 0.4, "dt": 0.1, "n_burn": 100, "n_ramp": 400, "window": 128,
+         "stride": 64, "sigma": 0.05, "noise_mV": 0.01, "fs": 200.0, "alpha_start": 0.9, "alpha_stop": 0.5,
+         "seed": 3, "m": 0, "cls": "transition", "tissue": "mosaic", "mosaic_cv": 0.5}
     mos = fundal_task(a)["metric"].values
     flat = fundal_task({**a, "mosaic_cv": 0.0})["metric"].values
     assert np.isfinite(mos).all() and mos.shape == flat.shape
@@ -370,3 +381,32 @@ def test_toml_round_trip_of_a_map(tmp_path):
     back = SimulationConfig.from_toml(path)
     assert back.control_map == cfg.control_map
     np.testing.assert_array_equal(tissues_for(back, [0])[0].release, rel)
+
+
+def test_gain_kernels_at_unit_sensitivity_give_the_default_bits():
+    """A release time after the end of the run (finite, so the sweep runs its copies compiled for the
+    per-site gain alpha s_i) with s_i = 1 gives the bits of the default kernels, which never read
+    the sensitivity slot."""
+    from myometrium import backends
+
+    base = _all_features(8, steps=150, sigma=0.05).replace(control_map=ControlMapParams())
+    late = base.replace(control_map=ControlMapParams(release="map", release_map=np.full((8, 8), 1e9)))
+    for b in ("sweep", "sweep-rows"):
+        d0, d1 = simulate(base, backend=b), simulate(late, backend=b)
+        for v in ("V", "mu", "power"):
+            np.testing.assert_array_equal(d0[v].values, d1[v].values, err_msg=f"{b} {v}")
+    assert backends.per_site_gain(_run_arrays(late)) and not backends.per_site_gain(_run_arrays(base))
+
+
+def _run_arrays(cfg):
+    from myometrium import engine
+
+    batch = engine._resolve(cfg, None, None, None, None)
+    return engine._allocate(cfg, batch, _NoFeed())
+
+
+class _NoFeed:
+    stride = 0
+    recV = np.zeros((1, 1, 1, 1))
+    recMu = np.zeros((1, 1, 1, 1))
+    mu_on = False

@@ -17,11 +17,13 @@ import importlib.util
 import os
 from abc import ABC, abstractmethod
 
+import numpy as np
+
 from .errors import ParameterError, UnsupportedModelError
 from .kernels import cell as C
 from .kernels import lattice as K
 from .kernels import sweep as SW
-from .kernels.layout import S_GAIN, ChunkArgs, RunArrays
+from .kernels.layout import S_GAIN, S_TREL, ChunkArgs, RunArrays
 
 __all__ = [
     "CPU_ONLY",
@@ -32,6 +34,7 @@ __all__ = [
     "cuda_unavailable",
     "gpu_present",
     "names",
+    "per_site_gain",
     "select",
 ]
 
@@ -47,6 +50,13 @@ ROWS_MIN_L = 64
 #: site-step on one CPU core: below ~2**18 sites (64 members at L = 64) the launches cost as much
 #: as the CPU's whole step, and the batch does not fill the device.
 CUDA_MIN_SITES = 1 << 18
+
+
+def per_site_gain(run: RunArrays) -> bool:
+    """Whether a run's sites need the gain alpha s_i: a sensitivity other than 1 or a finite
+    release time (which sets s_i to 0 during the run) at some site."""
+    n = run.L * run.L
+    return bool((run.P[:, S_GAIN, :n] != 1.0).any() or np.isfinite(run.P[:, S_TREL, :n]).any())
 
 
 class AbstractBackend(ABC):
@@ -102,7 +112,8 @@ class SweepRows(AbstractBackend):
 
     def workspace(self, run, nthreads):
         G = SW.bands(run.L, nthreads)
-        return SW.workspace(G, run.L), G, SW.deferred_space(G, run.L), SW.kernels_for(run.L)[1]
+        return (SW.workspace(G, run.L), G, SW.deferred_space(G, run.L),
+                SW.kernels_for(run.L, per_site_gain(run))[1])
 
     def advance(self, run, chunk, ws):
         rings, G, deferred, kernel = ws
@@ -122,7 +133,7 @@ class Sweep(AbstractBackend):
         return L >= SW.MIN_L
 
     def workspace(self, run, nthreads):
-        return SW.workspace(run.P.shape[0], run.L), SW.kernels_for(run.L)[0]
+        return SW.workspace(run.P.shape[0], run.L), SW.kernels_for(run.L, per_site_gain(run))[0]
 
     def advance(self, run, chunk, ws):
         rings, kernel = ws
@@ -171,8 +182,7 @@ class Cuda(AbstractBackend):
         return members * L * L >= CUDA_MIN_SITES and gpu_present()
 
     def workspace(self, run, nthreads):
-        n = run.L * run.L
-        if run.events or (run.P[:, S_GAIN, :n] != 1.0).any():
+        if run.events or per_site_gain(run):
             raise UnsupportedModelError(
                 "the 'cuda' backend does not run the per-site control (gain sensitivities other than "
                 "1, release times, refractory intervals: ControlMapParams); use a CPU backend "

@@ -200,8 +200,9 @@ class ControlMapParams(_Params):
       ``refractory_t`` of that step end; a crossing inside the interval starts it again.
       ``refractory_t = 0`` (default): never disabled.
 
-    The random maps are drawn per member from the member's stream 2 (:func:`myometrium.tissue.
-    member_rng`), so they are fixed by ``(seed, member)`` and do not move the tissue's own draws.
+    The random maps are drawn per member from the member's stream 2
+    (:func:`myometrium.tissue.member_rng`), so they are fixed by ``(seed, member)`` and do not
+    move the tissue's own draws.
     The switches act at step boundaries: the paper leaves the timing implicit, and a step-wise
     switch keeps every RK4 stage of a step on one smooth right-hand side (fourth order between
     switches); the error of a switch is at most one step ``dt`` in its time.
@@ -498,7 +499,9 @@ class SimulationConfig:
 
     ``schedule=None`` means ``Constant(control.alpha)``. Member k of a run uses the random streams
     derived from ``(seed, k)`` (see :mod:`myometrium.tissue`), so results do not depend on how
-    members are batched or distributed.
+    members are batched or distributed. ``control_map`` holds the per-site control
+    (:class:`ControlMapParams`); at its default it is left out of :meth:`to_dict`, so the
+    parameter hashes of runs without it stay what they were.
     """
 
     cell: CellParams = field(default_factory=CellParams)
@@ -507,9 +510,9 @@ class SimulationConfig:
     noise: NoiseParams = field(default_factory=NoiseParams)
     integration: IntegrationParams = field(default_factory=IntegrationParams)
     schedule: AbstractSchedule | None = None
-    control_map: ControlMapParams = field(default_factory=ControlMapParams)
     seed: int = 0
     members: int = 1
+    control_map: ControlMapParams = field(default_factory=ControlMapParams)
 
     _SECTIONS: ClassVar[dict[str, type]] = {
         "cell": CellParams,

@@ -80,13 +80,19 @@ def claims_EHG2(ds: xr.Dataset) -> list[dict[str, str]]:
     return rows
 
 
+#: The smallest AUC difference between two rows that the mosaic's "no row warns better" claim must be
+#: able to resolve (its two standard errors at most this) before an absence of difference counts.
+RESOLVE = 0.2
+
+
 def _claims_mosaic(ds: xr.Dataset) -> list[dict[str, str]]:
     """The mosaic tissue (uniform n_c, lognormal gain sensitivities alpha_i = alpha s_i) at the end
     of the ramp: with no axis in the control, the fundal row should warn no better than the cervical
     row (their difference within two standard errors, as in :func:`claims_EHG2`), and the grid as a
     whole should still tell the transition from the null ensemble (mean AUC above 0.5 by more than
     two standard errors of one AUC: the electrodes see overlapping tissue, so their mean is no more
-    precise than one)."""
+    precise than one). "No difference" holds only where the ensemble resolves one of
+    :data:`RESOLVE` (two standard errors at most that); a smaller ensemble is not measurable."""
     auc = ds["auc_mosaic"].sel(kind="avgpower").isel(fraction=-1)
     M = int(ds.attrs["members"])
     cv = float(ds.attrs["mosaic_cv"])
@@ -101,12 +107,10 @@ def _claims_mosaic(ds: xr.Dataset) -> list[dict[str, str]]:
                           "2 s.e. of the cervical row",
                  "measured": f"AUC fundal row {t:.2f}, cervical row {b:.2f}, difference {t - b:+.2f} +- "
                              f"{2 * se:.2f} (2 s.e.; {M} members per class)",
-                 "verdict": ("not measurable at this scale" if not ok else
-                             "holds" if abs(t - b) <= 2 * se else "does not hold")})
+                 "verdict": ("not measurable at this scale" if not ok or (abs(t - b) <= 2 * se and 2 * se > RESOLVE)
+                             else "holds" if abs(t - b) <= 2 * se else "does not hold")})
     se1 = auc_se(mean, M, M) if math.isfinite(mean) else math.nan
-    if not math.isfinite(mean):
-        verdict = "not measurable at this scale"
-    elif abs(mean - 0.5) <= 2 * se1:
+    if not math.isfinite(mean) or abs(mean - 0.5) <= 2 * se1:
         verdict = "not measurable at this scale"
     else:
         verdict = "holds" if mean > 0.5 else "does not hold"

@@ -13,8 +13,8 @@ from numba import njit, uint64
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from ._sweep_sites import (
-    _FIXED_L, _LOCROW, _WRAP, _c1, _c2, _c3, _deferred, _deferred_slot, _delayed_row, _f4, _halo,
-    _s1, _s2, _s4,
+    _FIXED_L, _GAIN, _LOCROW, _WRAP, _c1, _c2, _c3, _deferred, _deferred_slot, _delayed_row, _f4,
+    _halo, _s1, _s2, _s4,
 )
 from .lattice import _FAST
 from .layout import (
@@ -86,12 +86,14 @@ def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
                 for x in range(L):
-                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo,
-                        a0 * gs[y, x], half, prm, VT)
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
+                    _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, g0, half,
+                        prm, VT)
             else:
                 for x in range(L):
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
                     _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC,
-                        bo, a0 * gs[y, x], half, prm, VT)
+                        bo, g0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -107,12 +109,15 @@ def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo,
-                        ah * gs[y, x], half, prm, VT)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, gh,
+                        half, prm, VT)
             else:
                 for x in range(L):
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, prm, VT)
+                        R2, LOC, bo, g0, gh, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -128,12 +133,15 @@ def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2,
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo,
-                        ah * gs[y, x], h, prm, VT)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, gh, h,
+                        prm, VT)
             else:
                 for x in range(L):
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, g0, gh, half, h, prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -156,8 +164,9 @@ def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2,
         # while V and mu are in registers
         if acc_on:
             for x in range(L):
+                g1 = (a1 * gs[y, x] if _GAIN else a1)
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
+                             LOC, bo, g1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -165,8 +174,9 @@ def _sweep_step(V, g, Vp, mu, npb, cb, gs, vref, s1, s2, smu2, hist, R0, R1, R2,
                 smu2[y, x] += mn * mn
         else:
             for x in range(L):
+                g1 = (a1 * gs[y, x] if _GAIN else a1)
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
+                             LOC, bo, g1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -247,8 +257,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             qy = uint64(y * L)
             for x in range(L):
                 q = qy + uint64(x)
+                g0 = (a0 * Pf[oS + q] if _GAIN else a0)
                 _c1(x, R0, om, o, oq, Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q],
-                    R1, LOC, bo, a0 * Pf[oS + q], half, prm, VT)
+                    R1, LOC, bo, g0, half, prm, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -264,8 +275,10 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             qy = uint64(y * L)
             for x in range(L):
                 q = qy + uint64(x)
+                g0 = (a0 * Pf[oS + q] if _GAIN else a0)
+                gh = (ah * Pf[oS + q] if _GAIN else ah)
                 _c2(x, R1, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q],
-                    Pf[oC + q], R2, LOC, bo, a0 * Pf[oS + q], ah * Pf[oS + q], half, prm, VT)
+                    Pf[oC + q], R2, LOC, bo, g0, gh, half, prm, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -281,9 +294,10 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             qy = uint64(y * L)
             for x in range(L):
                 q = qy + uint64(x)
+                g0 = (a0 * Pf[oS + q] if _GAIN else a0)
+                gh = (ah * Pf[oS + q] if _GAIN else ah)
                 _c3(x, R1, R2, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q],
-                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, a0 * Pf[oS + q], ah * Pf[oS + q], half, h,
-                    prm, VT)
+                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, g0, gh, half, h, prm, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -306,8 +320,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
         if acc_on:
             for x in range(L):
                 q = qy + uint64(x)
-                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo,
-                             a1 * Pf[oS + q], h6, prm, VT, sq)
+                g1 = (a1 * Pf[oS + q] if _GAIN else a1)
+                vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, g1, h6,
+                             prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - Pf[oR + q]
                 Pf[o1 + q] += dv
@@ -315,8 +330,9 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
                 Pf[o3 + q] += mn * mn
         else:
             for x in range(L):
+                g1 = (a1 * Pf[oS + qy + uint64(x)] if _GAIN else a1)
                 vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC,
-                             bo, a1 * Pf[oS + qy + uint64(x)], h6, prm, VT, sq)
+                             bo, g1, h6, prm, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -380,12 +396,14 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
             for x in range(L):
-                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo,
-                    a0 * gs[y, x], half, prm, VT)
+                g0 = (a0 * gs[y, x] if _GAIN else a0)
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, g0, half,
+                    prm, VT)
         else:
             for x in range(L):
+                g0 = (a0 * gs[y, x] if _GAIN else a0)
                 _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC, bo,
-                    a0 * gs[y, x], half, prm, VT)
+                    g0, half, prm, VT)
         _halo(R1, o, L)
         # ---- stage 2 on row i - 1
         r = i - 1
@@ -398,12 +416,15 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo,
-                        ah * gs[y, x], half, prm, VT)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
+                    _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, gh,
+                        half, prm, VT)
             else:
                 for x in range(L):
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, prm, VT)
+                        R2, LOC, bo, g0, gh, half, prm, VT)
             _halo(R2, o, L)
         # ---- stage 3 on row i - 2
         r = i - 2
@@ -416,12 +437,15 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
             if delayed:
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
-                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo,
-                        ah * gs[y, x], h, prm, VT)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
+                    _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, gh, h,
+                        prm, VT)
             else:
                 for x in range(L):
+                    g0 = (a0 * gs[y, x] if _GAIN else a0)
+                    gh = (ah * gs[y, x] if _GAIN else ah)
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0 * gs[y, x], ah * gs[y, x], half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, g0, gh, half, h, prm, VT)
             _halo(R3, o, L)
         # ---- stage 4 and finish on row i - 3 (the band's rows: in place, or deferred)
         r = i - 3
@@ -446,8 +470,9 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
             # while V and mu are in registers
             if acc_on:
                 for x in range(L):
+                    g1 = (a1 * gs[y, x] if _GAIN else a1)
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, g1, h6, prm, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
                     dv = vn - vref[y, x]
                     s1[y, x] += dv
@@ -455,8 +480,9 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
                     smu2[y, x] += mn * mn
             else:
                 for x in range(L):
+                    g1 = (a1 * gs[y, x] if _GAIN else a1)
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, g1, h6, prm, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
             if nb > 0 and bad < 0:
                 for x in range(L):
@@ -473,8 +499,9 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
         # while V and mu are in registers
         if acc_on:
             for x in range(L):
+                g1 = (a1 * gs[y, x] if _GAIN else a1)
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
+                             LOC, bo, g1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -482,8 +509,9 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, gs, vref, s1, s2, smu2, hi
                 smu2[y, x] += mn * mn
         else:
             for x in range(L):
+                g1 = (a1 * gs[y, x] if _GAIN else a1)
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, y)
+                             LOC, bo, g1, h6, prm, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):

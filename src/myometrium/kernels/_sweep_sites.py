@@ -20,6 +20,7 @@ from .lattice import _lagrange4
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 
 _FIXED_L = 0  # 0: the row length is read from the arrays; the copies of kernels_for replace it by L
+_GAIN = 0  # 0: every site's gain is alpha; 1 (the copies of kernels_for): alpha s_i, s_i in slot S_GAIN
 _WRAP = 4  # ring slots 0..3 hold rows by (row & 3); slot 4 keeps row 0's value for the wrap
 _NROW = 5
 #: The seven site-local rings (stage values of g, Vp, mu and the four RK4 accumulators) live in one

@@ -28,9 +28,15 @@ kernels run), so Numba compiles the same kernels and every result keeps its bits
 file ``OLD.py`` (``git show REV:src/myometrium/kernels/sweep.py > OLD.py``) against the template's:
 run it before committing a change to the template that is meant to change no compiled code.
 
-Each site's gain is alpha s_i, s_i its gain sensitivity (slot ``S_GAIN``, ``gs``; 1 by default,
-and alpha * 1.0 is alpha exactly, so the default run keeps its bits): the template multiplies the
-stage's alpha by the site's s_i where it hands alpha to a stage function.
+Each site's gain is alpha s_i, s_i its gain sensitivity (slot ``S_GAIN``, ``gs``): where it hands
+alpha to a stage function the template first writes ``g = (alpha * s_i if _GAIN else alpha)`` as a
+statement of its own (inside a call's argument list the branch would keep the arrays already
+pushed for the call alive across it, with reference counting in the site loops). ``_GAIN`` is a
+module global, 0 here and 1 in the copies :func:`.sweep.kernels_for` compiles for runs with
+sensitivities or release times; Numba freezes a global into the machine code, so the default
+kernels neither load the slot nor multiply (the product in every site and stage measured 0.90x
+[0.85, 0.96], batch 4, L = 64, one thread, interleaved A/B; BENCHMARKS.md), and the copies give
+the default kernels' bits at s_i = 1 (alpha * 1.0 is alpha).
 
 Lines the template writes whole are wrapped at the project's line length by :func:`wrap`, at the
 commas between a call's (or a signature's) arguments, which changes no statement.
@@ -119,8 +125,8 @@ from numba import njit, uint64
 
 from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
 from ._sweep_sites import (
-    _FIXED_L, _LOCROW, _WRAP, _c1, _c2, _c3, _deferred, _deferred_slot, _delayed_row, _f4, _halo,
-    _s1, _s2, _s4,
+    _FIXED_L, _GAIN, _LOCROW, _WRAP, _c1, _c2, _c3, _deferred, _deferred_slot, _delayed_row, _f4,
+    _halo, _s1, _s2, _s4,
 )
 from .lattice import _FAST
 from .layout import (
@@ -138,26 +144,35 @@ TEMPLATE = r'''
 {% macro stage_loops(n) %}
 {% set src = ["R0", "R1", "R2"][n - 1] %}
 {% set dst = ["R1", "R2", "R3"][n - 1] %}
-{% set s = " * " ~ at("gs") %}
-{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, a0" ~ s ~ ", half, prm, VT",
-                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, a0" ~ s ~ ", ah" ~ s ~ ", half, prm, VT",
-                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, a0" ~ s ~ ", ah" ~ s ~ ", half, h, prm, VT"}[n] %}
+{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, g0, half, prm, VT",
+                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, g0, gh, half, prm, VT",
+                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, g0, gh, half, h, prm, VT"}[n] %}
 {% if flat %}
 qy = uint64(y * L)
 for x in range(L):
     q = qy + uint64(x)
+    g0 = {{ ga("a0") }}
+{% if n > 1 %}
+    gh = {{ ga("ah") }}
+{% endif %}
     _c{{ n }}({{ cargs }})
 {% else %}
 if delayed:
     _delayed_row(RD, hist, k, tau_steps, {{ ["0.0", "0.5", "0.5"][n - 1] }}, y, L)
     for x in range(L):
 {% if n == 1 %}
-        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0 * gs[y, x], half, prm, VT)
+        g0 = {{ ga("a0") }}
+        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, g0, half, prm, VT)
 {% else %}
-        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, ah * gs[y, x], {{ "half" if n == 2 else "h" }}, prm, VT)
+        gh = {{ ga("ah") }}
+        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, gh, {{ "half" if n == 2 else "h" }}, prm, VT)
 {% endif %}
 else:
     for x in range(L):
+        g0 = {{ ga("a0") }}
+{% if n > 1 %}
+        gh = {{ ga("ah") }}
+{% endif %}
         _c{{ n }}({{ cargs }})
 {% endif %}
 _halo({{ dst }}, o, L)
@@ -185,13 +200,16 @@ oq = _WRAP if r == L - 1 else (r + 1) & 3
 for x in range(L):
 {% if acc %}
     q = qy + uint64(x)
-    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1 * Pf[oS + q], h6, prm, VT, sq)
+    g1 = {{ ga("a1") }}
+    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, g1, h6, prm, VT, sq)
 {% else %}
-    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1 * Pf[oS + qy + uint64(x)], h6, prm, VT, sq)
+    g1 = {{ ga("a1", "Pf[oS + qy + uint64(x)]") }}
+    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, g1, h6, prm, VT, sq)
 {% endif %}
 {% else %}
 for x in range(L):
-    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, a1 * gs[y, x], h6, prm, VT, XI, sq, {{ row }})
+    g1 = {{ ga("a1") }}
+    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, g1, h6, prm, VT, XI, sq, {{ row }})
 {% endif %}
     nb += 0 if abs(vn) < vmax else 1
 {% if acc %}
@@ -414,8 +432,13 @@ def render() -> str:
         def at(a, v=v):
             return f"Pf[{FLAT[a]} + q]" if v == "flat" else f"{a}[y, x]"
 
+        def ga(a, site=None, at=at):
+            # the site's gain alpha s_i where the kernels are compiled for sensitivities
+            # (_GAIN, a compile-time constant: sweep.kernels_for), alpha itself elsewhere
+            return f"({a} * {site or at('gs')} if _GAIN else {a})"
+
         text = tpl.render(v=v, step=v == "step", flat=v == "flat", band=v == "band", name=name,
-                          args=args, doc=DOCS[v], at=at)
+                          args=args, doc=DOCS[v], at=at, ga=ga)
         parts.append("\n" + "\n".join(wrap(s) for s in text.split("\n")))
     return "".join(parts).rstrip("\n") + "\n"
 

@@ -78,8 +78,8 @@ from ._sweep_bodies import _band_step, _sweep_step, _sweep_step_flat
 from ._sweep_sites import (
     _ALIGN, _FIXED_L, _NROW, _ROFF, _W, EDGE, _deferred, _deferred_slot, _row_len,
 )
-from .lattice import _record
 from .control import control_events
+from .lattice import _record
 from .layout import (
     S_C, S_G, S_GAIN, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED,
     STATUS_OK,
@@ -338,20 +338,29 @@ def _copy(disp, name, **glob):
 _BY_L = {}
 
 
-def kernels_for(L: int):
+def kernels_for(L: int, gain: bool = False):
     """``(advance_members, advance_rows)`` for lattice size ``L``: copies compiled with L fixed (see
     :data:`FIXED_L`) if L is listed there, else the generic kernels. Same expressions in the same
-    order, so the same bits (tests/test_sweep.py)."""
+    order, so the same bits (tests/test_sweep.py). ``gain``: copies whose sites take the gain
+    alpha s_i (``_GAIN``, see :mod:`._sweep_template`), for runs with gain sensitivities or
+    release times (:class:`myometrium.params.ControlMapParams`); without, the gain is alpha and the
+    sensitivity slot is never read."""
     L = int(L)
-    if L not in FIXED_L:
+    fixed = L in FIXED_L
+    if not fixed and not gain:
         return advance_members, advance_rows
-    if L not in _BY_L:
-        step = _copy(_sweep_step, f"_sweep_step_L{L}", _FIXED_L=L)
-        flat = _copy(_sweep_step_flat, f"_sweep_step_flat_L{L}", _FIXED_L=L)
-        chunk = _copy(_member_chunk, f"_member_chunk_L{L}", _FIXED_L=L, _sweep_step=step,
+    key = (L if fixed else 0, bool(gain))
+    if key not in _BY_L:
+        tag = (f"_L{L}" if fixed else "") + ("_gain" if gain else "")
+        glob = {"_GAIN": 1 if gain else 0}
+        if fixed:
+            glob["_FIXED_L"] = L
+        step = _copy(_sweep_step, f"_sweep_step{tag}", **glob)
+        flat = _copy(_sweep_step_flat, f"_sweep_step_flat{tag}", **glob)
+        chunk = _copy(_member_chunk, f"_member_chunk{tag}", _FIXED_L=L if fixed else 0, _sweep_step=step,
                       _sweep_step_flat=flat)
-        members = _copy(advance_members, f"advance_members_L{L}", _member_chunk=chunk)
-        band = _copy(_band_step, f"_band_step_L{L}", _FIXED_L=L)
-        rows = _copy(advance_rows, f"advance_rows_L{L}", _band_step=band)
-        _BY_L[L] = (members, rows)
-    return _BY_L[L]
+        members = _copy(advance_members, f"advance_members{tag}", _member_chunk=chunk)
+        band = _copy(_band_step, f"_band_step{tag}", **glob)
+        rows = _copy(advance_rows, f"advance_rows{tag}", _band_step=band)
+        _BY_L[key] = (members, rows)
+    return _BY_L[key]
