@@ -42,9 +42,9 @@ def _cases():
 @pytest.mark.parametrize("name", ["sweep_noise", "sweep_delay", "members_noise", "rows_noise",
                                   "cells_delay_noise", "sweep_flat32"])
 def test_defaults_are_the_stored_bits(name):
-    """With every feature at its default the final state and window sums are the bits stored by the
-    engine before the control slots existed (tests/data/make_control_defaults.py), on each CPU
-    backend (generic sweep, delayed sweep, oracle, bands, cells, the flat fixed-L sweep)."""
+    """With every feature at its default the final state and window sums are the bits stored from
+    the engine without the control slots (tests/data/make_control_defaults.py), on each CPU backend
+    (generic sweep, delayed sweep, oracle, bands, cells, the flat fixed-L sweep)."""
     mod = _cases()
     stored = np.load(DATA / "control_defaults.npz")[name]
     np.testing.assert_array_equal(mod.run(name), stored)

@@ -1,5 +1,6 @@
-"""Write ``control_defaults.npz``: final states of short runs on every CPU backend, made with the
-engine before the per-site control slots (gain scale, release time, refractory) existed.
+"""Write ``control_defaults.npz``: final states and window sums of short runs on every CPU backend,
+made by a version of the engine without the per-site control slots (gain sensitivity, release
+time, refractory record; commit 7077fc4).
 
 ``tests/test_control_map.py`` runs the same configurations with every control-map option at its
 default and asserts the same bits. Run from the repository root (PYTHONPATH=src) only to remake the
