@@ -3,8 +3,8 @@ times and refractory intervals, applied to the control slots of the packed buffe
 
 Private: every CPU kernel calls :func:`control_events` (or, in registers, :func:`site_events`) at
 the start of each step when ``RunArrays.events`` is set, and never otherwise, so that a run without
-release times or refractory intervals executes exactly the instructions it executed before these
-existed. The law they switch is stated in :mod:`myometrium.model.equations`.
+release times or refractory intervals pays nothing for them. The law they switch is stated in
+:mod:`myometrium.model.equations`.
 
 Rules (documented choices; the paper leaves the timing implicit)
 ----------------------------------------------------------------
