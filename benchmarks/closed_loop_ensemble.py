@@ -37,6 +37,8 @@ def main() -> None:
         return
     print(f"L={res['L']}, {res['members']} members, {res['steps_open']} steps, batch 1: open {res['open_total_s']:.1f} s, "
           f"closed {res['closed_total_s']:.1f} s, ratio {res['ratio']:.3f} (target <= {res['target']})")
+    print(f"CPU time (all threads): open {sum(res['open_cpu_s']):.1f} s, closed {sum(res['closed_cpu_s']):.1f} s, "
+          f"ratio {res['ratio_cpu']:.3f}")
     if "ratio_combined" in res:
         print(f"combined-sentinel controller {res['combined_total_s']:.1f} s, ratio {res['ratio_combined']:.3f}")
     print(f"load average before {res['load_before']}, after {res['load_after']}")

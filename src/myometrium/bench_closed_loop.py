@@ -10,7 +10,8 @@ observer inside the sentinel controller (tau_K, pulses, alpha set every Delta) a
 ``combined``, inside the combined-sentinel controller (spatial statistics, 14 tau_K, the score).
 Members are interleaved (open, closed, [combined], then the next member in the reverse order), so
 a drift of the machine's speed loads both sides alike. The ratio is total closed wall time over
-total open wall time; the target is at most 1.3.
+total open wall time; the target is at most 1.3. On a machine shared with other work the ratio of
+the process CPU times (all threads; ``ratio_cpu``) is the steadier measure, and both are reported.
 
 ``python benchmarks/closed_loop_ensemble.py`` or ``myometrium bench --closed-loop``.
 
@@ -85,20 +86,24 @@ def run_closed_loop_bench(members: int = 4, L: int = 64, n_burn: int = 2_000, n_
     if combined:
         cases["combined"] = combined_
     times = {c: [0.0] * members for c in cases}
+    cpu = {c: [0.0] * members for c in cases}
     t_all = time.perf_counter()
     for k in range(members):
         order = list(cases) if k % 2 == 0 else list(cases)[::-1]
         for c in order:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             cases[c](k)
             times[c][k] = time.perf_counter() - t0
+            cpu[c][k] = time.process_time() - c0
             if progress:
-                print(f"member {k} {c}: {times[c][k]:.1f} s", flush=True)
+                print(f"member {k} {c}: {times[c][k]:.1f} s wall, {cpu[c][k]:.1f} s CPU", flush=True)
     res = {
         "L": L, "members": members, "steps_open": steps, "steps_closed": steps_c, "window": window,
         "stride": stride, "batch": 1, "open_s": times["open"], "closed_s": times["closed"],
         "open_total_s": sum(times["open"]), "closed_total_s": sum(times["closed"]),
         "ratio": sum(times["closed"]) / sum(times["open"]), "target": TARGET_RATIO,
+        "open_cpu_s": cpu["open"], "closed_cpu_s": cpu["closed"],
+        "ratio_cpu": sum(cpu["closed"]) / sum(cpu["open"]),
         "load_before": list(load0), "load_after": list(os.getloadavg()),
         "bench_wall_s": time.perf_counter() - t_all,
     }
@@ -107,4 +112,6 @@ def run_closed_loop_bench(members: int = 4, L: int = 64, n_burn: int = 2_000, n_
         res["combined_s"] = times["combined"]
         res["combined_total_s"] = sum(times["combined"])
         res["ratio_combined"] = res["combined_total_s"] / res["open_total_s"]
+        res["combined_cpu_s"] = cpu["combined"]
+        res["ratio_combined_cpu"] = sum(cpu["combined"]) / sum(cpu["open"])
     return res
