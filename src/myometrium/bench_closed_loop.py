@@ -22,6 +22,7 @@ Ferro, Somazzi & Sornette, Fig. 5 (the open-loop ensemble), Sec. 4 (the closed l
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -41,8 +42,8 @@ def run_closed_loop_bench(members: int = 4, L: int = 64, n_burn: int = 2_000, n_
     after, and the configuration."""
     from .analysis.combined import FEATURES, CombinedModel
     from .analysis.combined_sentinel import CombinedParams, CombinedSentinelController
-    from .analysis.ews import Preprocessing
-    from .analysis.sentinel import SentinelParams
+    from .analysis.ews import Preprocessing, RollingEWS
+    from .analysis.sentinel import SentinelController, SentinelParams
     from .engine import simulate
     from .errors import ParameterError
     from .experiments.closed_loop import MemberArgs, run_member
@@ -80,8 +81,16 @@ def run_closed_loop_bench(members: int = 4, L: int = 64, n_burn: int = 2_000, n_
     def combined_(k):
         simulate(cfg, member_ids=[k], controller=CombinedSentinelController(CombinedParams(model=model, sentinel=sp)))
 
-    # the kernels' first use compiles them: not timed
-    simulate(SimulationConfig(tissue=TissueParams(L=8), integration=IntegrationParams(steps=10)))
+    # the first use of the kernels, the observers' window kernels included, compiles them: a small run
+    # of every case first, not timed
+    wcfg = SimulationConfig(tissue=TissueParams(L=L, nc=nc), noise=NoiseParams(sigma=0.05, sigma_obs=0.1),
+                            integration=IntegrationParams(dt=dt, steps=4 * stride, equilibration=0),
+                            schedule=sched, seed=seed, members=1)
+    wsp = dataclasses.replace(sp, window=2 * stride // 4, ews_stride=stride // 4, stride=stride // 4)
+    simulate(wcfg, observers=[RollingEWS(window=wsp.window, stride=wsp.ews_stride, schedules=sched)])
+    simulate(wcfg, controller=SentinelController(wsp))
+    if combined:
+        simulate(wcfg, controller=CombinedSentinelController(CombinedParams(model=model, sentinel=wsp)))
     cases = {"open": open_, "closed": closed}
     if combined:
         cases["combined"] = combined_
