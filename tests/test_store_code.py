@@ -186,3 +186,17 @@ def test_a_result_stored_without_code_hash_is_stale(tmp_path):
     assert store.keys() == [key] and store.stale(key) == []
     with pytest.raises(ValueError, match="hex digest"):
         store.path("abc-")
+
+
+def test_the_figure_registry_is_not_part_of_any_tasks_code():
+    """Adding a figure edits the registry's module list; no task runs the registry, so it must not
+    enter a task's code hash (else every stored result would go stale with each new figure),
+    while the package __init__ above the task's module does."""
+    from myometrium.experiments.ews import run_trajectory
+    from myometrium.experiments.phase_boundary import realisation_task
+    from myometrium.runtime.codehash import code_files
+
+    for fn in (realisation_task, run_trajectory):
+        files = {str(f) for f in code_files(fn)}
+        assert "myometrium/experiments/__init__.py" in files
+        assert "myometrium/experiments/registry.py" not in files

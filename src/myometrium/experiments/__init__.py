@@ -10,33 +10,13 @@ import importlib
 
 from .base import FigureSpec, Profile, RunContext
 
-#: experiment modules, in the order the reproduction runs them
-MODULES = (
-    "single_cell",
-    "phase_boundary",
-    "noise",
-    "slow_passage",
-    "ews",
-    "ehg",
-    "bistable",
-    "closed_loop",
-    "optimal_gain",
-    "combined",
-)
-
 
 def all_figures() -> dict[str, FigureSpec]:
-    """Figure id -> spec, over every experiment module that is present."""
-    out: dict[str, FigureSpec] = {}
-    for name in MODULES:
-        try:
-            mod = importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__name__}.{name}":
-                continue
-            raise
-        out.update(mod.FIGURES)
-    return out
+    """Figure id -> spec, over every experiment module that is present
+    (:func:`myometrium.experiments.registry.all_figures`). The registry is loaded by name, not
+    imported here, so that adding a figure to it does not change the code hash of every stored
+    result (:mod:`myometrium.runtime.codehash` reads this ``__init__`` for every task)."""
+    return importlib.import_module(f"{__name__}.registry").all_figures()
 
 
-__all__ = ["FigureSpec", "Profile", "RunContext", "all_figures", "MODULES"]
+__all__ = ["FigureSpec", "Profile", "RunContext", "all_figures"]

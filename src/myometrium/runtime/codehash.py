@@ -13,9 +13,10 @@ A stored result may be reused only if the code that made it is the code that wou
   with the ``__init__.py`` of every package above each of them (importing a module runs them).
 
 Why this set. A task's result depends on the code it executes, and in this package a task reaches
-other modules only through import statements (the one registry loaded by name,
-:func:`myometrium.experiments.all_figures`, lists figures and is never called by a task), so the
-static import graph holds all code the task can run. The
+other modules only through import statements (the one module loaded by name, the figure
+registry :mod:`myometrium.experiments.registry`, lists figures and is never called by a task: its
+module list, which grows with every figure, is outside every task's hash), so the static import
+graph holds all code the task can run. The
 restriction at the first level -- the task's own module -- to the imports the task can reach keeps
 a figure's results when only its drawing changes: ``experiments/noise.py`` imports
 ``plotting/noise.py`` inside the function that draws, not inside its tasks, so an edit of the
