@@ -17,7 +17,7 @@ import importlib.util
 import os
 from abc import ABC, abstractmethod
 
-from .errors import ParameterError
+from .errors import ParameterError, UnsupportedModelError
 from .kernels import cell as C
 from .kernels import lattice as K
 from .kernels import sweep as SW
@@ -54,6 +54,9 @@ class AbstractBackend(ABC):
     :meth:`advance`."""
 
     name: str = ""
+    #: The optional model features it integrates (:data:`FEATURES`); a run that uses another is
+    #: refused when the backend is named, and passed to the next backend by ``"auto"``.
+    features: frozenset = frozenset()
 
     @abstractmethod
     def runs(self, L: int) -> bool:
@@ -71,6 +74,11 @@ class AbstractBackend(ABC):
     @abstractmethod
     def advance(self, run: RunArrays, chunk: ChunkArgs, ws: tuple) -> None:
         """Advance every active member of ``run`` by one chunk, in place."""
+
+
+#: The optional model features: a coupling schedule D(t), a noise-amplitude schedule sigma(t),
+#: Ornstein-Uhlenbeck noise (tau_n > 0) and spatially correlated noise (ell_n > 0).
+FEATURES = frozenset({"D(t)", "sigma(t)", "tau_n", "ell_n"})
 
 
 class Cells(AbstractBackend):
@@ -93,6 +101,7 @@ class SweepRows(AbstractBackend):
     (:func:`.kernels.sweep.advance_rows`): for fewer members than threads at L >= ROWS_MIN_L."""
 
     name = "sweep-rows"
+    features = FEATURES
 
     def runs(self, L):
         return L >= SW.MIN_L
@@ -114,6 +123,7 @@ class Sweep(AbstractBackend):
     over the rows with ring buffers of rows (:func:`.kernels.sweep.advance_members`)."""
 
     name = "sweep"
+    features = FEATURES
 
     def runs(self, L):
         return L >= SW.MIN_L
@@ -189,6 +199,7 @@ class Members(AbstractBackend):
     compiled oracle of the sweep and the kernel of L = 2, 3."""
 
     name = "members"
+    features = FEATURES
 
     def runs(self, L):
         return True
@@ -215,13 +226,24 @@ def names() -> tuple[str, ...]:
     return ("auto", CPU_ONLY, *REGISTRY)
 
 
-def select(name: str, L: int, members: int, nthreads: int) -> AbstractBackend:
+def select(name: str, L: int, members: int, nthreads: int,
+           features: frozenset = frozenset()) -> AbstractBackend:
     """The backend that runs a batch: by ``"auto"``'s rules, or the one named. A named backend that
     cannot run size L (the sweep below MIN_L, the cell kernel beyond L = 1) gives way to the plain
     kernel, which runs every L: the results are the same bits either way. ``name`` must be one of
-    :func:`names` (the engine validates it)."""
+    :func:`names` (the engine validates it). ``features`` (from :data:`FEATURES`) are the optional
+    model features the run uses: ``"auto"`` takes the first backend that has them all; a named
+    backend that lacks one raises UnsupportedModelError."""
+    features = frozenset(features)
     if name in ("auto", CPU_ONLY):
         return next(b for b in REGISTRY.values()
-                    if not (name == CPU_ONLY and b.name == "cuda") and b.chosen(L, members, nthreads))
+                    if not (name == CPU_ONLY and b.name == "cuda") and b.chosen(L, members, nthreads)
+                    and features <= b.features)
     b = REGISTRY[name]
-    return b if b.runs(L) else REGISTRY[_FALLBACK]
+    b = b if b.runs(L) else REGISTRY[_FALLBACK]
+    missing = sorted(features - b.features)
+    if missing:
+        raise UnsupportedModelError(
+            f"backend {b.name!r} does not integrate {', '.join(missing)}; use backend 'sweep', "
+            f"'sweep-rows', 'members' or 'auto' (device cpu)")
+    return b

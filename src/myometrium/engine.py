@@ -42,10 +42,11 @@ from .errors import ParameterError, SimulationDiverged
 from .kernels.layout import N_SLOTS, PAD, S_C, S_G, S_MU, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
 from .kernels.layout import STATUS_OK, ChunkArgs, RunArrays
 from .kernels.rng import MAX_PAIRS, MAX_STEPS, STREAM_OBSERVATION, add_normals
-from .model.equations import pack_params
-from .model.stability import check_dt
+from .model.equations import P_D, P_SIGMA, pack_params
+from .model.noise import ou_coefficients, torus_kernel_taps
+from .model.stability import check_dt, max_stable_dt
 from .observers import AbstractObserver, RunInfo
-from .params import AbstractSchedule, SimulationConfig
+from .params import AbstractSchedule, Constant, SimulationConfig
 from .tissue import Tissue, member_rng, noise_key, realise_tissue
 
 __all__ = ["simulate", "BACKENDS", "DEFAULT_P_TH", "RECORD_BUDGET", "ScheduleGains", "fraction_oscillating",
@@ -152,6 +153,137 @@ def _check_options(cfg: SimulationConfig, chunk, record_budget, backend) -> None
 # ScheduleGains (the open-loop controller) lives in .controllers and is re-exported here.
 
 
+# ------------------------------------------------------------- 2b. coupling and noise schedules
+#: Steps of the run evaluated at a time when a D(t) or sigma(t) schedule is checked (bounded memory).
+_CHECK_BLOCK = 1 << 16
+
+
+def _member_schedules(x, default: AbstractSchedule, n: int, name: str) -> list[AbstractSchedule]:
+    """One schedule per member from ``x`` (None: ``default``; one schedule; or a list of n)."""
+    out = _as_list(x if x is not None else default, n, name)
+    for s in out:
+        if not isinstance(s, AbstractSchedule):
+            raise ParameterError(name, "AbstractSchedule instances", type(s).__name__)
+    return out
+
+
+def _constant_value(schedules: Sequence[AbstractSchedule]) -> float | None:
+    """The common value when every member's schedule is the same :class:`Constant` (the kernels then
+    read it from the packed parameters, as without a schedule), else None (a table per chunk)."""
+    if all(isinstance(s, Constant) for s in schedules) and len({float(s.value) for s in schedules}) == 1:
+        return float(schedules[0].value)
+    return None
+
+
+def _schedule_range(schedules: Sequence[AbstractSchedule], steps: int, dt: float):
+    """(min, t_min, max, t_max) of the schedules over every time the kernels read them: the half
+    steps t = j dt / 2, j = 0 .. 2 steps (the RK4 stage times of every step of the run)."""
+    lo, t_lo, hi, t_hi = math.inf, 0.0, -math.inf, 0.0
+    uniq = list({id(s): s for s in schedules}.values())
+    for j0 in range(0, 2 * steps + 1, 2 * _CHECK_BLOCK):
+        t = 0.5 * dt * np.arange(j0, min(j0 + 2 * _CHECK_BLOCK, 2 * steps + 1))
+        for s in uniq:
+            v = np.asarray(s.alpha(t), dtype=float)
+            if v.shape != t.shape or not np.all(np.isfinite(v)):
+                bad = v if v.shape != t.shape else v[~np.isfinite(v)][0]
+                raise ParameterError("schedule", "finite values of the shape of t at every time", bad)
+            i, k = int(np.argmin(v)), int(np.argmax(v))
+            if v[i] < lo:
+                lo, t_lo = float(v[i]), float(t[i])
+            if v[k] > hi:
+                hi, t_hi = float(v[k]), float(t[k])
+    return lo, t_lo, hi, t_hi
+
+
+def _check_coupling(cfg: SimulationConfig, schedules, n_p_all, alpha_max: float) -> None:
+    """D(t) >= 0 at every stage time of the run, and within the RK4 step bound at its maximum
+    (the bound falls as D grows: the stiffest mode is the lattice's diffusive one): a ParameterError
+    naming D(t), the allowed range (the largest stable D, by bisection on the bound of
+    :func:`myometrium.model.stability.max_stable_dt`) and the offending value."""
+    ip = cfg.integration
+    lo, t_lo, hi, t_hi = _schedule_range(schedules, ip.steps, ip.dt)
+    if lo < 0.0:
+        raise ParameterError("D(t)", ">= 0 at every time of the run", f"{lo:g} at t = {t_lo:g}")
+    args = (cfg.cell, n_p_all, alpha_max, cfg.control.gamma)
+    if max_stable_dt(cfg.cell, hi, *args[1:]) >= ip.dt:
+        return
+    a, b = 0.0, hi  # the bound at D = a is >= dt, at D = b it is not
+    if max_stable_dt(cfg.cell, 0.0, *args[1:]) < ip.dt:
+        check_dt(ip.dt, cfg.cell, 0.0, n_p_all, alpha_max, cfg.control.gamma)  # dt itself is too long
+    for _ in range(40):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if max_stable_dt(cfg.cell, m, *args[1:]) >= ip.dt else (a, m)
+    raise ParameterError(
+        "D(t)", f"in [0, {a:.4g}] at every time of the run (RK4 stability bound at dt={ip.dt:g}: "
+        f"at D = {hi:g} dt must be <= {max_stable_dt(cfg.cell, hi, *args[1:]):.4g}; max n_p="
+        f"{int(max(n_p_all))}, C_r={cfg.cell.Cr:g}, alpha_max={alpha_max:g})",
+        f"{hi:g} at t = {t_hi:g}", "lower D(t) or dt")
+
+
+def _check_sigma(cfg: SimulationConfig, schedules) -> float:
+    """sigma(t) in [0, 100] at every step of the run (ParameterError naming sigma(t)); its maximum."""
+    lo, t_lo, hi, t_hi = _schedule_range(schedules, cfg.integration.steps, cfg.integration.dt)
+    if lo < 0.0:
+        raise ParameterError("sigma(t)", "in [0, 100] at every time of the run", f"{lo:g} at t = {t_lo:g}")
+    if hi > 100.0:
+        raise ParameterError("sigma(t)", "in [0, 100] at every time of the run", f"{hi:g} at t = {t_hi:g}")
+    return hi
+
+
+@dataclass
+class _Drive:
+    """D(t) and sigma(t) of the batch and the noise structure: the tables of each chunk (None where
+    the value is a constant of the packed parameters), the kernel features they use (a backend
+    that lacks one refuses the run), and the noise structure's arrays for :class:`RunArrays`."""
+
+    D_gains: ScheduleGains | None
+    sigma_gains: ScheduleGains | None
+    D_const: float
+    sigma_const: float
+    noise_on: bool
+    ou: np.ndarray
+    xoff: np.ndarray
+    xw: np.ndarray
+    features: frozenset
+
+    def tables(self, k0: int, n: int) -> dict:
+        """The ChunkArgs fields of chunk [k0, k0 + n) (none where constant)."""
+        out = {}
+        if self.D_gains is not None:
+            out["D"] = self.D_gains.table(k0, n)
+        if self.sigma_gains is not None:
+            out["sigma"] = self.sigma_gains.table(k0, n)
+        return out
+
+
+def _drive(cfg: SimulationConfig, D_list, sigma_list, L: int) -> _Drive:
+    """The coupling and noise schedules of the batch, resolved (bound checks are the caller's)."""
+    dt = cfg.integration.dt
+    d_const, s_const = _constant_value(D_list), _constant_value(sigma_list)
+    feats = set()
+    if d_const is None:
+        feats.add("D(t)")
+    if s_const is None:
+        feats.add("sigma(t)")
+    nz = cfg.noise
+    if nz.tau_n > 0:
+        feats.add("tau_n")
+        ou = np.array(ou_coefficients(dt, nz.tau_n, nz.ou_scale))
+    else:
+        ou = np.zeros(0)
+    if nz.ell_n > 0:
+        feats.add("ell_n")
+        xoff, xw = torus_kernel_taps(L, nz.ell_n)
+    else:
+        xoff, xw = np.zeros(0, dtype=np.int64), np.zeros(0)
+    return _Drive(
+        D_gains=None if d_const is not None else ScheduleGains(D_list, dt),
+        sigma_gains=None if s_const is not None else ScheduleGains(sigma_list, dt),
+        D_const=cfg.tissue.D if d_const is None else d_const,
+        sigma_const=nz.sigma if s_const is None else s_const,
+        noise_on=False, ou=ou, xoff=xoff, xw=xw, features=frozenset(feats))
+
+
 # ----------------------------------------------------------------------------- 3. allocation
 class _ObserverFeed:
     """The observers' side of the run: their common recording stride, the chunk length their buffers
@@ -205,7 +337,7 @@ class _ObserverFeed:
                     o.update(first_rec + off * r0, sub, active.copy())
 
 
-def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed) -> RunArrays:
+def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed, drive: _Drive) -> RunArrays:
     """The run's arrays: one padded allocation holds every per-site array of every member
     (:mod:`.kernels.layout`), filled with the initial state and the drift's per-site coefficients
     n_p C_r and c gamma (:func:`myometrium.model.equations.drift`); the delay ring buffer holds the
@@ -226,12 +358,14 @@ def _allocate(cfg: SimulationConfig, batch: _Batch, feed: _ObserverFeed) -> RunA
     else:
         hist = np.zeros((B, 1, 1))
     prm = pack_params(cfg.cell, cfg.tissue, cfg.control, cfg.noise, dt, cfg.integration.vmax)
+    prm[P_D], prm[P_SIGMA] = drive.D_const, drive.sigma_const  # a constant schedule's value
     return RunArrays(
         P=P, L=L, prm=prm, keys=batch.keys, active=np.ones(B, dtype=np.bool_), hist=hist,
         tau_steps=tau_steps,
         rec_stride=feed.stride, recV=feed.recV, recMu=feed.recMu, rec_mu_on=feed.mu_on,
         status=np.zeros(B, dtype=np.int64), bad_step=np.zeros(B, dtype=np.int64),
         bad_site=np.zeros(B, dtype=np.int64),
+        noise_on=drive.noise_on, ou=drive.ou, xoff=drive.xoff, xw=drive.xw,
     )
 
 
@@ -251,7 +385,8 @@ class _Progress:
 
 
 def _run_chunks(backend, run: RunArrays, ws, gains: AbstractController, feed: _ObserverFeed, until,
-                batch: _Batch, steps: int, t_eq: int, chunk: int, vmax: float, bar=None) -> _Progress:
+                batch: _Batch, steps: int, t_eq: int, chunk: int, vmax: float, bar=None,
+                drive: _Drive | None = None) -> _Progress:
     """Advance the batch chunk by chunk. Chunk boundaries are the multiples of ``chunk`` plus T_eq
     (the analysis window starts on a boundary, where the reference V of the window sums is taken),
     plus the multiples of the controller's stride when it has one. After each chunk: a diverged
@@ -273,7 +408,8 @@ def _run_chunks(backend, run: RunArrays, ws, gains: AbstractController, feed: _O
         acc_on = k0 >= t_eq
         if k0 == t_eq:
             vref[:] = V
-        backend.advance(run, ChunkArgs(alpha=gains.table(k0, n), k0=k0, n=n, acc_on=acc_on), ws)
+        extra = drive.tables(k0, n) if drive is not None else {}
+        backend.advance(run, ChunkArgs(alpha=gains.table(k0, n), k0=k0, n=n, acc_on=acc_on, **extra), ws)
         bad = np.flatnonzero(run.status != STATUS_OK)
         if bad.size:
             b = int(bad[0])
@@ -383,6 +519,8 @@ def simulate(
     backend: str = "auto",
     record_budget: int = RECORD_BUDGET,
     controller: AbstractController | None = None,
+    D_schedules: AbstractSchedule | Sequence[AbstractSchedule] | None = None,
+    sigma_schedules: AbstractSchedule | Sequence[AbstractSchedule] | None = None,
 ) -> xr.Dataset:
     """Integrate Eq. (1) for a batch of members.
 
@@ -437,6 +575,18 @@ def simulate(
         members' schedules as its open-loop part, its observers are fed with the others (their
         results are not merged), it decides at every multiple of its stride, and its
         :meth:`~.controllers.AbstractController.result` is merged.
+    D_schedules : schedule or list, optional
+        The coupling D(t) per member (any :class:`~.params.AbstractSchedule`; its values are D).
+        Default ``config.coupling_schedule`` (``config.D_schedule``, else the constant
+        ``tissue.D``). Read by the kernels at the RK4 stage times t, t + h/2, t + h. Refused
+        (ParameterError naming ``D(t)``) if negative at any stage time of the run or above the
+        largest D for which dt is within the RK4 stability bound (the range is printed).
+    sigma_schedules : schedule or list, optional
+        The noise amplitude sigma(t) per member, default ``config.noise_schedule``; a step uses
+        the value at its start. Refused if outside [0, 100] at any step. The noise structure
+        (``config.noise.tau_n``, ``ell_n``, ``ou_scale``) is :mod:`myometrium.model.noise`.
+        A backend without D(t), sigma(t), tau_n or ell_n (the GPU, the L = 1 cell kernel) raises
+        UnsupportedModelError when named; ``"auto"`` passes it by.
 
     Returns
     -------
@@ -467,25 +617,41 @@ def simulate(
     else:
         raise ParameterError("controller", "an AbstractController instance", type(controller).__name__)
     n_p_all = np.unique(np.concatenate([np.unique(t.n_p) for t in batch.tissues]))
-    check_dt(ip.dt, cfg.cell, cfg.tissue.D, n_p_all, gains.maximum(ip.steps), cfg.control.gamma)
+    B = len(batch.member_ids)
+    D_list = _member_schedules(D_schedules, cfg.coupling_schedule, B, "D_schedules")
+    sigma_list = _member_schedules(sigma_schedules, cfg.noise_schedule, B, "sigma_schedules")
+    drive = _drive(cfg, D_list, sigma_list, batch.L)
+    alpha_max = gains.maximum(ip.steps)
+    if drive.D_gains is None:
+        check_dt(ip.dt, cfg.cell, drive.D_const, n_p_all, alpha_max, cfg.control.gamma)
+    else:
+        _check_coupling(cfg, D_list, n_p_all, alpha_max)
+    if drive.sigma_gains is not None:
+        drive.noise_on = _check_sigma(cfg, sigma_list) > 0.0
+    elif drive.sigma_const < 0.0 or drive.sigma_const > 100.0:
+        raise ParameterError("sigma(t)", "in [0, 100]", drive.sigma_const)
 
     obs = list(observers) + ([until] if until is not None else [])
     feed = _ObserverFeed(obs + list(gains.observers), info, chunk, record_budget, batch.keys,
                          cfg.noise.sigma_obs)
-    run = _allocate(cfg, batch, feed)
+    run = _allocate(cfg, batch, feed, drive)
     nthreads = numba.get_num_threads()
-    chosen = _backends.select(backend, batch.L, len(batch.member_ids), nthreads)
+    chosen = _backends.select(backend, batch.L, len(batch.member_ids), nthreads, drive.features)
     ws = chosen.workspace(run, nthreads)
 
     bar = _Bar(ip.steps) if progress else None
     t0 = time.perf_counter()
     try:
         prog = _run_chunks(chosen, run, ws, gains, feed, until, batch, ip.steps, ip.t_eq, feed.chunk,
-                           ip.vmax, bar)
+                           ip.vmax, bar, drive)
     finally:
         if bar is not None:
             bar.stop()
     ds = _dataset(cfg, batch, run, info, prog, obs, p_th, time.perf_counter() - t0)
+    if drive.D_gains is not None:
+        ds.attrs["D_schedules"] = json.dumps([s.to_dict() for s in D_list])
+    if drive.sigma_gains is not None:
+        ds.attrs["sigma_schedules"] = json.dumps([s.to_dict() for s in sigma_list])
     if controller is not None:
         r = gains.result()
         if "member" in r.dims:

@@ -29,6 +29,9 @@ from .validate import finite as _check_finite
 from .validate import in_range as _check_range
 from .validate import integer as _check_int
 
+#: Normalisations of the Ornstein-Uhlenbeck noise (:mod:`myometrium.model.noise`).
+_OU_SCALES = ("intensity", "variance")
+
 __all__ = [
     "AbstractSchedule",
     "BurnInRamp",
@@ -167,14 +170,36 @@ class NoiseParams(_Params):
 
     ``<chi_i(t) chi_j(t')> = sigma^2 delta_ij delta(t - t')`` (paper, Methods). The observation noise is
     added only to the copy of V handed to observers that ask for ``"V_obs"`` (SI, EWS: sigma_V = 0.1).
+
+    Structure of the process noise (:mod:`myometrium.model.noise`; the defaults are the paper's
+    white noise, absent from :meth:`to_dict`): ``tau_n`` the correlation time of an
+    Ornstein-Uhlenbeck forcing (0: white in time), ``ell_n`` the correlation length of a Gaussian
+    spatial covariance on the torus (0: independent sites), ``ou_scale`` the OU normalisation
+    (``"intensity"``: tau_n -> 0 recovers the white noise of the same sigma; ``"variance"``: sigma
+    is the forcing's standard deviation). A time-varying amplitude sigma(t) is
+    ``SimulationConfig.sigma_schedule``.
     """
 
     sigma: float = 0.0
     sigma_obs: float = 0.0
+    tau_n: float = 0.0
+    ell_n: float = 0.0
+    ou_scale: str = "intensity"
 
     def __post_init__(self) -> None:
         _check_range("sigma", self.sigma, 0.0, 100.0)
         _check_range("sigma_obs", self.sigma_obs, 0.0, 100.0)
+        _check_range("tau_n", self.tau_n, 0.0, 1.0e6)
+        _check_range("ell_n", self.ell_n, 0.0, 1.0e3)
+        if self.ou_scale not in _OU_SCALES:
+            raise ParameterError("ou_scale", "one of " + ", ".join(repr(s) for s in _OU_SCALES), self.ou_scale)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        for k, default in (("tau_n", 0.0), ("ell_n", 0.0), ("ou_scale", "intensity")):
+            if d[k] == default:  # white noise: absent, so that parameter hashes are unchanged
+                del d[k]
+        return d
 
 
 @dataclass(frozen=True)
@@ -376,6 +401,8 @@ class SimulationConfig:
     schedule: AbstractSchedule | None = None
     seed: int = 0
     members: int = 1
+    D_schedule: AbstractSchedule | None = None
+    sigma_schedule: AbstractSchedule | None = None
 
     _SECTIONS: ClassVar[dict[str, type]] = {
         "cell": CellParams,
@@ -388,16 +415,33 @@ class SimulationConfig:
     def __post_init__(self) -> None:
         _check_int("seed", self.seed, 0, 2**63 - 1)
         _check_int("members", self.members, 1, 1_000_000)
+        for name in ("D_schedule", "sigma_schedule"):
+            s = getattr(self, name)
+            if s is not None and not isinstance(s, AbstractSchedule):
+                raise ParameterError(name, "an AbstractSchedule or None", type(s).__name__)
 
     @property
     def alpha_schedule(self) -> AbstractSchedule:
         return self.schedule if self.schedule is not None else Constant(self.control.alpha)
+
+    @property
+    def coupling_schedule(self) -> AbstractSchedule:
+        """D(t): ``D_schedule``, or the constant ``tissue.D``."""
+        return self.D_schedule if self.D_schedule is not None else Constant(self.tissue.D)
+
+    @property
+    def noise_schedule(self) -> AbstractSchedule:
+        """sigma(t): ``sigma_schedule``, or the constant ``noise.sigma``."""
+        return self.sigma_schedule if self.sigma_schedule is not None else Constant(self.noise.sigma)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {name: getattr(self, name).to_dict() for name in self._SECTIONS}
         d["schedule"] = self.alpha_schedule.to_dict()
         d["seed"] = self.seed
         d["members"] = self.members
+        for name in ("D_schedule", "sigma_schedule"):  # absent when not set: hashes unchanged
+            if getattr(self, name) is not None:
+                d[name] = getattr(self, name).to_dict()
         return d
 
     @classmethod
@@ -410,14 +454,15 @@ class SimulationConfig:
                 if not isinstance(val, dict):
                     raise ConfigError(f"[{name}] must be a table; got {val!r}")
                 kw[name] = sub.from_dict(val)
-        if "schedule" in d:
-            kw["schedule"] = schedule_from_dict(d.pop("schedule"))
+        for name in ("schedule", "D_schedule", "sigma_schedule"):
+            if name in d:
+                kw[name] = schedule_from_dict(d.pop(name))
         for k in ("seed", "members"):
             if k in d:
                 kw[k] = d.pop(k)
         if d:
             raise ConfigError(
-                f"unknown top-level key(s) {sorted(d)}; allowed: {sorted([*cls._SECTIONS, 'schedule', 'seed', 'members'])}"
+                f"unknown top-level key(s) {sorted(d)}; allowed: {sorted([*cls._SECTIONS, 'schedule', 'D_schedule', 'sigma_schedule', 'seed', 'members'])}"
             )
         return cls(**kw)
 

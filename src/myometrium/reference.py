@@ -2,9 +2,12 @@
 
 It shares no code with the compiled kernels except the counter-based noise generator (so that a
 run "with the same noise" can be compared sample for sample). It integrates one member at a time
-with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi.
-Feedback delay is not supported here (tau = 0); the delay buffer is tested against an exact DDE
-solution instead.
+with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi. A coupling
+schedule D(t) is evaluated at the stage times t, t + dt/2, t + dt; the structured noise of
+:mod:`myometrium.model.noise` (sigma(t), Ornstein-Uhlenbeck in time, Gaussian in space) is built
+here from the same white fields with NumPy: the spatial convolution by FFT on the torus, the OU
+update as written in that module. Feedback delay is not supported here (tau = 0); the delay
+buffer is tested against an exact DDE solution instead.
 
 References
 ----------
@@ -16,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels.rng import STREAM_PROCESS, normals
+from .model.noise import ou_coefficients, spatial_kernel
 from .params import AbstractSchedule, CellParams, ControlParams
 from .tissue import Tissue
 
@@ -49,13 +53,18 @@ def integrate(
     dt: float,
     cell: CellParams = CellParams(),
     control: ControlParams = ControlParams(),
-    D: float = 1.0,
-    sigma: float = 0.0,
+    D: float | AbstractSchedule = 1.0,
+    sigma: float | AbstractSchedule = 0.0,
     noise_key: int = 0,
     increments=None,
+    tau_n: float = 0.0,
+    ell_n: float = 0.0,
+    ou_scale: str = "intensity",
 ) -> np.ndarray:
     """Integrate ``steps`` steps; returns the final state (4, L, L).
 
+    ``D`` and ``sigma`` are numbers or schedules (D(t) at the stage times, sigma(t) at each step's
+    start); ``tau_n``, ``ell_n``, ``ou_scale`` the noise structure (:mod:`myometrium.model.noise`).
     ``increments``, if given, is a callable ``k -> (L, L)`` array of standard normals replacing the
     counter-based generator (used to test the noise scheme with a chosen Brownian path).
     """
@@ -63,16 +72,29 @@ def integrate(
         raise ValueError("the NumPy reference supports tau = 0 only")
     y = np.array(tissue.init, dtype=float)
     L = tissue.L
-    sq = sigma * np.sqrt(dt)
+    d_of = D.alpha if isinstance(D, AbstractSchedule) else (lambda t: np.full(np.shape(t), float(D)))
+    s_of = sigma.alpha if isinstance(sigma, AbstractSchedule) else (lambda t: np.full(np.shape(t), float(sigma)))
+    noisy = bool(np.max(s_of(dt * np.arange(steps))) > 0) if steps else False
+    rho, s_ou, c_ou = ou_coefficients(dt, tau_n, ou_scale)
+    kf = np.fft.fft(spatial_kernel(L, ell_n)) if ell_n > 0 else None
+    state = np.zeros((L, L))
     for k in range(steps):
         t = k * dt
-        a0, ah, a1 = schedule.alpha(np.array([t, t + 0.5 * dt, t + dt]))
-        k1 = rhs(y, a0, tissue, cell, control, D)
-        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, D)
-        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, D)
-        k4 = rhs(y + dt * k3, a1, tissue, cell, control, D)
+        tt = np.array([t, t + 0.5 * dt, t + dt])
+        a0, ah, a1 = schedule.alpha(tt)
+        d0, dh, d1 = d_of(tt)
+        k1 = rhs(y, a0, tissue, cell, control, d0)
+        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, dh)
+        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, dh)
+        k4 = rhs(y + dt * k3, a1, tissue, cell, control, d1)
         y = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        if sigma > 0:
+        if noisy:
             xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L)
-            y[0] = y[0] + sq * xi
+            if kf is not None:  # circular convolution with k(y) k(x), by FFT along each axis
+                xi = np.real(np.fft.ifft(np.fft.fft(xi, axis=1) * kf[None, :], axis=1))
+                xi = np.real(np.fft.ifft(np.fft.fft(xi, axis=0) * kf[:, None], axis=0))
+            if tau_n > 0:
+                state = xi if k == 0 else rho * state + s_ou * xi
+                xi = c_ou * state
+            y[0] = y[0] + float(s_of(np.array([t]))[0]) * np.sqrt(dt) * xi
     return y

@@ -18,15 +18,18 @@ from ._sweep_sites import (
 )
 from .lattice import _FAST
 from .layout import PAD, S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
-from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["_band_step", "_sweep_step", "_sweep_step_flat"]
 
 
 @njit(**_FAST)
 def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, RD, XI, k, a0,
-                ah, a1, prm, key, tau_steps, acc_on):
+                ah, a1, p0, ph, p1, tau_steps, acc_on):
     """One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
+
+    ``p0``, ``ph``, ``p1`` are the packed parameters at the step's stage times t, t + h/2, t + h
+    (they differ only in D(t); the step's noise amplitude is ``p0[P_SIGMA]``); the noise field XI
+    is filled beforehand (``sweep._member_chunk``).
 
     Every array argument is a distinct allocation or a disjoint part of one (``noalias`` is valid).
     Rings are (5, w) with slots 0..3 by (unwrapped row) & 3 and slot ``_WRAP`` for row 0's values,
@@ -39,18 +42,15 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
     # vectoriser runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they
     # become memcpy calls (1.07x, BENCHMARKS.md)
     n_row = V.shape[1]
-    h = prm[P_DT]
-    VT = prm[P_VT]
-    vmax = prm[P_VMAX]
-    sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(h)
+    h = p0[P_DT]
+    VT = p0[P_VT]
+    vmax = p0[P_VMAX]
+    sq = p0[P_SIGMA] * math.sqrt(h)
     h6 = h / 6.0
     half = 0.5 * h
     delayed = tau_steps > 0.0
     mh = hist.shape[0]
     hslot = (k + 1) % mh
-    if sigma != 0.0:  # the step's noise field (kernels.rng); with sigma = 0 the slot stays zero
-        fill_field(XI.reshape(L * L), key, STREAM_PROCESS, k, 0, 1)
     # old V rows -4 and -3 (that is L-4, L-3) for stage 1 of row -3
     for r in range(-4, -2):
         o = r & 3
@@ -85,11 +85,11 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
                 _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
                 for x in range(L):
                     _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                        prm, VT)
+                        p0, VT)
             else:
                 for x in range(L):
                     _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC,
-                        bo, a0, half, prm, VT)
+                        bo, a0, half, p0, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -106,11 +106,11 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
                     _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah,
-                        half, prm, VT)
+                        half, ph, VT)
             else:
                 for x in range(L):
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0, ah, half, prm, VT)
+                        R2, LOC, bo, a0, ah, half, ph, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -127,11 +127,11 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
                     _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                        prm, VT)
+                        ph, VT)
             else:
                 for x in range(L):
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, a0, ah, half, h, ph, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -155,7 +155,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1, h6, p1, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -164,7 +164,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1, h6, p1, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -178,7 +178,7 @@ def _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3,
 
 
 @njit(**_FAST)
-def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on, SS):
+def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, p0, ph, p1, acc_on, SS):
     """:func:`_sweep_step` for tau = 0: the same sweep, the same values, bit for bit. ``Pf`` is the
     member's packed buffer as one flat array (slots ``SS`` doubles apart), ``V`` its V slot as an
     (L, L) view (for the row copies into ring R0 and the guard search).
@@ -202,15 +202,12 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
     # vectoriser runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they
     # become memcpy calls (1.07x, BENCHMARKS.md)
     n_row = V.shape[1]
-    h = prm[P_DT]
-    VT = prm[P_VT]
-    vmax = prm[P_VMAX]
-    sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(h)
+    h = p0[P_DT]
+    VT = p0[P_VT]
+    vmax = p0[P_VMAX]
+    sq = p0[P_SIGMA] * math.sqrt(h)
     h6 = h / 6.0
     half = 0.5 * h
-    if sigma != 0.0:  # the step's noise field (kernels.rng); with sigma = 0 the slot stays zero
-        fill_field(Pf[oX:oX + uint64(L * L)], key, STREAM_PROCESS, k, 0, 1)
     # old V rows -4 and -3 (that is L-4, L-3) for stage 1 of row -3
     for r in range(-4, -2):
         o = r & 3
@@ -245,7 +242,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c1(x, R0, om, o, oq, Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q], Pf[oC + q],
-                    R1, LOC, bo, a0, half, prm, VT)
+                    R1, LOC, bo, a0, half, p0, VT)
             _halo(R1, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -262,7 +259,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c2(x, R1, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q], Pf[oN + q],
-                    Pf[oC + q], R2, LOC, bo, a0, ah, half, prm, VT)
+                    Pf[oC + q], R2, LOC, bo, a0, ah, half, ph, VT)
             _halo(R2, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -279,7 +276,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 _c3(x, R1, R2, om, o, oq, Pf[oV + q], Pf[oG + q], Pf[oP + q], Pf[oM + q],
-                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                    Pf[oN + q], Pf[oC + q], R3, LOC, bo, a0, ah, half, h, ph, VT)
             _halo(R3, o, L)
             if r == 0:
                 for x in range(L + 2):
@@ -303,7 +300,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
             for x in range(L):
                 q = qy + uint64(x)
                 vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6,
-                             prm, VT, sq)
+                             p1, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - Pf[oR + q]
                 Pf[o1 + q] += dv
@@ -312,7 +309,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
         else:
             for x in range(L):
                 vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC,
-                             bo, a1, h6, prm, VT, sq)
+                             bo, a1, h6, p1, VT, sq)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):
@@ -324,7 +321,7 @@ def _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on
 
 @njit(**_FAST)
 def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC,
-               RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on):
+               RD, XI, y0, y1, k, a0, ah, a1, p0, ph, p1, tau_steps, acc_on):
     """Rows [y0, y1) of one RK4 step, in place: the sweep of :func:`_sweep_step` on a band of rows.
     A band computes the stage values of the three rows on either side that its own rows need (stage
     1 on rows y0-3 .. y1+2, stage 2 on y0-2 .. y1+1, stage 3 on y0-1 .. y1, stage 4 on its rows)
@@ -344,16 +341,16 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
     # vectoriser runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they
     # become memcpy calls (1.07x, BENCHMARKS.md)
     n_row = V.shape[1]
-    h = prm[P_DT]
-    VT = prm[P_VT]
-    vmax = prm[P_VMAX]
-    sq = prm[P_SIGMA] * math.sqrt(h)
+    h = p0[P_DT]
+    VT = p0[P_VT]
+    vmax = p0[P_VMAX]
+    sq = p0[P_SIGMA] * math.sqrt(h)
     h6 = h / 6.0
     half = 0.5 * h
     delayed = tau_steps > 0.0
     mh = hist.shape[0]
     hslot = (k + 1) % mh
-    # old V rows y0-4, y0-3 for stage 1 of row y0-3 (the band's noise field is filled beforehand)
+    # old V rows y0-4, y0-3 for stage 1 of row y0-3
     for r in range(y0 - 4, y0 - 2):
         o = r & 3
         yy = r % L
@@ -376,12 +373,12 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         if delayed:
             _delayed_row(RD, hist, k, tau_steps, 0.0, y, L)
             for x in range(L):
-                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half,
-                    prm, VT)
+                _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, p0,
+                    VT)
         else:
             for x in range(L):
                 _c1(x, R0, om, o, oq, g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x], R1, LOC, bo,
-                    a0, half, prm, VT)
+                    a0, half, p0, VT)
         _halo(R1, o, L)
         # ---- stage 2 on row i - 1
         r = i - 1
@@ -395,11 +392,11 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
                     _s2(x, R1, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R2, LOC, bo, ah,
-                        half, prm, VT)
+                        half, ph, VT)
             else:
                 for x in range(L):
                     _c2(x, R1, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x], cb[y, x],
-                        R2, LOC, bo, a0, ah, half, prm, VT)
+                        R2, LOC, bo, a0, ah, half, ph, VT)
             _halo(R2, o, L)
         # ---- stage 3 on row i - 2
         r = i - 2
@@ -413,11 +410,11 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
                 _delayed_row(RD, hist, k, tau_steps, 0.5, y, L)
                 for x in range(L):
                     _s2(x, R2, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, R3, LOC, bo, ah, h,
-                        prm, VT)
+                        ph, VT)
             else:
                 for x in range(L):
                     _c3(x, R1, R2, om, o, oq, V[y, x], g[y, x], Vp[y, x], mu[y, x], npb[y, x],
-                        cb[y, x], R3, LOC, bo, a0, ah, half, h, prm, VT)
+                        cb[y, x], R3, LOC, bo, a0, ah, half, h, ph, VT)
             _halo(R3, o, L)
         # ---- stage 4 and finish on row i - 3 (the band's rows: in place, or deferred)
         r = i - 3
@@ -443,7 +440,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             if acc_on:
                 for x in range(L):
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, a1, h6, p1, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
                     dv = vn - vref[y, x]
                     s1[y, x] += dv
@@ -452,7 +449,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
             else:
                 for x in range(L):
                     vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, y, RD,
-                                 delayed, LOC, bo, a1, h6, prm, VT, XI, sq, yo)
+                                 delayed, LOC, bo, a1, h6, p1, VT, XI, sq, yo)
                     nb += 0 if abs(vn) < vmax else 1
             if nb > 0 and bad < 0:
                 for x in range(L):
@@ -470,7 +467,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         if acc_on:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1, h6, p1, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
                 dv = vn - vref[y, x]
                 s1[y, x] += dv
@@ -479,7 +476,7 @@ def _band_step(V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, 
         else:
             for x in range(L):
                 vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, V, g, Vp, mu, npb, cb, y, RD, delayed,
-                             LOC, bo, a1, h6, prm, VT, XI, sq, y)
+                             LOC, bo, a1, h6, p1, VT, XI, sq, y)
                 nb += 0 if abs(vn) < vmax else 1
         if nb > 0 and bad < 0:
             for x in range(L):

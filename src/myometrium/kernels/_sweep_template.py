@@ -57,14 +57,18 @@ FLAT = {"V": "oV", "g": "oG", "Vp": "oP", "mu": "oM", "npb": "oN", "cb": "oC", "
 #: Per body: its signature's arguments and its docstring.
 SIGNATURES = {
     "step": ("_sweep_step", ("V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, hist, R0, R1, R2, R3, LOC, "
-                             "RD, XI, k, a0, ah, a1, prm, key, tau_steps, acc_on")),
-    "flat": ("_sweep_step_flat", "Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, prm, key, acc_on, SS"),
+                             "RD, XI, k, a0, ah, a1, p0, ph, p1, tau_steps, acc_on")),
+    "flat": ("_sweep_step_flat", "Pf, V, R0, R1, R2, R3, LOC, k, a0, ah, a1, p0, ph, p1, acc_on, SS"),
     "band": ("_band_step", ("V, g, Vp, mu, Dv, Dg, Dp, Dm, npb, cb, vref, s1, s2, smu2, hist, R0, R1, "
-                            "R2, R3, LOC, RD, XI, y0, y1, k, a0, ah, a1, prm, tau_steps, acc_on")),
+                            "R2, R3, LOC, RD, XI, y0, y1, k, a0, ah, a1, p0, ph, p1, tau_steps, acc_on")),
 }
 
 DOCS = {
     "step": '''One RK4 step (stages, noise, guard, delay history, window sums) of one member by one sweep.
+
+    ``p0``, ``ph``, ``p1`` are the packed parameters at the step's stage times t, t + h/2, t + h
+    (they differ only in D(t); the step's noise amplitude is ``p0[P_SIGMA]``); the noise field XI
+    is filled beforehand (``sweep._member_chunk``).
 
     Every array argument is a distinct allocation or a disjoint part of one (``noalias`` is valid).
     Rings are (5, w) with slots 0..3 by (unwrapped row) & 3 and slot ``_WRAP`` for row 0's values,
@@ -120,7 +124,6 @@ from ._sweep_sites import (
 )
 from .lattice import _FAST
 from .layout import PAD, S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF
-from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["_band_step", "_sweep_step", "_sweep_step_flat"]
 '''
@@ -132,9 +135,9 @@ TEMPLATE = r'''
 {% macro stage_loops(n) %}
 {% set src = ["R0", "R1", "R2"][n - 1] %}
 {% set dst = ["R1", "R2", "R3"][n - 1] %}
-{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, a0, half, prm, VT",
-                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, a0, ah, half, prm, VT",
-                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, a0, ah, half, h, prm, VT"}[n] %}
+{% set cargs = {1: "x, R0, om, o, oq, " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R1, LOC, bo, a0, half, p0, VT",
+                2: "x, R1, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R2, LOC, bo, a0, ah, half, ph, VT",
+                3: "x, R1, R2, om, o, oq, " ~ at("V") ~ ", " ~ at("g") ~ ", " ~ at("Vp") ~ ", " ~ at("mu") ~ ", " ~ at("npb") ~ ", " ~ at("cb") ~ ", R3, LOC, bo, a0, ah, half, h, ph, VT"}[n] %}
 {% if flat %}
 qy = uint64(y * L)
 for x in range(L):
@@ -145,9 +148,9 @@ if delayed:
     _delayed_row(RD, hist, k, tau_steps, {{ ["0.0", "0.5", "0.5"][n - 1] }}, y, L)
     for x in range(L):
 {% if n == 1 %}
-        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, prm, VT)
+        _s1(x, R0, om, o, oq, g, Vp, mu, npb, cb, y, RD, delayed, R1, LOC, bo, a0, half, p0, VT)
 {% else %}
-        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, ah, {{ "half" if n == 2 else "h" }}, prm, VT)
+        _s2(x, {{ src }}, om, o, oq, V, g, Vp, mu, npb, cb, y, RD, delayed, {{ dst }}, LOC, bo, ah, {{ "half" if n == 2 else "h" }}, ph, VT)
 {% endif %}
 else:
     for x in range(L):
@@ -178,13 +181,13 @@ oq = _WRAP if r == L - 1 else (r + 1) & 3
 for x in range(L):
 {% if acc %}
     q = qy + uint64(x)
-    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm, VT, sq)
+    vn, mn = _f4(x, R3, om, o, oq, Pf, q, oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, p1, VT, sq)
 {% else %}
-    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, prm, VT, sq)
+    vn, mn = _f4(x, R3, om, o, oq, Pf, qy + uint64(x), oV, oG, oP, oM, oN, oC, oX, LOC, bo, a1, h6, p1, VT, sq)
 {% endif %}
 {% else %}
 for x in range(L):
-    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, a1, h6, prm, VT, XI, sq, {{ row }})
+    vn, mn = _s4(x, R3, om, o, oq, V, g, Vp, mu, {{ out }}, npb, cb, y, RD, delayed, LOC, bo, a1, h6, p1, VT, XI, sq, {{ row }})
 {% endif %}
     nb += 0 if abs(vn) < vmax else 1
 {% if acc %}
@@ -229,15 +232,10 @@ def {{ name }}({{ args }}):
     # vectoriser runs (6.5% of the time at L = 64, benchmarks/profile_loops.py); as loops they
     # become memcpy calls (1.07x, BENCHMARKS.md)
     n_row = V.shape[1]
-    h = prm[P_DT]
-    VT = prm[P_VT]
-    vmax = prm[P_VMAX]
-{% if band %}
-    sq = prm[P_SIGMA] * math.sqrt(h)
-{% else %}
-    sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(h)
-{% endif %}
+    h = p0[P_DT]
+    VT = p0[P_VT]
+    vmax = p0[P_VMAX]
+    sq = p0[P_SIGMA] * math.sqrt(h)
     h6 = h / 6.0
     half = 0.5 * h
 {% if not flat %}
@@ -245,15 +243,8 @@ def {{ name }}({{ args }}):
     mh = hist.shape[0]
     hslot = (k + 1) % mh
 {% endif %}
-{% if step %}
-    if sigma != 0.0:  # the step's noise field (kernels.rng); with sigma = 0 the slot stays zero
-        fill_field(XI.reshape(L * L), key, STREAM_PROCESS, k, 0, 1)
-{% elif flat %}
-    if sigma != 0.0:  # the step's noise field (kernels.rng); with sigma = 0 the slot stays zero
-        fill_field(Pf[oX:oX + uint64(L * L)], key, STREAM_PROCESS, k, 0, 1)
-{% endif %}
 {% if band %}
-    # old V rows y0-4, y0-3 for stage 1 of row y0-3 (the band's noise field is filled beforehand)
+    # old V rows y0-4, y0-3 for stage 1 of row y0-3
     for r in range(y0 - 4, y0 - 2):
 {% else %}
     # old V rows -4 and -3 (that is L-4, L-3) for stage 1 of row -3

@@ -12,7 +12,9 @@ Numerical scheme (documented choices)
 * Drift: classical RK4 with step h. The gain alpha(t) is evaluated at the stage times t, t + h/2,
   t + h (the engine tabulates it at half steps), so a ramped schedule keeps fourth order.
 * Noise: additive, on V only. After the deterministic RK4 update, V += sigma sqrt(h) xi with xi ~ N(0,1)
-  from the counter-based generator of :mod:`.rng` (a function of member key, step and site). For additive noise this "RK4 + increment" scheme
+  from the counter-based generator of :mod:`.rng` (a function of member key, step and site), or
+  the structured field of :mod:`.noise` (Ornstein-Uhlenbeck in time, Gaussian in space, sigma(t);
+  :mod:`myometrium.model.noise`). For additive noise this "RK4 + increment" scheme
   has strong order 1 (the drift error is O(h^4); the noise enters exactly as in Euler--Maruyama,
   which is strong order 1 for additive noise); tests fit the order on a linear SDE.
 * Delay tau > 0 (requires tau >= h): V is stored after each step in a ring buffer of m slots. The
@@ -37,11 +39,12 @@ import numpy as np
 from numba import njit, prange
 
 from .._numerics import FAST
-from ..model.equations import P_DT, P_SIGMA, P_VMAX, P_VT
+from ..model.equations import P_D, P_DT, P_SIGMA, P_VMAX, P_VT
 from .layout import (  # the packed per-member buffer P[b, slot, :L*L + PAD]
     S_AG, S_AMU, S_AV, S_AVP, S_C, S_D0, S_D1, S_D2, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SA,
-    S_SB, S_SG, S_SMU, S_SMU2, S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
+    S_OU, S_SB, S_SG, S_SMU, S_SMU2, S_SVP, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
 )
+from .noise import structure_field
 from .rk4 import laplacian, stage_first, stage_last, stage_mid
 from .rng import STREAM_PROCESS, fill_field
 
@@ -140,17 +143,18 @@ def _stage_last(y0, y1, SVi, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, 
 
 @njit(cache=True)
 def _rk4_rows(y0, y1, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
-              npb, cb, delayed, a0, ah, a1, prm, noise, sq):
-    """Stage ``stage`` (0..3) of the RK4 step on rows [y0, y1) of one member."""
-    h = prm[P_DT]
+              npb, cb, delayed, a0, ah, a1, p0, ph, p1, noise, sq):
+    """Stage ``stage`` (0..3) of the RK4 step on rows [y0, y1) of one member; ``p0``, ``ph``, ``p1``
+    the packed parameters at the stage times t, t + h/2, t + h (they differ in D(t) only)."""
+    h = p0[P_DT]
     if stage == 0:
-        _stage_first(y0, y1, V, g, Vp, mu, SA, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, D0, delayed, a0, 0.5 * h, prm)
+        _stage_first(y0, y1, V, g, Vp, mu, SA, SG, SVP, SMU, AV, AG, AVP, AMU, npb, cb, D0, delayed, a0, 0.5 * h, p0)
     elif stage == 1:
-        _stage_mid(y0, y1, SA, SB, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, 0.5 * h, prm)
+        _stage_mid(y0, y1, SA, SB, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, 0.5 * h, ph)
     elif stage == 2:
-        _stage_mid(y0, y1, SB, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, h, prm)
+        _stage_mid(y0, y1, SB, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D1, delayed, ah, h, ph)
     else:
-        _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D2, delayed, a1, prm, noise, sq)
+        _stage_last(y0, y1, SA, SG, SVP, SMU, V, g, Vp, mu, AV, AG, AVP, AMU, npb, cb, D2, delayed, a1, p1, noise, sq)
 
 
 @njit(cache=True)
@@ -261,27 +265,48 @@ def _views(Pb, L):
 
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
-                  rec_stride, recV, recMu, rec_mu_on, out):
+                  rec_stride, recV, recMu, rec_mu_on, out, Dtab, Stab, noise_on, ou, xoff, xw):
     """Advance member ``b`` (packed buffer ``Pb``) by ``n`` steps; on divergence fill ``out`` =
-    (step, flat site) and return the bad V value's index flag (1), else 0."""
+    (step, flat site) and return the bad V value's index flag (1), else 0.
+
+    ``Dtab``, ``Stab``: D(t) and sigma(t) at the chunk's half steps ((B, 2n + 1), or (1, 0) when
+    constant, :class:`.layout.ChunkArgs`); ``noise_on``, ``ou``, ``xoff``, ``xw``: the noise
+    structure (:class:`.layout.RunArrays`, :mod:`.noise`)."""
     (V, g, Vp, mu, npb, cb, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU,
      vref, s1, s2, smu2, noise, D0, D1, D2) = _views(Pb, L)
+    ou_state = Pb[S_OU, :L * L]
+    tmp = np.empty(L * L if xw.shape[0] > 0 else 0)
+    structured = ou.shape[0] > 0 or xw.shape[0] > 0
+    gen = noise_on if Stab.shape[1] > 0 else prm[P_SIGMA] != 0.0
+    p3 = np.empty((3, prm.shape[0]))
+    for i in range(3):
+        p3[i, :] = prm
     sigma = prm[P_SIGMA]
-    sq = sigma * math.sqrt(prm[P_DT])
+    sqh = math.sqrt(prm[P_DT])
     delayed = tau_steps > 0.0
     for j in range(n):
         k = k0 + j
         a0 = alpha_row[2 * j]
         ah = alpha_row[2 * j + 1]
         a1 = alpha_row[2 * j + 2]
+        if Dtab.shape[1] > 0:
+            p3[0, P_D] = Dtab[b, 2 * j]
+            p3[1, P_D] = Dtab[b, 2 * j + 1]
+            p3[2, P_D] = Dtab[b, 2 * j + 2]
+        if Stab.shape[1] > 0:
+            sigma = Stab[b, 2 * j]
+        sq = sigma * sqh
         if delayed:
             _fill_delayed(D0, histb, k, tau_steps, 0.0, 0, L)
             _fill_delayed(D1, histb, k, tau_steps, 0.5, 0, L)
             _fill_delayed(D2, histb, k, tau_steps, 1.0, 0, L)
-        _fill_noise(noise, key, k, sigma, 0, 1)
+        if gen:
+            _fill_noise(noise, key, k, 1.0, 0, 1)
+            if structured:
+                structure_field(noise, ou_state, tmp, L, k, ou, xoff, xw)
         for stage in range(4):
             _rk4_rows(0, L, stage, V, g, Vp, mu, SA, SB, SG, SVP, SMU, AV, AG, AVP, AMU, D0, D1, D2,
-                      npb, cb, delayed, a0, ah, a1, prm, noise, sq)
+                      npb, cb, delayed, a0, ah, a1, p3[0], p3[1], p3[2], noise, sq)
         bad = _finish_rows(V, mu, k, 0, L, histb, delayed, acc_on, vref, s1, s2, smu2, prm)
         if bad >= 0:
             out[0] = k + 1
@@ -323,7 +348,8 @@ def advance_members(run, chunk):
             continue
         out = np.zeros(2, dtype=np.int64)
         if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
-                         rec_stride, recV, recMu, rec_mu_on, out):
+                         rec_stride, recV, recMu, rec_mu_on, out, chunk.D, chunk.sigma, run.noise_on,
+                         run.ou, run.xoff, run.xw):
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]

@@ -21,9 +21,14 @@ from typing import NamedTuple
 import numpy as np
 
 (S_V, S_G, S_VP, S_MU, S_NP, S_C, S_SA, S_SB, S_SG, S_SVP, S_SMU, S_AV, S_AG, S_AVP, S_AMU,
- S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2) = range(23)
-N_SLOTS = 23
+ S_VREF, S_S1, S_S2, S_SMU2, S_NOISE, S_D0, S_D1, S_D2, S_OU) = range(24)
+N_SLOTS = 24  # S_OU: the per-site Ornstein-Uhlenbeck noise state (kernels.noise)
 PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
+
+#: Defaults of the optional fields: no table (D, sigma constant), no noise structure.
+_NO_TABLE = np.zeros((1, 0))
+_NONE = np.zeros(0)
+_NO_TAPS = np.zeros(0, dtype=np.int64)
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
@@ -38,7 +43,11 @@ class RunArrays(NamedTuple):
     L*L + PAD) delay ring buffer ((B, 1, 1) without delay); ``tau_steps`` tau / dt (0: no delay);
     ``rec_stride`` recording stride (0: nothing recorded); ``recV``, ``recMu`` (B, frames, L, L)
     recorders (``rec_mu_on``: whether mu is recorded); ``status``, ``bad_step``, ``bad_site`` (B,)
-    int64, the divergence report."""
+    int64, the divergence report. The structure of the process noise (:mod:`.noise`,
+    :mod:`myometrium.model.noise`): ``noise_on`` whether a step's noise field is generated when the
+    amplitude is a table (a constant amplitude decides by ``prm[P_SIGMA] != 0``); ``ou`` (rho,
+    sqrt(1 - rho^2), c) of the Ornstein-Uhlenbeck update, empty for white noise in time; ``xoff``,
+    ``xw`` the taps (offsets, weights) of the spatial kernel, empty for independent sites."""
 
     P: np.ndarray
     L: int
@@ -54,13 +63,22 @@ class RunArrays(NamedTuple):
     status: np.ndarray
     bad_step: np.ndarray
     bad_site: np.ndarray
+    noise_on: bool = False
+    ou: np.ndarray = _NONE
+    xoff: np.ndarray = _NO_TAPS
+    xw: np.ndarray = _NONE
 
 
 class ChunkArgs(NamedTuple):
     """One chunk of steps: global steps ``k0 .. k0 + n - 1``; ``alpha`` (B, 2n + 1) the gain at the
-    half steps of the chunk (row b for member b); ``acc_on`` whether the window sums accumulate."""
+    half steps of the chunk (row b for member b); ``acc_on`` whether the window sums accumulate;
+    ``D`` (B, 2n + 1) the coupling D(t) at the same half steps, or (1, 0) when D is the constant
+    ``prm[P_D]``; ``sigma`` (B, 2n + 1) the noise amplitude at the half steps (a step uses the
+    value at its start), or (1, 0) when it is the constant ``prm[P_SIGMA]``."""
 
     alpha: np.ndarray
     k0: int
     n: int
     acc_on: bool
+    D: np.ndarray = _NO_TABLE
+    sigma: np.ndarray = _NO_TABLE

@@ -73,15 +73,17 @@ import numpy as np
 from numba import njit, prange
 
 from .._numerics import zeros_aligned
-from ..model.equations import P_SIGMA
+from ..model.equations import P_D, P_SIGMA
 from ._sweep_bodies import _band_step, _sweep_step, _sweep_step_flat
 from ._sweep_sites import (
     _ALIGN, _FIXED_L, _NROW, _ROFF, _W, EDGE, _deferred, _deferred_slot, _row_len,
 )
 from .lattice import _record
 from .layout import (
-    S_C, S_G, S_MU, S_NOISE, S_NP, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED, STATUS_OK,
+    S_C, S_G, S_MU, S_NOISE, S_NP, S_OU, S_S1, S_S2, S_SMU2, S_V, S_VP, S_VREF, STATUS_DIVERGED,
+    STATUS_OK,
 )
+from .noise import conv_x, conv_y, ou_update, structure_field
 from .rng import STREAM_PROCESS, fill_field
 
 __all__ = ["FIXED_L", "MIN_L", "advance_members", "advance_rows", "bands", "kernels_for"]
@@ -129,12 +131,43 @@ def _rings(wsb, L):
     return LOC, R0, R1, R2, R3, RD
 
 
+@njit(inline="always")
+def _stage_params(prm):
+    """The (3, N_PARAMS) packed parameters of a step's stage times t, t + h/2, t + h, each row a
+    copy of ``prm``; :func:`_set_stage_params` writes D(t) and sigma(t) into them per step."""
+    p3 = np.empty((3, prm.shape[0]))
+    for i in range(3):
+        p3[i, :] = prm
+    return p3
+
+
+@njit(inline="always")
+def _set_stage_params(p3, b, j, Dtab, Stab):
+    """D at the three stage times of step j of the chunk and sigma at its start, where they are
+    tables ((B, 2n + 1), :class:`.layout.ChunkArgs`); a constant stays as packed."""
+    if Dtab.shape[1] > 0:
+        p3[0, P_D] = Dtab[b, 2 * j]
+        p3[1, P_D] = Dtab[b, 2 * j + 1]
+        p3[2, P_D] = Dtab[b, 2 * j + 2]
+    if Stab.shape[1] > 0:
+        p3[0, P_SIGMA] = Stab[b, 2 * j]
+
+
+@njit(inline="always")
+def _noise_on(prm, Stab, noise_on):
+    """Whether the steps' noise fields are generated: a constant amplitude decides by itself (zero:
+    the slot stays zero), a table by ``noise_on`` (the engine: not zero everywhere)."""
+    return noise_on if Stab.shape[1] > 0 else prm[P_SIGMA] != 0.0
+
+
 @njit(cache=True)
 def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on,
-                  rec_stride, recV, recMu, rec_mu_on, out, wsb):
+                  rec_stride, recV, recMu, rec_mu_on, out, wsb, Dtab, Stab, noise_on, ou, xoff, xw):
     """Advance member ``b`` by ``n`` steps (see lattice._member_chunk); ``wsb`` is its work space.
     Every ring value is written before it is read in a step, so the work space carries nothing from
-    one chunk to the next (results do not depend on its contents)."""
+    one chunk to the next (results do not depend on its contents). Per step, before the sweep: the
+    stage parameters (D(t), sigma(t) where they are tables) and the step's noise field, white
+    (:func:`.rng.fill_field`) then structured (:func:`.noise.structure_field`) where asked."""
     m = L * L
     V = Pb[S_V, :m].reshape((L, L))
     g = Pb[S_G, :m].reshape((L, L))
@@ -147,18 +180,32 @@ def _member_chunk(b, Pb, histb, L, k0, n, alpha_row, prm, key, tau_steps, acc_on
     s2 = Pb[S_S2, :m].reshape((L, L))
     smu2 = Pb[S_SMU2, :m].reshape((L, L))
     LOC, R0, R1, R2, R3, RD = _rings(wsb, L)
-    XI = Pb[S_NOISE, :m].reshape((L, L))  # the step's noise field
+    xi_flat = Pb[S_NOISE, :m]
+    XI = xi_flat.reshape((L, L))  # the step's noise field
+    ou_flat = Pb[S_OU, :m]
+    tmp = np.empty(m if xw.shape[0] > 0 else 0)
+    structured = ou.shape[0] > 0 or xw.shape[0] > 0
+    gen = _noise_on(prm, Stab, noise_on)
+    p3 = _stage_params(prm)
+    p0 = p3[0]
+    ph = p3[1]
+    p1 = p3[2]
     Pf = Pb.reshape(Pb.shape[0] * Pb.shape[1])  # made here: a reshape inside a noalias kernel loses noalias
     for j in range(n):
         k = k0 + j
+        _set_stage_params(p3, b, j, Dtab, Stab)
+        if gen:
+            fill_field(xi_flat, key, STREAM_PROCESS, k, 0, 1)
+            if structured:
+                structure_field(xi_flat, ou_flat, tmp, L, k, ou, xoff, xw)
         if _FIXED_L == 0 or tau_steps > 0.0:
             bad = _sweep_step(V, g, Vp, mu, npb, cb, vref, s1, s2, smu2, histb,
                               R0, R1, R2, R3, LOC, RD, XI,
-                              k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], prm, key,
+                              k, alpha_row[2 * j], alpha_row[2 * j + 1], alpha_row[2 * j + 2], p0, ph, p1,
                               tau_steps, acc_on)
         else:
             bad = _sweep_step_flat(Pf, V, R0, R1, R2, R3, LOC, k, alpha_row[2 * j], alpha_row[2 * j + 1],
-                                   alpha_row[2 * j + 2], prm, key, acc_on, Pb.shape[1])
+                                   alpha_row[2 * j + 2], p0, ph, p1, acc_on, Pb.shape[1])
         if bad >= 0:
             out[0] = k + 1
             out[1] = bad
@@ -191,13 +238,20 @@ def advance_members(run, chunk, ws):
     status = run.status
     bad_step = run.bad_step
     bad_site = run.bad_site
+    Dtab = chunk.D
+    Stab = chunk.sigma
+    noise_on = run.noise_on
+    ou = run.ou
+    xoff = run.xoff
+    xw = run.xw
     B = P.shape[0]
     for b in prange(B):
         if not active[b] or status[b] != STATUS_OK:
             continue
         out = np.zeros(2, dtype=np.int64)
         if _member_chunk(b, P[b], hist[b], L, k0, n, alpha_tab[b], prm, keys[b], tau_steps, acc_on,
-                         rec_stride, recV, recMu, rec_mu_on, out, ws[b]):
+                         rec_stride, recV, recMu, rec_mu_on, out, ws[b], Dtab, Stab, noise_on, ou, xoff,
+                         xw):
             status[b] = STATUS_DIVERGED
             bad_step[b] = out[0]
             bad_site[b] = out[1]
@@ -262,11 +316,21 @@ def advance_rows(run, chunk, ws, nbands, D):
     status = run.status
     bad_step = run.bad_step
     bad_site = run.bad_site
+    Dtab = chunk.D
+    Stab = chunk.sigma
+    ou = run.ou
+    xoff = run.xoff
+    xw = run.xw
     B = P.shape[0]
     m = L * L
     G = nbands
     bads = np.full(G, -1, dtype=np.int64)
-    sigma = prm[P_SIGMA]
+    gen = _noise_on(prm, Stab, run.noise_on)
+    tmp = np.empty(m if xw.shape[0] > 0 else 0)
+    p3 = _stage_params(prm)
+    p0 = p3[0]
+    ph = p3[1]
+    p1 = p3[2]
     for b in range(B):
         if not active[b] or status[b] != STATUS_OK:
             continue
@@ -282,20 +346,32 @@ def advance_rows(run, chunk, ws, nbands, D):
         smu2 = Pb[S_SMU2, :m].reshape((L, L))
         xi_flat = Pb[S_NOISE, :m]
         XI = xi_flat.reshape((L, L))
+        ou_flat = Pb[S_OU, :m]
         for j in range(n):
             k = k0 + j
             a0 = alpha_tab[b, 2 * j]
             ah = alpha_tab[b, 2 * j + 1]
             a1 = alpha_tab[b, 2 * j + 2]
-            if sigma != 0.0:
+            _set_stage_params(p3, b, j, Dtab, Stab)
+            if gen:
                 for t in prange(G):
                     fill_field(xi_flat, key, STREAM_PROCESS, k, t, G)
+                # the structure of kernels.noise in the same parts (rows of band t): each pass
+                # reads the whole output of the one before, so the passes are separate loops
+                if xw.shape[0] > 0:
+                    for t in prange(G):
+                        conv_x(xi_flat, tmp, L, xoff, xw, (t * L) // G, ((t + 1) * L) // G)
+                    for t in prange(G):
+                        conv_y(tmp, xi_flat, L, xoff, xw, (t * L) // G, ((t + 1) * L) // G)
+                if ou.shape[0] > 0:
+                    for t in prange(G):
+                        ou_update(xi_flat, ou_flat, ou, k, ((t * L) // G) * L, (((t + 1) * L) // G) * L)
             for t in prange(G):
                 LOC, R0, R1, R2, R3, RD = _rings(ws[t], L)
                 bads[t] = _band_step(V, g, Vp, mu, D[t, 0], D[t, 1], D[t, 2], D[t, 3], npb, cb, vref,
                                      s1, s2, smu2, histb, R0, R1, R2, R3, LOC, RD, XI,
-                                     (t * L) // G, ((t + 1) * L) // G, k, a0, ah, a1, prm, tau_steps,
-                                     acc_on)
+                                     (t * L) // G, ((t + 1) * L) // G, k, a0, ah, a1, p0, ph, p1,
+                                     tau_steps, acc_on)
             _write_deferred(V, g, Vp, mu, D, G, L)
             bad = -1
             for t in range(G):
