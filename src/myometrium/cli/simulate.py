@@ -21,6 +21,7 @@ from ..params import (
     NoiseParams,
     RampDownUp,
     SimulationConfig,
+    Tabulated,
     TissueParams,
 )
 from .common import emit_json, put_in_place, remove_path, scratch_path, write_dataset
@@ -68,6 +69,10 @@ def register(app: typer.Typer) -> None:
         Cr: Annotated[float | None, Opt("--Cr", help="active-passive coupling C_r")] = None,
         sigma: Annotated[float | None, Opt("--sigma", help="process noise on V")] = None,
         sigma_obs: Annotated[float | None, Opt("--sigma-obs", help="observation noise on recorded V")] = None,
+        D_schedule: Annotated[str | None, Opt("--D-schedule", help="coupling D(t), piecewise linear through 'T0:D0,T1:D1,...' (held outside)")] = None,
+        sigma_schedule: Annotated[str | None, Opt("--sigma-schedule", help="noise amplitude sigma(t), piecewise linear through 'T0:S0,T1:S1,...'")] = None,
+        tau_n: Annotated[float | None, Opt("--tau-n", help="correlation time of Ornstein-Uhlenbeck process noise (0: white)")] = None,
+        ell_n: Annotated[float | None, Opt("--ell-n", help="correlation length of the process noise on the lattice (0: independent sites)")] = None,
         dt: Annotated[float | None, Opt("--dt", help="RK4 time step")] = None,
         steps: Annotated[int | None, Opt("--steps", help="number of steps")] = None,
         equilibration: Annotated[int | None, Opt("--equilibration", help="steps discarded before the analysis window (default steps/2)")] = None,
@@ -94,7 +99,7 @@ def register(app: typer.Typer) -> None:
             "tissue": {"L": L, "D": D, "f": f, "nc": nc},
             "control": {"alpha": alpha, "gamma": gamma, "tau": tau, "VT": VT},
             "cell": {"Cr": Cr},
-            "noise": {"sigma": sigma, "sigma_obs": sigma_obs},
+            "noise": {"sigma": sigma, "sigma_obs": sigma_obs, "tau_n": tau_n, "ell_n": ell_n},
             "integration": {"dt": dt, "steps": steps, "equilibration": equilibration},
         }
         cfg = build_config(config, overrides, seed, members)
@@ -108,6 +113,10 @@ def register(app: typer.Typer) -> None:
         if downup:
             a0, r, amin = _floats("--downup", downup, 3)
             cfg = cfg.replace(schedule=RampDownUp(alpha0=a0, rate=r, alpha_min=amin))
+        if D_schedule is not None:
+            cfg = cfg.replace(D_schedule=_points("--D-schedule", D_schedule))
+        if sigma_schedule is not None:
+            cfg = cfg.replace(sigma_schedule=_points("--sigma-schedule", sigma_schedule))
         if out is not None and out.suffix not in (".nc", ".zarr"):
             raise ParameterError("--out", "a path ending in .nc or .zarr", str(out))
         fields = _record_fields(record, record_stride, record_out)
@@ -268,6 +277,21 @@ def _floats(name: str, text: str, n: int) -> list[float]:
     if len(vals) != n:
         raise ParameterError(name, f"{n} numbers separated by ':'", text)
     return vals
+
+
+def _points(name: str, text: str) -> Tabulated:
+    """A piecewise-linear schedule from 'T0:V0,T1:V1,...' (times increasing, values >= 0)."""
+    rule = "'T0:V0,T1:V1,...' with increasing times and values >= 0"
+    try:
+        pts = [tuple(float(x) for x in p.split(":")) for p in text.split(",")]
+    except ValueError:
+        raise ParameterError(name, rule, text) from None
+    if not pts or any(len(p) != 2 for p in pts):
+        raise ParameterError(name, rule, text)
+    try:
+        return Tabulated(tuple(p[0] for p in pts), tuple(p[1] for p in pts))
+    except ParameterError:
+        raise ParameterError(name, rule, text) from None
 
 
 def _one_or_list(arr):
