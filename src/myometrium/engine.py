@@ -4,7 +4,10 @@
 
 1. resolve the batch (:func:`_resolve`): members, tissues, schedules, noise keys, validated;
 2. the gain table (:class:`ScheduleGains`): alpha at the half steps of each chunk, members sharing
-   a schedule evaluated once; the RK4 step bound is checked against its maximum;
+   a schedule evaluated once; the RK4 step bound is checked against its maximum; the coupling D(t)
+   and noise amplitude sigma(t) the same way (:func:`_drive`: tables only where not constant; D(t)
+   checked against the bound at every stage time of the run, :func:`_check_coupling`) with the
+   noise structure of :mod:`myometrium.model.noise`;
 3. allocate (:func:`_allocate`): the packed buffer of every member, the delay ring buffer, the status
    arrays, and the observers' chunk buffer (:class:`_ObserverFeed`), as one
    :class:`~.kernels.layout.RunArrays`;
