@@ -18,7 +18,12 @@ from myometrium.engine import simulate
 from myometrium.errors import ParameterError, UnsupportedModelError
 from myometrium.kernels.noise import structure_field
 from myometrium.kernels.rng import STREAM_PROCESS, fill_field
-from myometrium.model.noise import ou_coefficients, spatial_covariance, spatial_kernel, torus_kernel_taps
+from myometrium.model.noise import (
+    ou_coefficients,
+    spatial_covariance,
+    spatial_kernel,
+    torus_kernel_taps,
+)
 from myometrium.model.stability import max_stable_dt
 from myometrium.params import (
     AbstractSchedule,
@@ -77,7 +82,7 @@ def test_ou_autocorrelation_is_exp_of_lag_over_tau():
     x = _noise_series(L, N, dt, tau, 0.0)
     M = L * L
     lags = np.arange(16)
-    g = lambda u: np.exp(-np.abs(u) * dt / tau)  # noqa: E731  (the analytic autocovariance)
+    g = lambda u: np.exp(-np.abs(u) * dt / tau)
     est, sd = [], []
     for k in lags:
         n = N - k
@@ -107,7 +112,7 @@ def test_ou_spectrum_matches_ar1():
     for b0 in range(1, I.size - m, m):  # bands of m ordinates, j = 0 and N/2 left out
         got, want = I[b0:b0 + m].mean(), expect[b0:b0 + m].mean()
         assert abs(got / want - 1.0) < Z / math.sqrt(M * m), (b0, got, want)
-    s = lambda f: (1 - rho**2) / (1 - 2 * rho * np.cos(2 * np.pi * f) + rho**2)  # noqa: E731
+    s = lambda f: (1 - rho**2) / (1 - 2 * rho * np.cos(2 * np.pi * f) + rho**2)
     assert s(0.0) / s(0.5) > 90
     np.testing.assert_allclose(expect[1:], s(j[1:] / N), rtol=0.02)  # the finite-N expectation is S
 
@@ -125,8 +130,8 @@ def test_spatial_covariance_is_the_stated_gaussian_on_the_torus():
     C = np.outer(C1, C1)
     X = _noise_series(L, F, 0.1, 0.0, ell, key=13).reshape(F, L, L)
     n = L * L
-    for dy in range(0, 9):
-        for dx in range(0, 9):
+    for dy in range(9):
+        for dx in range(9):
             est = float(np.mean(X * np.roll(X, (-dy, -dx), axis=(1, 2))))
             var = float(np.sum(C**2 + np.roll(C, (-dy, -dx), (0, 1)) * np.roll(C, (dy, dx), (0, 1)))) / (F * n)
             assert abs(est - C[dy, dx]) < Z * math.sqrt(var), (dy, dx, est, C[dy, dx])
@@ -144,7 +149,7 @@ def test_ou_normalisation_is_the_exact_step_integral_and_the_white_limit():
     for tau in (0.01, 0.3, 5.0):
         rho, s, c = ou_coefficients(h, tau)
         # twice the integral over u < t, where the integrand is smooth
-        half, _ = integrate.dblquad(lambda u, t: math.exp(-(t - u) / tau) / (2 * tau), 0, h, 0,
+        half, _ = integrate.dblquad(lambda u, t, tau=tau: math.exp(-(t - u) / tau) / (2 * tau), 0, h, 0,
                                     lambda t: t, epsabs=1e-14, epsrel=1e-12)
         exact = 2 * half
         assert abs(c * c * h - exact) < 1e-9 * h
@@ -172,7 +177,7 @@ def test_sweep_matches_reference_and_oracle_with_drive(tau_n, ell_n, ou_scale):
     cfg = cfg.replace(noise=cfg.noise.replace(ou_scale=ou_scale))
     sched = BurnInRamp(alpha_start=0.9, alpha_stop=0.3, t_burn=5.0, t_ramp=20.0)
     tissue = realise_tissue(cfg.tissue, member_rng(cfg.seed, 0))
-    kw = dict(tissues=tissue, schedules=sched, D_schedules=D_RAMP, sigma_schedules=SIGMA_RAMP)
+    kw = {"tissues": tissue, "schedules": sched, "D_schedules": D_RAMP, "sigma_schedules": SIGMA_RAMP}
     ds = simulate(cfg, backend="sweep", **kw)
     ref = _reference(cfg, tissue, sched, D_RAMP, SIGMA_RAMP)
     got = _final(ds)
@@ -189,7 +194,7 @@ def test_fixed_L_copies_give_the_oracles_bits_with_drive():
     """L = 32 runs the fixed-L copies (the flat whole-member body, the bands): the same bits as the
     four-pass oracle with D(t), sigma(t) and structured noise."""
     cfg = _cfg(L=32, steps=40, members=2, tau_n=0.5, ell_n=3.0)
-    kw = dict(D_schedules=D_RAMP, sigma_schedules=SIGMA_RAMP)
+    kw = {"D_schedules": D_RAMP, "sigma_schedules": SIGMA_RAMP}
     want = simulate(cfg, backend="members", **kw)
     for be in ("sweep", "sweep-rows"):
         got = simulate(cfg, backend=be, **kw)
@@ -280,7 +285,7 @@ def test_refusals_name_the_parameter_the_range_and_the_value():
     d_max = float(e.value.rule.split(",")[1].split("]")[0])
     tissue = realise_tissue(cfg.tissue, member_rng(cfg.seed, 0))
     n_p = np.unique(tissue.n_p)
-    bound = lambda D: max_stable_dt(cfg.cell, D, n_p, 0.6, 1.0)  # noqa: E731
+    bound = lambda D: max_stable_dt(cfg.cell, D, n_p, 0.6, 1.0)
     assert bound(d_max * (1 - 1e-3)) >= 0.1 > bound(d_max * (1 + 1e-2))
     # the same D as a table within the bound runs
     simulate(cfg, D_schedules=Tabulated((0.0, 8.0), (1.0, 0.98 * d_max)))

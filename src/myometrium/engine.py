@@ -182,7 +182,13 @@ def _schedule_range(schedules: Sequence[AbstractSchedule], steps: int, dt: float
     """(min, t_min, max, t_max) of the schedules over every time the kernels read them: the half
     steps t = j dt / 2, j = 0 .. 2 steps (the RK4 stage times of every step of the run)."""
     lo, t_lo, hi, t_hi = math.inf, 0.0, -math.inf, 0.0
-    uniq = list({id(s): s for s in schedules}.values())
+    groups: dict = {}
+    for s in schedules:  # members with equal schedules (frozen dataclasses) are checked once
+        try:
+            groups.setdefault(("v", s), s)
+        except TypeError:  # an unhashable user schedule: by identity
+            groups.setdefault(("id", id(s)), s)
+    uniq = list(groups.values())
     for j0 in range(0, 2 * steps + 1, 2 * _CHECK_BLOCK):
         t = 0.5 * dt * np.arange(j0, min(j0 + 2 * _CHECK_BLOCK, 2 * steps + 1))
         for s in uniq:

@@ -21,9 +21,10 @@ committed ``_sweep_bodies.py``, so that file is never edited by hand: edit this 
 
     python -m myometrium.kernels._sweep_template
 
-The rendered bodies compile to the bytecode of the hand-written bodies they replace (those of
-commit da841b7 in ``kernels/sweep.py``; docstrings and comments aside, which compile to nothing the
-kernels run), so Numba compiles the same kernels and every result keeps its bits.
+The rendered bodies take the step's stage parameters (``p0``, ``ph``, ``p1``: the packed record at
+t, t + h/2, t + h, which differ in D(t) only) and read a noise field filled before them
+(``sweep._member_chunk``, ``sweep.advance_rows``); every site evaluates the expressions of the
+four-pass oracle (:mod:`.lattice`) in its order, so the sweep gives its bits (tests/test_sweep.py).
 ``python -m myometrium.kernels._sweep_template --compare OLD.py`` checks the bodies of the module
 file ``OLD.py`` (``git show REV:src/myometrium/kernels/sweep.py > OLD.py``) against the template's:
 run it before committing a change to the template that is meant to change no compiled code.

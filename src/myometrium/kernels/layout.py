@@ -4,8 +4,9 @@ Private: the engine builds these (:mod:`myometrium.engine`, :mod:`myometrium.bac
 read them. A kernel is called as ``advance(run, chunk, ...)``, where ``run`` (:class:`RunArrays`)
 holds what stays the same for the whole run (the packed buffer, the delay ring buffer, the
 recorders, the status arrays) and ``chunk`` (:class:`ChunkArgs`) what changes from one chunk to the
-next (its first step, its length, the gain table, whether the analysis window is open). Both are
-named tuples, which Numba passes as one typed record.
+next (its first step, its length, the gain table, the D(t) and sigma(t) tables where they are not
+constants, whether the analysis window is open). Both are named tuples, which Numba passes as one
+typed record.
 
 Packed buffer ``P[b, slot, :L*L + PAD]``: every per-site array of member b is one slot of one
 allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart

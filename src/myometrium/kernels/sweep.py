@@ -296,7 +296,8 @@ def advance_rows(run, chunk, ws, nbands, D):
     """Same contract and results as :func:`advance_members`, for members one after another, the rows
     of each split into ``nbands`` bands (``ws`` has one work space row per band) swept in parallel
     and in place (:func:`_band_step`; ``D`` from :func:`deferred_space`): per step, the noise field
-    in parallel parts, then the bands, then the rows they deferred. Band t holds rows
+    and its structure (:mod:`.noise`) in parallel parts, then the bands, then the rows they
+    deferred. Band t holds rows
     [t L // G, (t + 1) L // G); any G gives the same bits."""
     P = run.P
     L = run.L
