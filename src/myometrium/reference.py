@@ -5,9 +5,11 @@ run "with the same noise" can be compared sample for sample). It integrates one 
 with whole-lattice array operations: RK4 for the drift, then V += sigma sqrt(dt) xi. The per-site
 control (:class:`~myometrium.params.ControlMapParams`: the tissue's gain sensitivities and release
 times, a refractory interval) follows the rules of :mod:`myometrium.kernels.control`, written here
-again as array operations.
-Feedback delay is not supported here (tau = 0); the delay buffer is tested against an exact DDE
-solution instead.
+again as array operations. A coupling schedule D(t) is evaluated at the stage times t, t + dt/2,
+t + dt; the structured noise of :mod:`myometrium.model.noise` (sigma(t), Ornstein-Uhlenbeck in
+time, Gaussian in space) is built here from the same white fields with NumPy: the spatial
+convolution by FFT on the torus, the OU update as written in that module. Feedback delay is not
+supported here (tau = 0); the delay buffer is tested against an exact DDE solution instead.
 
 References
 ----------
@@ -19,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kernels.rng import STREAM_PROCESS, normals
+from .model.noise import ou_coefficients, spatial_kernel
 from .params import AbstractSchedule, CellParams, ControlMapParams, ControlParams
 from .tissue import Tissue
 
@@ -58,14 +61,19 @@ def integrate(
     dt: float,
     cell: CellParams = CellParams(),
     control: ControlParams = ControlParams(),
-    D: float = 1.0,
-    sigma: float = 0.0,
+    D: float | AbstractSchedule = 1.0,
+    sigma: float | AbstractSchedule = 0.0,
     noise_key: int = 0,
     increments=None,
     control_map: ControlMapParams | None = None,
+    tau_n: float = 0.0,
+    ell_n: float = 0.0,
+    ou_scale: str = "intensity",
 ) -> np.ndarray:
     """Integrate ``steps`` steps; returns the final state (4, L, L).
 
+    ``D`` and ``sigma`` are numbers or schedules (D(t) at the stage times, sigma(t) at each step's
+    start); ``tau_n``, ``ell_n``, ``ou_scale`` the noise structure (:mod:`myometrium.model.noise`).
     ``increments``, if given, is a callable ``k -> (L, L)`` array of standard normals replacing the
     counter-based generator (used to test the noise scheme with a chosen Brownian path).
     ``control_map`` gives the refractory level and interval (the gain sensitivities and release
@@ -75,7 +83,6 @@ def integrate(
         raise ValueError("the NumPy reference supports tau = 0 only")
     y = np.array(tissue.init, dtype=float)
     L = tissue.L
-    sq = sigma * np.sqrt(dt)
     cm = control_map if control_map is not None else ControlMapParams()
     gain = np.array(tissue.gain, dtype=float)
     cbase = tissue.ctrl * control.gamma
@@ -83,6 +90,12 @@ def integrate(
     vlast = y[0].copy()
     kcross = np.full((L, L), -np.inf)
     events = cm.refractory_t > 0 or np.isfinite(tissue.release).any()
+    d_of = D.alpha if isinstance(D, AbstractSchedule) else (lambda t: np.full(np.shape(t), float(D)))
+    s_of = sigma.alpha if isinstance(sigma, AbstractSchedule) else (lambda t: np.full(np.shape(t), float(sigma)))
+    noisy = bool(np.max(s_of(dt * np.arange(steps))) > 0) if steps else False
+    rho, s_ou, c_ou = ou_coefficients(dt, tau_n, ou_scale)
+    kf = np.fft.fft(spatial_kernel(L, ell_n)) if ell_n > 0 else None
+    state = np.zeros((L, L))
     for k in range(steps):
         t = k * dt
         if events:  # the switches at the start of the step (kernels.control)
@@ -90,13 +103,21 @@ def integrate(
             kcross = np.where((vlast < cm.refractory_V) & (y[0] >= cm.refractory_V), float(k), kcross)
             vlast = y[0].copy()
             cg = np.where(k - kcross < cm.refractory_t / dt, 0.0, cbase)
-        a0, ah, a1 = schedule.alpha(np.array([t, t + 0.5 * dt, t + dt]))
-        k1 = rhs(y, a0, tissue, cell, control, D, gain, cg)
-        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, D, gain, cg)
-        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, D, gain, cg)
-        k4 = rhs(y + dt * k3, a1, tissue, cell, control, D, gain, cg)
+        tt = np.array([t, t + 0.5 * dt, t + dt])
+        a0, ah, a1 = schedule.alpha(tt)
+        d0, dh, d1 = d_of(tt)
+        k1 = rhs(y, a0, tissue, cell, control, d0, gain, cg)
+        k2 = rhs(y + 0.5 * dt * k1, ah, tissue, cell, control, dh, gain, cg)
+        k3 = rhs(y + 0.5 * dt * k2, ah, tissue, cell, control, dh, gain, cg)
+        k4 = rhs(y + dt * k3, a1, tissue, cell, control, d1, gain, cg)
         y = y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        if sigma > 0:
+        if noisy:
             xi = increments(k) if increments is not None else normals(noise_key, STREAM_PROCESS, k, L)
-            y[0] = y[0] + sq * xi
+            if kf is not None:  # circular convolution with k(y) k(x), by FFT along each axis
+                xi = np.real(np.fft.ifft(np.fft.fft(xi, axis=1) * kf[None, :], axis=1))
+                xi = np.real(np.fft.ifft(np.fft.fft(xi, axis=0) * kf[:, None], axis=0))
+            if tau_n > 0:
+                state = xi if k == 0 else rho * state + s_ou * xi
+                xi = c_ou * state
+            y[0] = y[0] + float(s_of(np.array([t]))[0]) * np.sqrt(dt) * xi
     return y
