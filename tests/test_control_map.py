@@ -402,7 +402,9 @@ def _run_arrays(cfg):
     from myometrium import engine
 
     batch = engine._resolve(cfg, None, None, None, None)
-    return engine._allocate(cfg, batch, _NoFeed())
+    B = len(batch.member_ids)
+    drive = engine._drive(cfg, [cfg.coupling_schedule] * B, [cfg.noise_schedule] * B, batch.L)
+    return engine._allocate(cfg, batch, _NoFeed(), drive)
 
 
 class _NoFeed:
