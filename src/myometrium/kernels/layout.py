@@ -4,8 +4,9 @@ Private: the engine builds these (:mod:`myometrium.engine`, :mod:`myometrium.bac
 read them. A kernel is called as ``advance(run, chunk, ...)``, where ``run`` (:class:`RunArrays`)
 holds what stays the same for the whole run (the packed buffer, the delay ring buffer, the
 recorders, the status arrays) and ``chunk`` (:class:`ChunkArgs`) what changes from one chunk to the
-next (its first step, its length, the gain table, whether the analysis window is open). Both are
-named tuples, which Numba passes as one typed record.
+next (its first step, its length, the gain table, the D(t) and sigma(t) tables where they are not
+constants, whether the analysis window is open). Both are named tuples, which Numba passes as one
+typed record.
 
 Packed buffer ``P[b, slot, :L*L + PAD]``: every per-site array of member b is one slot of one
 allocation, and slots are PAD doubles longer than L*L. Without the padding, slots L*L*8 bytes apart
@@ -28,8 +29,15 @@ import numpy as np
 #: crossing of V_r (-inf: none); ``S_VLAST`` V at the previous step end (for the crossing test);
 #: ``S_CBASE`` c gamma as drawn, which ``S_C`` returns to after a refractory interval.
 S_GAIN, S_TREL, S_KCROSS, S_VLAST, S_CBASE = range(23, 28)
-N_SLOTS = 28
+#: ``S_OU``: the per-site Ornstein-Uhlenbeck noise state (:mod:`.noise`).
+S_OU = 28
+N_SLOTS = 29
 PAD = 40  # doubles (320 bytes = 5 cache lines) between consecutive slots
+
+#: Defaults of the optional fields: no table (D, sigma constant), no noise structure.
+_NO_TABLE = np.zeros((1, 0))
+_NONE = np.zeros(0)
+_NO_TAPS = np.zeros(0, dtype=np.int64)
 
 STATUS_OK = 0
 STATUS_DIVERGED = 1
@@ -46,7 +54,12 @@ class RunArrays(NamedTuple):
     recorders (``rec_mu_on``: whether mu is recorded); ``status``, ``bad_step``, ``bad_site`` (B,)
     int64, the divergence report; ``events`` whether the control switches run before each step
     (:func:`.control.control_events`: release times, refractory intervals), with ``ev_vr`` the
-    crossing level V_r and ``ev_tr`` the refractory interval in steps (t_r / dt)."""
+    crossing level V_r and ``ev_tr`` the refractory interval in steps (t_r / dt).
+    The structure of the process noise (:mod:`.noise`,
+    :mod:`myometrium.model.noise`): ``noise_on`` whether a step's noise field is generated when the
+    amplitude is a table (a constant amplitude decides by ``prm[P_SIGMA] != 0``); ``ou`` (rho,
+    sqrt(1 - rho^2), c) of the Ornstein-Uhlenbeck update, empty for white noise in time; ``xoff``,
+    ``xw`` the taps (offsets, weights) of the spatial kernel, empty for independent sites."""
 
     P: np.ndarray
     L: int
@@ -65,13 +78,22 @@ class RunArrays(NamedTuple):
     events: bool = False
     ev_vr: float = 0.0
     ev_tr: float = 0.0
+    noise_on: bool = False
+    ou: np.ndarray = _NONE
+    xoff: np.ndarray = _NO_TAPS
+    xw: np.ndarray = _NONE
 
 
 class ChunkArgs(NamedTuple):
     """One chunk of steps: global steps ``k0 .. k0 + n - 1``; ``alpha`` (B, 2n + 1) the gain at the
-    half steps of the chunk (row b for member b); ``acc_on`` whether the window sums accumulate."""
+    half steps of the chunk (row b for member b); ``acc_on`` whether the window sums accumulate;
+    ``D`` (B, 2n + 1) the coupling D(t) at the same half steps, or (1, 0) when D is the constant
+    ``prm[P_D]``; ``sigma`` (B, 2n + 1) the noise amplitude at the half steps (a step uses the
+    value at its start), or (1, 0) when it is the constant ``prm[P_SIGMA]``."""
 
     alpha: np.ndarray
     k0: int
     n: int
     acc_on: bool
+    D: np.ndarray = _NO_TABLE
+    sigma: np.ndarray = _NO_TABLE
