@@ -141,17 +141,23 @@ def test_mp4_written(tmp_path):
 
 
 def test_memory_flat_in_run_length(tmp_path):
-    """Peak traced memory of a streamed movie hardly moves when the run is 8x longer: nothing
-    holds the frames (8x more frames of 12 x 12 doubles would be small, so the bound is set on
-    a recorder's own cost: 8 x 32 frames of 1.1 kB would add 290 kB; the margin allows for the
-    thinned inset trace and allocator noise)."""
+    """Peak traced memory of a streamed movie does not move when the run is 5x longer: nothing
+    holds the frames. A warm-up movie first takes the one-time allocations (imports, compiled
+    kernels, font caches: ~90 MB in a fresh process) out of the comparison; after it the peak
+    varies by ~0.3 MB from run to run whatever the length. At L = 64 a recorded V frame is 32 kB,
+    so holding the 64 extra frames of the longer run (16 -> 80) would add 2.1 MB, and holding the
+    rendered frames far more: the bound, 1 MB, fails either."""
+    cfg = lambda steps: SimulationConfig(  # noqa: E731
+        tissue=TissueParams(L=64, nc=0.5), control=ControlParams(alpha=0.3),
+        integration=IntegrationParams(steps=steps), seed=5)
+    movie_from_run(cfg(80), tmp_path / "warm.gif", stride=40)
     peaks = []
-    for steps in (80, 640):
+    for steps in (640, 3200):
         tracemalloc.start()
-        movie_from_run(_cfg(steps=steps), tmp_path / f"m{steps}.gif", stride=20)
+        movie_from_run(cfg(steps), tmp_path / f"m{steps}.gif", stride=40)
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
-    assert peaks[1] - peaks[0] < 150_000, peaks
+    assert peaks[1] - peaks[0] < 1_000_000, peaks
 
 
 @pytest.mark.parametrize("argv, what", [
