@@ -386,15 +386,15 @@ def run_gains_batched(
     chunk: int = 1000,
     max_members: int = 64,
     backend: str = "auto",
-) -> list[xr.Dataset]:
+) -> xr.Dataset:
     """:func:`run_gains` for many (tissue, gain) pairs of different realisations, as few batched
-    simulate calls as ``max_members`` allows (member j: tissue j at gain j). Returns one one-gain
-    :func:`run_gains` Dataset per pair. A member's run does not depend on the others in its batch
+    simulate calls as ``max_members`` allows (member j: tissue j at gain j). Returns the
+    :func:`run_gains` Dataset of all pairs, in their order along ``alpha``. A member's run does not depend on the others in its batch
     (no noise, per-member early stopping), so each result is the same bits as its own
     :func:`run_gains` call on the CPU backends. This is how many realisations fill a GPU
     (``backend="cuda"``)."""
     if not items:
-        return []
+        raise ParameterError("items", "a non-empty sequence of (tissue, gain)", len(items))
     int_at_least("max_members", max_members, 1)
     out = []
     for i in range(0, len(items), int(max_members)):
@@ -403,9 +403,8 @@ def run_gains_batched(
         until = SettleOrOscillate(p_th=p_th, mode=early_stop, **(stop_kw or {})) if early_stop else None
         ds = simulate(config, tissues=[t for t, _ in part], schedules=[Constant(float(v)) for v in a],
                       member_ids=list(range(a.size)), until=until, chunk=chunk, p_th=p_th, backend=backend)
-        whole = _gains_dataset(ds, a, p_th, config)
-        out += [whole.isel(alpha=[j]) for j in range(a.size)]
-    return out
+        out.append(_gains_dataset(ds, a, p_th, config))
+    return out[0] if len(out) == 1 else xr.concat(out, dim="alpha")
 
 
 @dataclass

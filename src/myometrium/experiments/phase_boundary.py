@@ -327,7 +327,7 @@ def realisations_task(a: dict) -> xr.Dataset:
             for i in ask:
                 req = pending.pop(i)
                 n = req.alphas.size
-                r = xr.concat(res[pos:pos + n], dim="alpha")
+                r = res.isel(alpha=slice(pos, pos + n))
                 pos += n
                 evs[i].record(req, r)
                 try:
