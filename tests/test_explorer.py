@@ -15,12 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from myometrium import reference
 from myometrium.analysis.sentinel import SentinelController, SentinelParams, pulse_offset
-from myometrium.app.server import check_host, presets
-from myometrium.app.session import LiveRun, Settings, Shifted
+from myometrium.app.server import PATHWAY_PRESETS, check_host, pathways_group, presets
+from myometrium.app.session import LiveRun, Settings, Shifted, release_steps
 from myometrium.cli import main
-from myometrium.engine import simulate
+from myometrium.engine import simulate, tissues_for
 from myometrium.errors import ParameterError, UnstableTimeStepError
+from myometrium.kernels.rng import STREAM_PROCESS, normals
 from myometrium.params import (
     ControlParams,
     IntegrationParams,
@@ -378,3 +380,233 @@ def test_closed_loop_in_chromium(server, tmp_path):
         finally:
             browser.close()
     assert errors == []
+
+
+# ------------------------------------------------------------------------------- the pathways
+def _play(run: LiveRun, frames: list[int]) -> list[dict]:
+    """Advance ``run`` by frames of the given lengths (steps per frame changed between them)."""
+    out = []
+    for n in frames:
+        run.update(run.settings.replace(steps_per_frame=n))
+        out.append(run.advance())
+    return out
+
+
+#: frame lengths that put call boundaries everywhere but at round numbers: 84 steps in 14 calls
+FRAMES = [7, 5, 3, 9, 1, 8, 6, 7, 2, 11, 4, 6, 5, 10]
+
+
+def test_shifted_on_the_step_grid_gives_the_long_runs_values():
+    """On a ramp, t + t0 differs from the engine's stamp (k0 + j/2) dt at round-off; with dt the
+    shifted schedule returns the one long call's values exactly, and elsewhere it is t + t0."""
+    from myometrium.params import BurnInRamp
+
+    ramp = BurnInRamp(1.0, 0.3, t_burn=0.0, t_ramp=7.3)
+    dt, K = 0.1, 37
+    j = 0.5 * np.arange(41)
+    want = ramp.alpha((K + j) * dt)
+    np.testing.assert_array_equal(Shifted(ramp, K * dt, dt).alpha(j * dt), want)
+    assert (Shifted(ramp, K * dt).alpha(j * dt) != want).any()  # the plain shift: not the same bits
+    np.testing.assert_allclose(Shifted(ramp, K * dt).alpha(j * dt), want, rtol=0, atol=1e-14)
+    assert Shifted(ramp, 3.7, 0.1).alpha(np.array([0.123]))[0] == ramp.alpha(np.array([0.123 + 3.7]))[0]
+
+
+def test_release_steps_are_the_kernels_comparison():
+    """k_i is the first k with k dt >= t_i, compared in floating point as the kernels do (3 dt
+    rounds to 0.30000000000000004 > 0.3; t_i on a step is released at that step)."""
+    dt = 0.1
+    t = np.array([0.0, 0.3, 0.30000000000000004, 0.31, 1.0, 2.9, 123.4, np.inf])
+    k = release_steps(t, dt)
+    brute = [next(kk for kk in range(10_000) if kk * dt >= ti) if np.isfinite(ti) else np.inf for ti in t]
+    np.testing.assert_array_equal(k, brute)
+
+
+def test_chained_D_ramp_is_the_one_long_run():
+    """A D(t) ramp (1 -> 0.3 over t in [1, 6]) played in 14 calls of uneven length gives the bits
+    of one 84-step simulate call of the same config (``Settings.config``: ``D_schedule`` the ramp),
+    and each frame reports D(t) of the ramp at its time."""
+    s = Settings(L=12, D=1.0, nc=0.6, alpha=0.05, f=0.9, seed=4, D_target=0.3, D_t0=1.0, D_ramp=5.0)
+    run = LiveRun(s, history=5)
+    frames = _play(run, FRAMES)
+    ds = simulate(s.replace(steps_per_frame=sum(FRAMES)).config(), backend="sweep")
+    assert ds.attrs["D_schedules"]  # the one long call ran the ramp
+    for i, v in enumerate(("V", "g", "Vp", "mu")):
+        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+    t = np.array([f["t"] for f in frames])
+    np.testing.assert_allclose([f["D"] for f in frames], np.interp(t, [1.0, 6.0], [1.0, 0.3]), rtol=0, atol=1e-12)
+    # the ramp matters: a constant D gives other bits
+    other = simulate(s.replace(steps_per_frame=sum(FRAMES), D_target=None).config(), backend="sweep")
+    assert np.abs(other.V.values[0] - run.state[0]).max() > 1e-3
+
+
+@pytest.mark.parametrize("release", [
+    {"release": "uniform", "release_t0": 0.5, "release_t1": 6.0},
+    # t_i = row + 1 for speed 1 from t0 = 0.5: release times on the step grid (1.0 = 10 dt ...)
+    {"release": "front", "release_t0": 0.5, "release_speed": 1.0},
+])
+def test_chained_release_is_the_one_long_run(release):
+    """Released control played in 14 calls gives the bits of one 84-step simulate call whose
+    tissue the engine draws itself (``tissues_for``: the release times from stream 2), and each
+    frame's controlled fraction is the share of sites of C with t_i > t (the rule k dt >= t_i)."""
+    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, **release)
+    run = LiveRun(s, history=5)
+    at_start = run.controlled_fraction()
+    frames = _play(run, FRAMES)
+    cfg = s.replace(steps_per_frame=sum(FRAMES)).config()
+    ds = simulate(cfg, backend="sweep")
+    for i, v in enumerate(("V", "g", "Vp", "mu")):
+        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+    tissue = tissues_for(cfg, [0])[0]
+    ctrl = np.array([f["n_ctrl"] for f in frames])
+    want = [np.mean(tissue.controlled & ~(f["step"] * s.dt >= tissue.release)) for f in frames]
+    np.testing.assert_array_equal(ctrl, want)
+    assert at_start == tissue.nc and ctrl[-1] < 0.5 * at_start  # released during the run
+    # the release matters: without it the run is another one
+    other = simulate(s.replace(steps_per_frame=sum(FRAMES), release="none").config(), backend="sweep")
+    assert np.abs(other.mu.values[0] - run.state[3]).max() > 1e-3
+
+
+def test_chained_noise_ramp_is_one_run_with_the_calls_noise():
+    """A sigma(t) ramp (0 -> 0.08 over t in [0.5, 5]) with spatially correlated noise (ell_n = 1.5),
+    a D(t) ramp and uniform release times, played in 14 calls, against ONE run of the NumPy
+    reference (reference.integrate: FFT convolution on the torus, schedules read on the absolute
+    clock, release times as drawn) driven by the white fields the calls drew.
+
+    Why not bit-equal to one ``simulate`` call: the engine draws a step's noise from (key, step)
+    with the step counted from 0 in every call, so a chain of calls cannot see one long call's
+    numbers; each call has its own key (stream 2 of the seed, by call count), so call c's white
+    field at the run's step k is normals(key_c, k - K_c) with K_c its first step. Why 1e-10 and not
+    bits: the reference is a second implementation (its own operation order, FFT convolution
+    against the kernels' taps), as in tests/test_drive_noise.py."""
+    s = Settings(L=12, D=1.0, nc=0.6, alpha=0.2, f=0.9, seed=4, sigma=0.0, sigma_target=0.08, sigma_t0=0.5,
+                 sigma_ramp=4.5, ell_n=1.5, D_target=0.6, D_t0=2.0, D_ramp=4.0,
+                 release="uniform", release_t0=1.0, release_t1=7.0)
+    run = LiveRun(s, history=5)
+    calls = []  # (first step, key) of each call
+    for n in FRAMES:
+        run.update(run.settings.replace(steps_per_frame=n))
+        calls.append((run.step, run._noise_key()))
+        run.advance()
+    N = sum(FRAMES)
+    starts = np.array([c[0] for c in calls])
+
+    def white(k: int) -> np.ndarray:
+        c = int(np.searchsorted(starts, k, side="right")) - 1
+        return normals(int(calls[c][1]), STREAM_PROCESS, k - int(starts[c]), s.L)
+
+    cfg = s.replace(steps_per_frame=N).config()
+    tissue = tissues_for(cfg, [0])[0]
+    ref = reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control, D=s.D_schedule(),
+                              sigma=s.sigma_schedule(), increments=white, ell_n=s.ell_n)
+    for i in (0, 3):  # V and mu
+        np.testing.assert_allclose(run.state[i], ref[i], rtol=0, atol=1e-10)
+    # the noise is there, and it is the calls' own: one long run's white fields give another run
+    assert np.abs(run.state[0] - reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control,
+                                                     D=s.D_schedule(), sigma=0.0)[0]).max() > 1e-3
+    long_keys = reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control, D=s.D_schedule(),
+                                    sigma=s.sigma_schedule(), increments=lambda k: normals(int(calls[0][1]),
+                                                                                          STREAM_PROCESS, k, s.L),
+                                    ell_n=s.ell_n)
+    assert np.abs(run.state[0] - long_keys[0]).max() > 1e-3
+
+
+def test_closed_loop_carries_the_pathways():
+    """The sentinel's chain cuts frames at its decisions; the D(t) ramp and the release continue
+    across those cuts too: the chain gives the bits of one simulate(controller=...) call."""
+    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, closed_loop=True, sentinel=SMALL,
+                 D_target=0.4, D_t0=2.0, D_ramp=20.0, release="front", release_t0=5.0, release_speed=0.5)
+    run = LiveRun(s, history=5)
+    for _ in range(40):
+        run.advance()
+    cfg = s.replace(steps_per_frame=280).config()
+    ds = simulate(cfg, schedules=[s.schedule()], member_ids=[0], controller=SentinelController(SMALL), backend="sweep")
+    for i, v in enumerate(("V", "g", "Vp", "mu")):
+        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"D_target": 0.5, "D_ramp": -5.0}, r"^D ramp duration must be > 0 \(time units\); got -5\.0$"),
+    ({"sigma_target": 0.1, "sigma_ramp": 0.0}, r"^sigma ramp duration must be > 0 \(time units\); got 0\.0$"),
+    ({"D_target": -0.5}, r"^D target must be >= 0; got -0\.5$"),
+    ({"D_target": 5.0}, r"^D target must be in \[0, \d\.\d+\] \(RK4 stability bound at dt = 0\.1\); got 5\.0 "),
+    ({"sigma_target": 150.0}, r"^sigma target must be in \[0, 100\]; got 150\.0$"),
+    ({"release": "uniform", "release_t0": 10.0, "release_t1": 5.0}, r"^release_t1 must be in \[10, inf\]; got 5\.0$"),
+    ({"release": "front", "release_speed": 0.0}, r"^release_speed must be in \(0, inf\]; got 0\.0$"),
+    ({"release": "map"}, r"^release must be one of none, uniform, front; got 'map'$"),
+    ({"ell_n": -1.0}, r"^ell_n must be in \[0, 1000\]; got -1\.0$"),
+    ({"tau_n": 2.0}, r"^tau_n must be 0 in the explorer \(its state is not carried across frames\); got 2\.0$"),
+    ({"refractory_t": 1.0},
+     r"^refractory_t must be 0 in the explorer \(its state is not carried across frames\); got 1\.0$"),
+])
+def test_bad_pathway_values_are_refused(change, message):
+    """Each bad value raises ParameterError with its one-line message, in a new run and in a
+    running one (which keeps its state and settings)."""
+    base = Settings(L=8, nc=0.5, seed=1, steps_per_frame=3)
+    with pytest.raises(ParameterError, match=message):
+        LiveRun(base.replace(**change))
+    run = LiveRun(base)
+    run.advance()
+    before = run.state.copy()
+    with pytest.raises(ParameterError, match=message) as info:
+        run.update(run.settings.replace(**change))
+    assert "\n" not in str(info.value)
+    assert run.settings == base.replace(steps_per_frame=3) and run.step == 3
+    np.testing.assert_array_equal(run.state, before)
+
+
+def test_D_bound_is_the_engines():
+    """The D target refused is the first the engine refuses: just below the printed bound a
+    constant D runs, just above it the engine's own step check fails."""
+    s = Settings(L=8, nc=0.5, seed=1, steps_per_frame=3)
+    with pytest.raises(ParameterError) as info:
+        LiveRun(s.replace(D_target=5.0))
+    hi = float(re.search(r"in \[0, ([0-9.]+)\]", str(info.value)).group(1))
+    LiveRun(s.replace(D=hi * 0.999)).advance()
+    with pytest.raises(UnstableTimeStepError):
+        LiveRun(s.replace(D=hi * 1.001)).advance()
+    LiveRun(s.replace(D_target=hi * 0.999))  # accepted
+
+
+def test_release_settings_redraw_the_times_and_keep_the_state():
+    """A change of the release (kind or times) redraws the release times from stream 2, as the
+    engine draws them, without a new realisation; a site whose new time is past is released at
+    the next step."""
+    run = LiveRun(Settings(L=8, nc=0.5, seed=1, steps_per_frame=20, alpha=0.3))
+    run.advance()
+    assert run.controlled_fraction() == run.tissue.nc
+    new = run.settings.replace(release="uniform", release_t0=0.0, release_t1=4.0)
+    assert run.update(new) is False and run.step == 20
+    want = tissues_for(new.config(), [0])[0].release
+    np.testing.assert_array_equal(run.tissue.release, want)
+    np.testing.assert_array_equal(run.controlled_fraction(), np.mean(run.tissue.controlled & (want > 2.0)))
+    run.advance()  # t = 4: every site released
+    assert run.controlled_fraction() == 0.0
+
+
+def test_pathway_presets_and_widgets():
+    """One preset per pathway, from the quiescent side (alpha = 2 alpha_c at D = 1), each crossing
+    into the mean-field oscillating region (alpha_c^(2cell) of its end point above its alpha);
+    the pathway block's widgets load a preset and read it back, and pass bad values through."""
+    from myometrium.analysis.meanfield import alpha_c_two_cell
+
+    p = presets()
+    ac = alpha_c_two_cell(1.0, 0.7, 0.7)
+    got = [p[k] for k in PATHWAY_PRESETS]
+    assert all(s.alpha == pytest.approx(2 * ac, abs=1e-4) and s.D == 1.0 for s in got)
+    cd, ru, rf, ng = got
+    assert alpha_c_two_cell(cd.D_target, 0.7, 0.7) > cd.alpha > alpha_c_two_cell(1.0, 0.7, 0.7)
+    assert ru.release == "uniform" and rf.release == "front"
+    assert ng.sigma_target > 0 and ng.ell_n > 0
+    g = pathways_group(Settings())
+    assert g.read(Settings()) == Settings()
+    for s in got:
+        g.load(s)
+        assert g.read(Settings()).replace(alpha=s.alpha, steps_per_frame=s.steps_per_frame) == s
+        LiveRun(s.replace(L=8), history=1)  # valid
+    g.widgets["release_t0"].value, g.widgets["release_t1"].value = 100.0, 50.0
+    g.widgets["release"].value = "uniform"
+    with pytest.raises(ParameterError, match=r"release_t1 must be in \[100, inf\]; got 50\.0"):
+        g.read(Settings()).config()
+    g.widgets["D_ramp"].value = None
+    with pytest.raises(ParameterError, match=r"D ramp duration must be a number; got None"):
+        g.read(Settings())

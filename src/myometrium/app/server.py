@@ -30,12 +30,16 @@ from ..errors import MyometriumError, ParameterError
 from ..model.stability import V_RANGE
 from .session import LiveRun, Settings
 
-__all__ = ["WidgetGroup", "check_host", "closed_loop_group", "make_document", "presets", "serve"]
+__all__ = ["PATHWAY_PRESETS", "WidgetGroup", "check_host", "closed_loop_group", "make_document", "pathways_group",
+           "presets", "serve"]
 
 L_CHOICES = ("16", "32", "48", "64", "96", "128")
 TRACE_POINTS = 2000  # points kept in each trace (rollover): the page's memory is bounded too
 PULSE_POINTS = 500  # pulse marks kept
 SENTINEL_PRESET = "Near the boundary, sentinel on"
+#: the pathway presets (names in :func:`presets`)
+PATHWAY_PRESETS = ("Pathway: coupling falls", "Pathway: control released uniformly",
+                   "Pathway: control released as a front", "Pathway: noise grows")
 
 
 def presets() -> dict[str, Settings]:
@@ -50,9 +54,23 @@ def presets() -> dict[str, Settings]:
     before the withdrawal; f_o = 0 from t ~ 205 in the documentation's L = 32 movie,
     docs/make_movies.sh), and the noisy lattice near the boundary again with the closed loop on
     (the sentinel of Sec. 3.3 with its defaults, :class:`~myometrium.analysis.sentinel.SentinelParams`).
+
+    The pathways (:data:`PATHWAY_PRESETS`) start at alpha = 2 alpha_c, 20 steps a frame: there the
+    initial transient dies out by t ~ 500 at L = 64 (f_o 0.05 at t = 400, 0.01 at 500; at
+    1.2 alpha_c or 1.5 alpha_c a random start keeps f_o ~ 0.6 or ~ 0.4 past t = 800, which hides
+    a pathway). From t = 500 each moves the lattice across the mean-field boundary within 200
+    time units (a minute of play or less): the coupling falls from D = 1 to 0.1 (alpha_c^(2cell)
+    passes 2 alpha_c(1) = 0.188 near D = 0.18); the control of every site is released, at
+    uniform times in [500, 700] or as a front leaving the fundal edge at 0.5 rows per time unit
+    (alpha_c^(2cell)(D = 1, n_c) passes 0.188 near n_c = 0.39); the noise amplitude grows from 0
+    to 0.1, correlated over ell_n = 2 sites. Measured (L = 64, f_o at t = 500, 550, 600):
+    0.01, 0.60, 0.89 as D falls; 0.01, 0.41, 0.69 for the uniform release; 0.01, 0.51, 0.88
+    for the front; 0.01, 0.77, 0.97 as the noise grows (its f_o counts the noise-driven
+    fluctuations of V above the power threshold).
     """
     base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
     ac = alpha_c_two_cell(base.D, base.nc, base.f)
+    path = base.replace(alpha=round(2 * ac, 4), steps_per_frame=20)
     return {
         "Fig. 2b: uncontrolled (alpha = 0)": base.replace(alpha=0.0),
         "Fig. 2b: just below alpha_c": base.replace(alpha=round(0.9 * ac, 4)),
@@ -61,6 +79,10 @@ def presets() -> dict[str, Settings]:
         "Control withdrawn at t = 300": base.replace(alpha=round(4 * ac, 4), t_withdraw=300.0),
         SENTINEL_PRESET: base.replace(alpha=round(ac + 0.01, 4), sigma=0.05, closed_loop=True,
                                       sentinel=SentinelParams()),
+        PATHWAY_PRESETS[0]: path.replace(D_target=0.1, D_t0=500.0, D_ramp=200.0),
+        PATHWAY_PRESETS[1]: path.replace(release="uniform", release_t0=500.0, release_t1=700.0),
+        PATHWAY_PRESETS[2]: path.replace(release="front", release_t0=500.0, release_speed=0.5),
+        PATHWAY_PRESETS[3]: path.replace(sigma_target=0.1, sigma_t0=500.0, sigma_ramp=200.0, ell_n=2.0),
     }
 
 
@@ -169,6 +191,56 @@ def closed_loop_group(s0: Settings) -> WidgetGroup:
     return WidgetGroup("Closed loop (sentinel, Sec. 3.3)", w, read, load, events={"closed_loop": "active"})
 
 
+#: the pathway block's number fields: Settings field -> title
+_PATHWAY_FIELDS = {
+    "D_target": "D target (empty: D constant)",
+    "D_t0": "D ramp starts at t",
+    "D_ramp": "D ramp duration (time units, > 0)",
+    "release_t0": "release from t (t0)",
+    "release_t1": "uniform release: until t (t1 >= t0)",
+    "release_speed": "front: speed (rows per time unit, > 0)",
+    "sigma_target": "sigma target (empty: sigma constant)",
+    "sigma_t0": "sigma ramp starts at t",
+    "sigma_ramp": "sigma ramp duration (time units, > 0)",
+    "ell_n": "noise correlation length ell_n (sites, >= 0)",
+}
+
+
+def pathways_group(s0: Settings) -> WidgetGroup:
+    """The pathways' controls: the coupling D(t) as a ramp (target, start, duration), the release
+    of the control (none, uniform in [t0, t1], a front from the fundal edge at t0 with a speed),
+    the noise sigma(t) as a ramp and its correlation length ell_n. Free number fields, so that a
+    bad value reaches :class:`~myometrium.app.session.Settings` (or the
+    :class:`~myometrium.params.ControlMapParams` and :class:`~myometrium.params.NoiseParams` it
+    builds) and its one-line message reaches the page. The noise's correlation time tau_n and the
+    refractory controller are not offered: a chain of ``simulate`` calls cannot carry their state.
+    """
+    from bokeh.models import NumericInput, Select
+
+    w: dict = {}
+    for k, title in _PATHWAY_FIELDS.items():
+        w[k] = NumericInput(title=title, value=getattr(s0, k), mode="float", name=k, css_classes=[f"w-{k}"],
+                            width=280)
+    w["release"] = Select(title="control released", value=s0.release, options=["none", "uniform", "front"],
+                          name="release", css_classes=["w-release"], width=280)
+    order = ["D_target", "D_t0", "D_ramp", "release", "release_t0", "release_t1", "release_speed",
+             "sigma_target", "sigma_t0", "sigma_ramp", "ell_n"]
+    w = {k: w[k] for k in order}
+
+    def read(s: Settings) -> Settings:
+        kw = {k: w[k].value for k in order}
+        for k in ("D_t0", "D_ramp", "release_t0", "release_t1", "release_speed", "sigma_t0", "sigma_ramp", "ell_n"):
+            if kw[k] is None:
+                raise ParameterError(_PATHWAY_FIELDS[k].split(" (")[0], "a number", None)
+        return s.replace(**kw)
+
+    def load(s: Settings) -> None:
+        for k in order:
+            w[k].value = getattr(s, k)
+
+    return WidgetGroup("Pathways (D(t), release of the control, sigma(t))", w, read, load)
+
+
 def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> None:
     """Build the explorer's page in the Bokeh document ``doc`` (one :class:`LiveRun` per page)."""
     from bokeh.events import Tap
@@ -219,7 +291,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     w_step = Button(label="Step", name="step", css_classes=["w-step"], width=90)
     w_reset = Button(label="Restart", name="reset", css_classes=["w-reset"], width=90)
     # option groups below the model's sliders (WidgetGroup): the closed loop
-    groups = [closed_loop_group(s0)]
+    groups = [pathways_group(s0), closed_loop_group(s0)]
     msg = Div(text="", name="message", css_classes=["w-message"], width=560, styles={"color": "#b2182b", "font-weight": "bold"})
     status = Div(text="", name="status", css_classes=["w-status"], width=560)
 
@@ -236,7 +308,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     p_img.scatter("x", "y", source=mark_src, size=12, marker="square", fill_alpha=0, line_color="red",
                   line_width=2)
 
-    tr_src = ColumnDataSource({"t": [], "f_o": [], "alpha": [], "mu_bar": [], "power": []}, name="traces")
+    tr_src = ColumnDataSource({"t": [], "f_o": [], "alpha": [], "mu_bar": [], "power": [], "D": [], "sigma": [],
+                               "n_ctrl": []}, name="traces")
     opts = dict(width=420, height=150, tools="", toolbar_location=None)
     p_fo = figure(title="f_o (Eq. 5, exponential window) and alpha(t)", y_range=(0, 1.05), **opts)
     p_fo.line("t", "f_o", source=tr_src, color="#0072B2", legend_label="f_o")
@@ -258,6 +331,15 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     p_tau = figure(title="sentinel tau_K (at each window's end; line: theta)", x_range=p_fo.x_range,
                    y_range=(-1.05, 1.05), name="tau_plot", **opts)
     p_tau.line("t", "tau", source=tau_src, color="#56B4E9")
+    # the pathways: D(t), sigma(t) and the controlled fraction (sites of C not yet released)
+    popts = {"width": 560, "height": 120, "tools": "", "toolbar_location": None, "x_range": p_fo.x_range}
+    p_D = figure(title="coupling D(t)", name="D_plot", **popts)
+    p_D.line("t", "D", source=tr_src, color="#0072B2")
+    p_sig = figure(title="noise amplitude sigma(t)", name="sigma_plot", **popts)
+    p_sig.line("t", "sigma", source=tr_src, color="#E69F00")
+    p_nc = figure(title="controlled fraction (sites of C not yet released)", y_range=(0, 1.05), name="nctrl_plot",
+                  **popts)
+    p_nc.line("t", "n_ctrl", source=tr_src, color="#009E73")
     theta_line = Span(location=s0.sentinel.theta, dimension="width", line_color="#b2182b", line_dash="dashed")
     p_tau.add_layout(theta_line)
 
@@ -325,7 +407,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         msg.text = ""
         img_src.data = {"image": [fr["V"].astype(np.float32)]}
         tr_src.stream({"t": [fr["t"]], "f_o": [fr["f_o"]], "alpha": [fr["alpha"]], "mu_bar": [fr["mu_bar"]],
-                       "power": [fr["power"]]}, rollover=TRACE_POINTS)
+                       "power": [fr["power"]], "D": [fr["D"]], "sigma": [fr["sigma"]], "n_ctrl": [fr["n_ctrl"]]},
+                      rollover=TRACE_POINTS)
         if "tau" in fr:  # the closed loop's records of this frame
             if fr["tau"]:
                 tau_src.stream({"t": fr["tau_t"], "tau": fr["tau"]}, rollover=TRACE_POINTS)
@@ -347,7 +430,9 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
                 tk = (f"tau_K = {fr['tau_K']:.3f}" if math.isfinite(fr["tau_K"])
                       else f"tau_K from t = {fr['tau_first_t']:.1f}")
                 loop = f" &nbsp; closed loop: {tk}, pulses = {state['pulses']}"
-            status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}" + loop
+            status.text = (f"t = {fr['t']:.1f} &nbsp; alpha = {fr['alpha']:.4g} &nbsp; f_o = {fr['f_o']:.3f}"
+                           f" &nbsp; D = {fr['D']:.4g} &nbsp; sigma = {fr['sigma']:.4g}"
+                           f" &nbsp; controlled = {fr['n_ctrl']:.3f}" + loop
                            + (f" &nbsp; frames/s (server, last 30) = {rate:.1f}" if playing else ""))
         return True
 
@@ -429,7 +514,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
         row(w_play, w_step, w_reset),
         *(g.layout() for g in groups),
     )
-    doc.add_root(row(controls, column(p_img, status, msg),
+    doc.add_root(row(controls, column(p_img, status, msg, p_D, p_sig, p_nc),
                      column(p_fo, p_mu, p_pw, p_site, p_alpha, p_tau)))
     doc.title = "myometrium explorer"
     status.text = (f"t = 0.0 (press Play or Step; L = {L}. The first frame after an install compiles the "
