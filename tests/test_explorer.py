@@ -610,3 +610,71 @@ def test_pathway_presets_and_widgets():
     g.widgets["D_ramp"].value = None
     with pytest.raises(ParameterError, match=r"D ramp duration must be a number; got None"):
         g.read(Settings())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's Chromium (/usr/bin/chromium) is not installed; "
+                    ".ci/run installs it (apt-get install chromium)")
+def test_pathways_in_chromium(server, tmp_path):
+    """A pathway preset chosen and played: the picture and the traces (D, sigma, the controlled
+    fraction) update without console errors; the release moved to t0 = 0 empties the controlled
+    fraction at once; a negative ramp duration shows its one-line message and the page keeps
+    working once it is fixed."""
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    traces = "() => Bokeh.documents[0].get_model_by_name('traces').data"
+    n_pts = f"() => ({traces})().t.length"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 1400})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(server)
+            _wait_text(page, ".w-status", r"t = 0\.0", 120)
+            page.locator(".w-preset select").first.select_option("Pathway: control released as a front")
+            _wait_text(page, ".w-status", r"new realisation: L = 64, n_c = 0\.7,", 60)
+            assert page.locator(".w-release select").first.input_value() == "front"
+            canvas = page.locator(".w-lattice").first
+            before = canvas.screenshot()
+            # the first frames at L = 64 may compile the kernels for this lattice size
+            page.locator(".w-play button").click()
+            page.wait_for_function(f"() => ({n_pts})() >= 10", timeout=600_000)
+            page.locator(".w-play button").click()
+            page.wait_for_timeout(500)
+            assert canvas.screenshot() != before
+            d = page.evaluate(traces)
+            assert all(x == 1.0 for x in d["D"]) and all(x == 0.0 for x in d["sigma"])
+            assert d["n_ctrl"][-1] == pytest.approx(0.7, abs=0.03)  # the front leaves at t = 500
+            assert d["t"][-1] == pytest.approx(2.0 * len(d["t"]))  # 20 steps a frame
+            # the front from t0 = 0 at 0.5 rows per time unit: rows with t_i < t are released now
+            t0 = page.locator(".w-release_t0 input").first
+            t0.fill("0")
+            t0.press("Enter")
+            page.wait_for_timeout(500)
+            page.locator(".w-step button").click()
+            page.wait_for_function(f"() => ({n_pts})() == {len(d['t']) + 1}", timeout=60_000)
+            d2 = page.evaluate(traces)
+            t_now = d2["t"][-1]
+            assert d2["n_ctrl"][-1] < d["n_ctrl"][-1] - 0.2  # ~ 0.7 (1 - 0.5 t / 64) of the sites
+            assert d2["n_ctrl"][-1] == pytest.approx(0.7 * max(0.0, 1 - 0.5 * t_now / 64), abs=0.05)
+            assert re.search(r"controlled = 0\.\d{3}", _shadow_text(page, ".w-status"))
+            # a bad value: the package's one-line message, and the page keeps working
+            page.locator(".w-preset select").first.select_option("Pathway: coupling falls")
+            _wait_text(page, ".w-status", r"new realisation", 60)
+            ramp = page.locator(".w-D_ramp input").first
+            ramp.fill("-5")
+            ramp.press("Enter")
+            txt = _wait_text(page, ".w-message", r"D ramp duration must be > 0 \(time units\); got -5\.0", 60)
+            assert "\n" not in txt.strip()
+            ramp.fill("200")
+            ramp.press("Enter")
+            page.wait_for_timeout(500)
+            assert _shadow_text(page, ".w-message").strip() == ""
+            page.locator(".w-step button").click()
+            _wait_text(page, ".w-status", r"t = 2\.0\s.*D = 1\s", 60)
+            page.screenshot(path=str(tmp_path / "pathways.png"))
+        finally:
+            browser.close()
+    assert errors == []

@@ -228,7 +228,8 @@ def pathways_group(s0: Settings) -> WidgetGroup:
     w = {k: w[k] for k in order}
 
     def read(s: Settings) -> Settings:
-        kw = {k: w[k].value for k in order}
+        # a number field sends an integer for a whole number: read every one as float
+        kw = {k: (w[k].value if k == "release" or w[k].value is None else float(w[k].value)) for k in order}
         for k in ("D_t0", "D_ramp", "release_t0", "release_t1", "release_speed", "sigma_t0", "sigma_ramp", "ell_n"):
             if kw[k] is None:
                 raise ParameterError(_PATHWAY_FIELDS[k].split(" (")[0], "a number", None)
