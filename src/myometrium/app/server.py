@@ -338,8 +338,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     p_D.line("t", "D", source=tr_src, color="#0072B2")
     p_sig = figure(title="noise amplitude sigma(t)", name="sigma_plot", **popts)
     p_sig.line("t", "sigma", source=tr_src, color="#E69F00")
-    p_nc = figure(title="controlled fraction (sites of C not yet released)", y_range=(0, 1.05), name="nctrl_plot",
-                  **popts)
+    p_nc = figure(title="controlled fraction n_c(t) (sites in C not yet released, of all sites)", y_range=(0, 1.05),
+                  name="nctrl_plot", **popts)
     p_nc.line("t", "n_ctrl", source=tr_src, color="#009E73")
     theta_line = Span(location=s0.sentinel.theta, dimension="width", line_color="#b2182b", line_dash="dashed")
     p_tau.add_layout(theta_line)

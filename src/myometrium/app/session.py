@@ -498,8 +498,9 @@ class LiveRun:
         return Tissue(t.n_p, t.ctrl, state, t.gain, rel)
 
     def controlled_fraction(self) -> float:
-        """The fraction of sites in the controlled set C whose control is not yet released at the
-        current step (k_i > K: a site with k_i = K is released at the start of the next step)."""
+        """n_c(t): the fraction of the lattice's sites that are in the controlled set C and not yet
+        released at the current step K (k_i > K: a site with k_i = K is released at the start of
+        the next step); n_c of the realisation before any release."""
         return float((self.tissue.controlled & (self._k_release > self.step)).mean())
 
     def _drive_schedules(self, s: Settings, t0: float) -> dict:

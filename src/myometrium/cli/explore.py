@@ -23,9 +23,12 @@ def register(app: typer.Typer) -> None:
         """Start the explorer (a local web page) and print its URL; Ctrl-C stops it.
 
         Sliders and fields for D, n_c, alpha, sigma, f, L, seed, gamma, V_T, dt and a withdrawal
-        time; the closed loop (the sentinel's theta, kappa, w, refractory time, metric, subset);
-        presets for the paper's cases; the lattice's V live, play / pause / step; traces of f_o,
-        mu_bar, the rolling power, alpha(t) with its pulses and tau_K; click a site for its V(t)."""
+        time; the pathways (D(t) and sigma(t) ramps, the control released uniformly or as a
+        front, the noise's correlation length); the closed loop (the sentinel's theta, kappa, w,
+        refractory time, metric, subset); presets for the paper's cases and the pathways; the
+        lattice's V live, play / pause / step; traces of f_o, mu_bar, the rolling power, D(t),
+        sigma(t), the controlled fraction, alpha(t) with its pulses and tau_K; click a site for
+        its V(t)."""
         from ..app.server import presets, serve
 
         initial = None
