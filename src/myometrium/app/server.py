@@ -270,11 +270,11 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     w_preset = Select(title="Preset (the paper's cases)", value="(custom)", options=["(custom)", *pre],
                       name="preset", css_classes=["w-preset"], width=280)
     sl = {
-        "D": Slider(title="D (coupling)", start=0.0, end=3.0, step=0.05, value=s0.D, name="D", css_classes=["w-D"]),
+        "D": Slider(title="D (coupling; where a D(t) ramp starts)", start=0.0, end=3.0, step=0.05, value=s0.D, name="D", css_classes=["w-D"]),
         "nc": Slider(title="n_c (controlled fraction)", start=0.0, end=1.0, step=0.01, value=s0.nc, name="nc", css_classes=["w-nc"]),
         "alpha": Slider(title="alpha (control gain)", start=0.0, end=1.0, step=0.002, value=s0.alpha,
                         name="alpha", css_classes=["w-alpha"]),
-        "sigma": Slider(title="sigma (noise)", start=0.0, end=0.2, step=0.005, value=s0.sigma, name="sigma", css_classes=["w-sigma"]),
+        "sigma": Slider(title="sigma (noise; where a sigma(t) ramp starts)", start=0.0, end=0.2, step=0.005, value=s0.sigma, name="sigma", css_classes=["w-sigma"]),
         "f": Slider(title="f (mean passive cells)", start=0.0, end=3.0, step=0.05, value=s0.f, name="f", css_classes=["w-f"]),
         "gamma": Slider(title="gamma (control rate)", start=0.1, end=5.0, step=0.1, value=s0.gamma, name="gamma", css_classes=["w-gamma"]),
         "VT": Slider(title="V_T (control target)", start=-0.5, end=0.5, step=0.01, value=s0.VT, name="VT", css_classes=["w-VT"]),
