@@ -596,6 +596,8 @@ def test_pathway_presets_and_widgets():
     cd, ru, rf, ng = got
     assert alpha_c_two_cell(cd.D_target, 0.7, 0.7) > cd.alpha > alpha_c_two_cell(1.0, 0.7, 0.7)
     assert ru.release == "uniform" and rf.release == "front"
+    # the release empties C; the mean-field boundary is crossed on the way (n_c = 0.3)
+    assert alpha_c_two_cell(1.0, 0.3, 0.7) > ru.alpha and ru.release_t1 > ru.release_t0 >= 400
     assert ng.sigma_target > 0 and ng.ell_n > 0
     g = pathways_group(Settings())
     assert g.read(Settings()) == Settings()
@@ -678,3 +680,26 @@ def test_pathways_in_chromium(server, tmp_path):
         finally:
             browser.close()
     assert errors == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PATHWAY_PRESETS)
+def test_pathway_presets_cross_within_the_ramp(name):
+    """Each pathway preset as played (L = 64, 20 steps a frame): quiescent when its pathway starts
+    at t = 500 (f_o < 0.05) and oscillating 100 time units later (f_o > 0.3), the numbers the
+    presets' docstring and docs/see.md quote; D, sigma and the controlled fraction move as set."""
+    s = presets()[name]
+    run = LiveRun(s.replace(steps_per_frame=500), history=1)
+    fr = {}
+    for _ in range(12):
+        f = run.advance()
+        fr[round(f["t"])] = f
+    assert fr[500]["f_o"] < 0.05 and fr[600]["f_o"] > 0.3
+    if s.D_target is not None:
+        assert fr[600]["D"] == pytest.approx(0.55) and fr[500]["D"] == 1.0
+    if s.release == "uniform":
+        assert fr[600]["n_ctrl"] == pytest.approx(0.35, abs=0.03)  # half the controlled sites released
+    if s.release == "front":
+        assert fr[600]["n_ctrl"] == pytest.approx(fr[500]["n_ctrl"] * (1 - 50 / 64), abs=0.03)
+    if s.sigma_target is not None:
+        assert fr[600]["sigma"] == pytest.approx(0.05) and fr[500]["sigma"] == 0.0
