@@ -25,6 +25,7 @@ DOCTEST_MODULES = (
     "myometrium.app.session",
     "myometrium.app.server",
     "myometrium.analysis.meanfield",
+    "myometrium.analysis.pathways",
 )
 
 

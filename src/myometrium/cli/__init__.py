@@ -68,6 +68,9 @@ def _register() -> None:
     from . import optimal_gain as _optimal_gain
 
     _optimal_gain.register(app)
+    from . import pathway as _pathway
+
+    _pathway.register(app)
 
 
 _register()

@@ -25,6 +25,7 @@ MODULES = (
     "closed_loop",
     "optimal_gain",
     "combined",
+    "pathways",
 )
 
 
