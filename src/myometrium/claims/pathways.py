@@ -18,7 +18,7 @@ import xarray as xr
 
 from .common import row
 
-__all__ = ["claims_pw1", "claims_pw2"]
+__all__ = ["claims_PW1", "claims_PW2"]
 
 #: AUC at or above which a pathway counts as detected (the paper's Fig. 5 reads 0.8 and above as
 #: a working sentinel at n_c >= 0.5)
@@ -43,7 +43,7 @@ def _hyst_tol(ds: xr.Dataset, kind: str, span: float) -> float:
     return float(ds.attrs.get("onset_window", 30.0)) * float(ds.attrs.get("onset_k", 3)) / t_r
 
 
-def claims_pw1(ds: xr.Dataset) -> list[dict[str, str]]:
+def claims_PW1(ds: xr.Dataset) -> list[dict[str, str]]:
     """Linear crossings, onsets and hysteresis per pathway."""
     rows = []
     t_end = float(ds.attrs["t_ramp_end"])
@@ -154,7 +154,7 @@ def claims_pw1(ds: xr.Dataset) -> list[dict[str, str]]:
     return rows
 
 
-def claims_pw2(ds: xr.Dataset) -> list[dict[str, str]]:
+def claims_PW2(ds: xr.Dataset) -> list[dict[str, str]]:
     """Which pathways the sentinel of Fig. 5 detects."""
     rows = []
     auc = ds["auc"].sel(metric="avgpower")

@@ -37,6 +37,8 @@ Per pathway and member (members of the SI's transition class, ``members`` of the
   n_c or sigma, and only one of them approaches the boundary. A sentinel sees only the windows of
   the ramp that end before the member's own onset (a member oscillating already gets no warning:
   its score is -1, a miss), because an alarm raised by the oscillation itself is not a warning;
+  null member k sees the same windows as transition member k (or fewer, if it oscillates first),
+  so that both classes' trends are taken over the same stretch of the pathway;
 * the tissue's onset time with noise (:class:`~myometrium.analysis.pathways.MeanFieldOnset`: the
   onset criterion of Fig. 3 on the lattice mean of V, amplitude ``onset_amplitude``);
 * for ``members_det`` of them, the linear crossing along the path (position, time, Hopf or fold,
@@ -163,7 +165,22 @@ def pathways_for() -> tuple[Pathway, ...]:
 @dataclass(frozen=True)
 class PathwaySetup:
     """The ensembles of one profile: the EWS time axis (:class:`~myometrium.experiments.ews.EwsSetup`)
-    and the pathway-specific counts."""
+    and the pathway-specific counts.
+
+    Attributes
+    ----------
+    L, D, nc : the lattice, its coupling D0 and controlled fraction at the path's start.
+    members : sentinel members per class (transition, null) and pathway.
+    members_det : members run forward and back (noise on and off) and linearised along the path.
+    dt, n_burn, n_ramp, window, stride, sigma, sigma_obs, prep : the EWS time axis and noise.
+    null_offset : the null class's gain above the transition's (SI: 0.4).
+    back_segments : quasi-static steps of the n_c pathway's way back.
+    onset_amplitude : the lattice-mean block amplitude that counts as oscillating.
+    tol_lin : tolerance of the crossing search in the path's coordinate (D; n_c is exact).
+    pathways : the :class:`Pathway` rows.
+    boundary_ncs, boundary_Ds, boundary_M : the grids and realisations of the drawn boundaries
+        alpha_lin(n_c; D) and alpha_lin(D; n_c) (Fig. 2a's seed).
+    """
 
     L: int = 64
     D: float = 1.0
@@ -178,7 +195,6 @@ class PathwaySetup:
     sigma: float = 0.05
     sigma_obs: float = 0.1
     null_offset: float = 0.4
-    M: int = 10
     back_segments: int = 8
     onset_amplitude: float = 0.05
     tol_lin: float = 1e-3
@@ -198,10 +214,10 @@ def setup_for(profile: Profile) -> PathwaySetup:
     (:func:`myometrium.experiments.ews.setup_for`), 20 / 10 / 3 members per class."""
     return profile.pick(
         tiny=PathwaySetup(L=8, members=3, members_det=1, n_burn=500, n_ramp=1_500, window=256, stride=64,
-                          M=2, back_segments=3, boundary_ncs=(0.5, 0.7, 0.9), boundary_Ds=(0.2, 1.0, 2.0),
+                          back_segments=3, boundary_ncs=(0.5, 0.7, 0.9), boundary_Ds=(0.2, 1.0, 2.0),
                           boundary_M=1),
         quick=PathwaySetup(L=16, members=10, members_det=3, n_burn=500, n_ramp=10_000, window=1_024,
-                           stride=128, M=6),
+                           stride=128),
         paper=PathwaySetup(),
     )
 
@@ -544,8 +560,11 @@ def compute(profile: Profile, ctx: RunContext, setup: PathwaySetup | None = None
                 ews[a, c, m] = r["ews"].values
                 t_on[a, c, m] = float(r["t_on"])
                 a_lin[a, c, m] = float(r["alpha_lin"])
-                tau[a, c, m] = _score(ews[a, c, m], ends, s.window, s.n_burn, s.dt, t_on[a, c, m])
                 site_steps += int(r.attrs["site_steps"])
+        for m in range(M):  # null member m sees the windows its transition partner m sees, or fewer
+            cut = (t_on[a, 0, m], np.fmin(t_on[a, 0, m], t_on[a, 1, m]))
+            for c in range(2):
+                tau[a, c, m] = _score(ews[a, c, m], ends, s.window, s.n_burn, s.dt, float(cut[c]))
         for n in range(2):
             for m in range(Md):
                 for k, arr in det.items():
@@ -626,13 +645,13 @@ FIGURES = {
         title="Pathways through the phase diagram: linear crossings, onset times, hysteresis (Sec. 4)",
         compute=_compute,
         plot=_plot1,
-        claims=lazy("claims.pathways", "claims_pw1"),
+        claims=lazy("claims.pathways", "claims_PW1"),
     ),
     "PW2": FigureSpec(
         id="PW2",
         title="Early warnings per pathway: sentinel AUC and FNR@FPR<0.1 against each pathway's null (Sec. 4)",
         compute=_compute,
         plot=_plot2,
-        claims=lazy("claims.pathways", "claims_pw2"),
+        claims=lazy("claims.pathways", "claims_PW2"),
     ),
 }
