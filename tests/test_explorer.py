@@ -3,27 +3,35 @@ the page in a real browser (Playwright driving Debian's Chromium)."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import re
 import select
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from myometrium import reference
 from myometrium.analysis.sentinel import SentinelController, SentinelParams, pulse_offset
-from myometrium.app.server import PATHWAY_PRESETS, check_host, pathways_group, presets
+from myometrium.app.server import (
+    PATHWAY_PRESETS,
+    REFRACTORY_PRESET,
+    check_host,
+    pathways_group,
+    presets,
+)
 from myometrium.app.session import LiveRun, Settings, Shifted, release_steps
 from myometrium.cli import main
 from myometrium.engine import simulate, tissues_for
 from myometrium.errors import ParameterError, UnstableTimeStepError
-from myometrium.kernels.rng import STREAM_PROCESS, normals
 from myometrium.params import (
+    ControlMapParams,
     ControlParams,
     IntegrationParams,
     SimulationConfig,
@@ -35,37 +43,183 @@ from myometrium.tissue import member_rng, realise_tissue
 CHROMIUM = "/usr/bin/chromium"
 
 
-def test_chained_frames_are_the_one_long_run():
-    """Without noise and delay, 12 calls of 7 steps give the bits of one 84-step simulate call."""
+@pytest.mark.parametrize("ahead", [0, 1])
+def test_streamed_frames_are_the_one_long_run(ahead):
+    """Without noise, 12 frames of 7 steps are the frames of one 84-step simulate call (V and mu
+    bit for bit at every frame); the final state after close() is that of one call to the step the
+    producer reached (84, or one frame further when it computes one ahead)."""
     s = Settings(L=12, D=0.8, nc=0.6, alpha=0.05, f=0.9, seed=4, steps_per_frame=7)
-    run = LiveRun(s, history=5)
-    for _ in range(12):
-        fr = run.advance()
+    run = LiveRun(s, history=5, ahead=ahead)
+    frames = [run.advance() for _ in range(12)]
     cfg = SimulationConfig(tissue=TissueParams(L=12, D=0.8, nc=0.6, f=0.9), control=ControlParams(alpha=0.05),
                            integration=IntegrationParams(steps=84), seed=4)
     ds = simulate(cfg)
+    fr = frames[-1]
     assert fr["step"] == 84 and fr["t"] == pytest.approx(8.4)
+    np.testing.assert_array_equal(fr["V"], ds.V.values[0])
+    np.testing.assert_array_equal(fr["mu"], ds.mu.values[0])
+    mid = simulate(dataclasses.replace(cfg, integration=IntegrationParams(steps=35)))
+    np.testing.assert_array_equal(frames[4]["V"], mid.V.values[0])
+    run.close()
+    assert not run.streaming and run.run_step == 84 + 7 * ahead
+    end = ds if ahead == 0 else simulate(dataclasses.replace(cfg, integration=IntegrationParams(steps=91)))
     for i, v in enumerate(("V", "g", "Vp", "mu")):
-        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+        np.testing.assert_array_equal(run.state[i], end[v].values[0])
     # the ring holds the last 5 frames, oldest first
     t, V = run.site_trace(3, 7)
     np.testing.assert_allclose(t, [5.6, 6.3, 7.0, 7.7, 8.4])
     assert V[-1] == np.float32(ds.V.values[0, 3, 7])
 
 
-def test_noise_keys_differ_between_calls_and_repeat_with_the_seed():
-    s = Settings(L=8, sigma=0.05, seed=2, steps_per_frame=5)
-    a, b = LiveRun(s), LiveRun(s)
-    fa = [a.advance()["V"].copy() for _ in range(3)]
-    fb = [b.advance()["V"].copy() for _ in range(3)]
+#: every model feature whose state lives inside one simulate call, and the pathways' inputs
+NOISY = Settings(L=12, D=1.0, nc=0.6, alpha=0.2, f=0.9, seed=4, sigma=0.02, sigma_target=0.08, sigma_t0=0.5,
+                 sigma_ramp=4.5, ell_n=1.5, tau_n=2.0, D_target=0.6, D_t0=2.0, D_ramp=4.0,
+                 release="uniform", release_t0=1.0, release_t1=7.0, refractory_t=3.0, refractory_V=0.5,
+                 steps_per_frame=6)
+
+
+def test_streamed_noise_ou_and_refractory_are_one_simulate_call():
+    """Noise (a sigma(t) ramp, correlated in space over ell_n = 1.5 and in time over tau_n = 2),
+    a D(t) ramp, uniform release times and the refractory controller, played for 20 frames of 6
+    steps: V and mu of every frame are bit for bit those of one simulate call of the same config
+    over the same steps (the engine draws the tissue and the release times itself)."""
+    run = LiveRun(NOISY, history=5)
+    frames = [run.advance() for _ in range(20)]
+    run.close()
+    for n in (1, 7, 20):
+        ds = simulate(NOISY.replace(steps_per_frame=6 * n).config(), backend="sweep")
+        np.testing.assert_array_equal(frames[n - 1]["V"], ds.V.values[0])
+        np.testing.assert_array_equal(frames[n - 1]["mu"], ds.mu.values[0])
+    # each feature acts: without it the run is another one
+    for off in ({"tau_n": 0.0}, {"refractory_t": 0.0}, {"ell_n": 0.0}, {"sigma": 0.0, "sigma_target": None}):
+        other = simulate(NOISY.replace(steps_per_frame=120, **off).config(), backend="sweep")
+        assert np.abs(other.V.values[0] - frames[-1]["V"]).max() > 1e-3, off
+
+
+def test_pause_and_ahead_do_not_change_the_bits():
+    """Frames asked for with pauses between them (the producer waits), or computed one ahead, are
+    the frames played without a pause; the same seed gives the same bits."""
+    a = LiveRun(NOISY, history=5)
+    b = LiveRun(NOISY, history=5, ahead=1)
+    fa = []
+    for k in range(10):
+        fa.append(a.advance())
+        if k in (2, 6):
+            time.sleep(0.3)
+    fb = [b.advance() for _ in range(10)]
     for x, y in zip(fa, fb):
-        np.testing.assert_array_equal(x, y)  # same seed, same bits
-    # each call gets its own key: a call's increments are not the previous call's
-    k = {LiveRun(s)._noise_key()}
-    r = LiveRun(s)
-    r.advance()
-    k.add(r._noise_key())
-    assert len(k) == 2
+        np.testing.assert_array_equal(x["V"], y["V"])
+        np.testing.assert_array_equal(x["mu"], y["mu"])
+        assert x["step"] == y["step"]
+    a.close()
+    b.close()
+
+
+@pytest.mark.parametrize("ahead", [0, 1])
+def test_a_change_restarts_from_the_current_state(ahead):
+    """A change of alpha after 5 frames ends the run at the last frame computed (frame 5, or 6
+    with one frame computed ahead, which is still handed out); the frames before are those of one
+    call of the old settings, and the run after starts from that call's final state (V, g, Vp,
+    mu), on the session's clock (the ramps and the release times read at K dt on), with its own
+    noise key and the OU variable and the refractory clock afresh: the frames of simulate from
+    that state."""
+    from myometrium.app.session import _noise_key
+    from myometrium.tissue import Tissue
+
+    s = NOISY
+    run = LiveRun(s, history=5, ahead=ahead)
+    before = [run.advance() for _ in range(5)]
+    new = s.replace(alpha=0.35)
+    assert run.update(new) is False
+    K = 30 + 6 * ahead
+    assert run.run_step == K and run.runs == 1
+    old = simulate(s.replace(steps_per_frame=K).config(), backend="sweep")
+    for i, v in enumerate(("V", "g", "Vp", "mu")):
+        np.testing.assert_array_equal(run.state[i], old[v].values[0])  # the state the new run starts from
+    after = [run.advance() for _ in range(4 + ahead)]
+    run.close()
+    handed = before + after
+    assert [f["step"] for f in handed] == [6 * (k + 1) for k in range(9 + ahead)]
+    np.testing.assert_array_equal(handed[K // 6 - 1]["V"], old.V.values[0])
+    # the new run: simulate from the old call's final state, K steps on
+    tissue = tissues_for(s.config(), [0])[0]
+    k_rel = release_steps(tissue.release, s.dt)
+    rel = np.where(np.isfinite(k_rel), np.maximum(k_rel - K, 0.0) * s.dt, np.inf)
+    start = np.stack([old[v].values[0] for v in ("V", "g", "Vp", "mu")])
+    cfg = dataclasses.replace(new.replace(steps_per_frame=24).config(), D_schedule=None, sigma_schedule=None,
+                              control_map=ControlMapParams(refractory_t=3.0, refractory_V=0.5))
+    t0 = K * s.dt
+    ref = simulate(cfg, tissues=[Tissue(tissue.n_p, tissue.ctrl, start, tissue.gain, rel)],
+                   schedules=[Shifted(new.schedule(), t0, s.dt)], member_ids=[0],
+                   noise_keys=[_noise_key(s.seed, 1)], D_schedules=[Shifted(new.D_schedule(), t0, s.dt)],
+                   sigma_schedules=[Shifted(new.sigma_schedule(), t0, s.dt)], backend="sweep")
+    np.testing.assert_array_equal(handed[-1]["V"], ref.V.values[0])
+    np.testing.assert_array_equal(handed[-1]["mu"], ref.mu.values[0])
+    assert handed[-1]["alpha"] == 0.35 and handed[K // 6 - 1]["alpha"] == 0.2
+    # the new run's key is its own: not the first run's
+    assert _noise_key(s.seed, 1) != _noise_key(s.seed, 2)
+    other = simulate(cfg, tissues=[Tissue(tissue.n_p, tissue.ctrl, start, tissue.gain, rel)],
+                     schedules=[Shifted(new.schedule(), t0, s.dt)], member_ids=[0],
+                     D_schedules=[Shifted(new.D_schedule(), t0, s.dt)],
+                     sigma_schedules=[Shifted(new.sigma_schedule(), t0, s.dt)], backend="sweep")
+    assert np.abs(other.V.values[0] - handed[-1]["V"]).max() > 1e-4
+
+
+def test_a_run_that_reaches_its_horizon_goes_on(monkeypatch):
+    """A run of bounded length (HORIZON_FRAMES frames) is followed by the next one from its final
+    state: without noise the frames across the boundary are one long call's."""
+    from myometrium.app import session
+
+    monkeypatch.setattr(session, "HORIZON_FRAMES", 4)
+    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.05, f=0.9, seed=4, steps_per_frame=7, D_target=0.3, D_t0=1.0,
+                 D_ramp=5.0, release="front", release_t0=0.5, release_speed=1.0)
+    run = LiveRun(s, history=5)
+    frames = [run.advance() for _ in range(11)]
+    run.close()
+    assert run.runs == 3
+    ds = simulate(s.replace(steps_per_frame=77).config(), backend="sweep")
+    np.testing.assert_array_equal(frames[-1]["V"], ds.V.values[0])
+    np.testing.assert_array_equal(frames[-1]["mu"], ds.mu.values[0])
+
+
+def test_the_producer_thread_ends():
+    """close(), a reset, the LiveRun's collection and the page's session end each stop and join
+    the producer thread: no thread is left behind."""
+    import gc
+
+    def streams():
+        return [t for t in threading.enumerate() if t.name == "myometrium-stream"]
+
+    assert streams() == []
+    run = LiveRun(Settings(L=8, steps_per_frame=3))
+    run.advance()
+    assert run.streaming and len(streams()) == 1
+    run.close()
+    assert streams() == [] and not run.streaming
+    assert run.advance()["step"] == 6  # and it plays on
+    run.reset()
+    assert streams() == []
+    run.advance()
+    th = streams()
+    del run
+    gc.collect()
+    th[0].join(timeout=10)
+    assert streams() == []
+    # the page: its session's end closes its run
+    from bokeh.document import Document
+    from bokeh.events import ButtonClick
+
+    from myometrium.app.server import make_document
+
+    doc = Document()
+    make_document(doc, Settings(L=8, steps_per_frame=3))
+    step = doc.select_one({"name": "step"})
+    doc.callbacks.trigger_event(ButtonClick(step))
+    assert "t = 0.3" in doc.select_one({"name": "status"}).text
+    assert len(streams()) == 1
+    for cb in list(doc.session_destroyed_callbacks):
+        cb(None)
+    assert streams() == []
 
 
 def test_shifted_schedule_and_withdrawal():
@@ -82,29 +236,32 @@ def test_shifted_schedule_and_withdrawal():
 def test_realisation_keys_redraw_others_keep_the_state():
     run = LiveRun(Settings(L=8, nc=0.5, seed=1, steps_per_frame=3))
     run.advance()
-    V = run.state[0].copy()
+    V = run.V.copy()
     assert run.update(run.settings.replace(alpha=0.2, D=0.5)) is False
-    np.testing.assert_array_equal(run.state[0], V)
-    assert run.step == 3
+    np.testing.assert_array_equal(run.state[0], V)  # the next run starts from the frame shown
+    assert run.step == run.run_step == 3
     for change in ({"nc": 0.6}, {"seed": 2}, {"f": 1.0}, {"L": 10}):
         assert run.update(run.settings.replace(**change)) is True
-        assert run.step == 0
+        assert run.step == 0 and not run.streaming
         s = run.settings
         want = realise_tissue(TissueParams(L=s.L, nc=s.nc, f=s.f), member_rng(s.seed, 0, 0))
         np.testing.assert_array_equal(run.tissue.ctrl, want.ctrl)
         np.testing.assert_array_equal(run.state, want.init)
+        np.testing.assert_array_equal(run.V, want.init[0])
 
 
 def test_unstable_step_raises_the_engines_error_and_keeps_the_state():
     run = LiveRun(Settings(L=8, steps_per_frame=2))
     run.advance()
-    before = run.state.copy()
     run.update(run.settings.replace(dt=1.0))
+    before = run.state.copy()
     with pytest.raises(UnstableTimeStepError, match=r"dt must be <= .*RK4 stability bound"):
         run.advance()
+    assert not run.streaming and run.step == run.run_step == 2
     np.testing.assert_array_equal(run.state, before)
     run.update(run.settings.replace(dt=0.1))
     assert run.advance()["step"] == 4
+    run.close()
 
 
 def test_presets_are_the_papers_cases():
@@ -115,7 +272,10 @@ def test_presets_are_the_papers_cases():
     gains = sorted(s.alpha for k, s in p.items() if k.startswith("Fig. 2b"))
     assert gains == pytest.approx([0.0, 0.9 * ac, 1.5 * ac], abs=1e-4)
     noisy = [s for s in p.values() if s.sigma > 0]
-    assert len(noisy) == 2 and all(s.alpha == pytest.approx(ac + 0.01, abs=1e-4) and s.sigma == 0.05 for s in noisy)
+    assert len(noisy) == 3 and all(s.alpha == pytest.approx(ac + 0.01, abs=1e-4) and s.sigma == 0.05 for s in noisy)
+    # the controller that fails to re-engage: near the boundary with noise, off for 100 after a crossing
+    r = p[REFRACTORY_PRESET]
+    assert r.refractory_t == 100.0 and r.refractory_V == 0.5 and r.sigma == 0.05 and not r.closed_loop
     assert any(s.t_withdraw is not None for s in p.values())
     # the closed loop: near the boundary, the sentinel on with the paper's defaults
     (loop,) = [s for s in p.values() if s.closed_loop]
@@ -127,20 +287,26 @@ SMALL = SentinelParams(window=64, ews_stride=16, stride=16, W=6, theta=0.3, kapp
                        refractory=6.4, field="V")
 
 
-def test_chained_closed_loop_is_the_one_long_run():
-    """The sentinel kept alive across 144 calls of 7 steps (a frame that spans one of its decisions
-    run as two calls) gives the bits of one 1008-step ``simulate(controller=SentinelController)``
-    call: the V field, every window's tau_K, every pulse time and alpha(t) at every frame. alpha(t)
-    is also the open-loop withdrawal plus kappa clip(t - t*, 0, w) summed over the pulses (Sec. 4)."""
+@pytest.mark.parametrize("ahead", [0, 1])
+def test_streamed_closed_loop_is_the_one_long_run(ahead):
+    """The sentinel in one streamed run of 144 frames of 7 steps (the sentinel's decisions every 16
+    steps fall inside frames) gives the bits of one 1008-step
+    ``simulate(controller=SentinelController)`` call: the V field, every window's tau_K, every
+    pulse time and alpha(t) at every frame. alpha(t) is also the open-loop withdrawal plus
+    kappa clip(t - t*, 0, w) summed over the pulses (Sec. 4)."""
     s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, t_withdraw=30.0,
                  t_fall=60.0, closed_loop=True, sentinel=SMALL)
-    run = LiveRun(s, history=5)
+    run = LiveRun(s, history=5, ahead=ahead)
     frames = [run.advance() for _ in range(144)]
+    run.close()
     ref_ctrl = SentinelController(SMALL)
     ds = simulate(s.replace(steps_per_frame=1008).config(), tissues=[run.tissue], schedules=[s.schedule()],
                   member_ids=[0], controller=ref_ctrl, backend="sweep")
-    for i, v in enumerate(("V", "g", "Vp", "mu")):
-        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
+    np.testing.assert_array_equal(frames[-1]["V"], ds.V.values[0])
+    np.testing.assert_array_equal(frames[-1]["mu"], ds.mu.values[0])
+    if ahead == 0:
+        for i, v in enumerate(("V", "g", "Vp", "mu")):
+            np.testing.assert_array_equal(run.state[i], ds[v].values[0])
     tau_t = np.concatenate([f["tau_t"] for f in frames])
     tau = np.concatenate([f["tau"] for f in frames])
     np.testing.assert_array_equal(tau_t, ds.ctrl_window_end_step.values * s.dt)
@@ -156,9 +322,33 @@ def test_chained_closed_loop_is_the_one_long_run():
     np.testing.assert_allclose(alpha, want, rtol=0, atol=1e-12)
     assert alpha.max() > s.schedule().alpha(t).max() - 1e-12 and (alpha > s.schedule().alpha(t) + 1e-9).any()
     # the run hands its records to the page frame by frame and keeps none of them
-    assert run.chain.sentinel.result().sizes.get("ctrl_window", 0) == 0
-    assert run.chain.sentinel.observers[0].result().sizes["window"] == 0
+    if ahead == 0:
+        assert run.chain.sentinel.result().sizes.get("ctrl_window", 0) == 0
+        assert run.chain.sentinel.observers[0].result().sizes["window"] == 0
     assert frames[-1]["tau_K"] == tau[-1]
+
+
+def test_closed_loop_across_restarts_is_the_one_long_run():
+    """The sentinel lives on through runs that start off its decision grid (a restart after 9
+    frames of 7 steps; a D(t) ramp and a front release on the session's clock): the frames are one
+    simulate(controller=...) call's."""
+    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, closed_loop=True, sentinel=SMALL,
+                 D_target=0.4, D_t0=2.0, D_ramp=20.0, release="front", release_t0=5.0, release_speed=0.5)
+    run = LiveRun(s, history=5)
+    frames = [run.advance() for _ in range(9)]
+    chain = run.chain
+    # a new open-loop alpha(t) (a withdrawal long after the run: the same gains) starts a new run
+    # at step 63 with the same sentinel
+    run.update(s.replace(t_withdraw=1000.0))
+    assert run.chain is chain
+    frames += [run.advance() for _ in range(31)]
+    assert chain.origin == 63 and chain.stride == 1  # gcd(16, 63 mod 16)
+    run.close()
+    cfg = s.replace(steps_per_frame=280).config()
+    ds = simulate(cfg, schedules=[s.schedule()], member_ids=[0], controller=SentinelController(SMALL), backend="sweep")
+    np.testing.assert_array_equal(frames[-1]["V"], ds.V.values[0])
+    np.testing.assert_array_equal(frames[-1]["mu"], ds.mu.values[0])
+    assert [f["step"] for f in frames] == list(range(7, 281, 7))
 
 
 def test_closed_loop_settings_act_on_or_restart_the_sentinel():
@@ -166,14 +356,15 @@ def test_closed_loop_settings_act_on_or_restart_the_sentinel():
     run = LiveRun(s)
     run.advance()
     chain = run.chain
-    assert chain.k == 5
+    assert chain.origin == 0
     run.update(run.settings.replace(sentinel=SentinelParams(**{**SMALL.to_dict(), "theta": 0.6}), alpha=0.2))
     assert run.chain is chain and chain.sentinel.params.theta == 0.6  # the running sentinel
-    assert run.advance()["alpha"] == 0.2
+    assert run.advance()["alpha"] == 0.2 and chain.origin == 5
     run.update(run.settings.replace(sentinel=SentinelParams(**{**SMALL.to_dict(), "kappa": 0.01})))
-    assert run.chain is not chain and run.chain.k == 10  # a new sentinel from the current step
+    assert run.chain is not chain and run.chain.k0 == 10  # a new sentinel from the current step
     run.update(run.settings.replace(closed_loop=False))
     assert run.chain is None and run.advance()["step"] == 15
+    run.close()
     with pytest.raises(ParameterError, match=r"theta must be <= 1; got 1\.5"):
         SentinelParams(theta=1.5)
 
@@ -384,15 +575,17 @@ def test_closed_loop_in_chromium(server, tmp_path):
 
 # ------------------------------------------------------------------------------- the pathways
 def _play(run: LiveRun, frames: list[int]) -> list[dict]:
-    """Advance ``run`` by frames of the given lengths (steps per frame changed between them)."""
+    """Advance ``run`` by frames of the given lengths (steps per frame changed between them: each
+    change starts a new run), then close it (its state is then the one at the last frame)."""
     out = []
     for n in frames:
         run.update(run.settings.replace(steps_per_frame=n))
         out.append(run.advance())
+    run.close()
     return out
 
 
-#: frame lengths that put call boundaries everywhere but at round numbers: 84 steps in 14 calls
+#: frame lengths that put run boundaries everywhere but at round numbers: 84 steps in 14 runs
 FRAMES = [7, 5, 3, 9, 1, 8, 6, 7, 2, 11, 4, 6, 5, 10]
 
 
@@ -422,7 +615,7 @@ def test_release_steps_are_the_kernels_comparison():
 
 
 def test_chained_D_ramp_is_the_one_long_run():
-    """A D(t) ramp (1 -> 0.3 over t in [1, 6]) played in 14 calls of uneven length gives the bits
+    """A D(t) ramp (1 -> 0.3 over t in [1, 6]) played in 14 runs of uneven length gives the bits
     of one 84-step simulate call of the same config (``Settings.config``: ``D_schedule`` the ramp),
     and each frame reports D(t) of the ramp at its time."""
     s = Settings(L=12, D=1.0, nc=0.6, alpha=0.05, f=0.9, seed=4, D_target=0.3, D_t0=1.0, D_ramp=5.0)
@@ -445,7 +638,7 @@ def test_chained_D_ramp_is_the_one_long_run():
     {"release": "front", "release_t0": 0.5, "release_speed": 1.0},
 ])
 def test_chained_release_is_the_one_long_run(release):
-    """Released control played in 14 calls gives the bits of one 84-step simulate call whose
+    """Released control played in 14 runs gives the bits of one 84-step simulate call whose
     tissue the engine draws itself (``tissues_for``: the release times from stream 2), and each
     frame's controlled fraction is the share of sites of C with t_i > t (the rule k dt >= t_i)."""
     s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, **release)
@@ -466,64 +659,6 @@ def test_chained_release_is_the_one_long_run(release):
     assert np.abs(other.mu.values[0] - run.state[3]).max() > 1e-3
 
 
-def test_chained_noise_ramp_is_one_run_with_the_calls_noise():
-    """A sigma(t) ramp (0 -> 0.08 over t in [0.5, 5]) with spatially correlated noise (ell_n = 1.5),
-    a D(t) ramp and uniform release times, played in 14 calls, against ONE run of the NumPy
-    reference (reference.integrate: FFT convolution on the torus, schedules read on the absolute
-    clock, release times as drawn) driven by the white fields the calls drew.
-
-    Why not bit-equal to one ``simulate`` call: the engine draws a step's noise from (key, step)
-    with the step counted from 0 in every call, so a chain of calls cannot see one long call's
-    numbers; each call has its own key (stream 2 of the seed, by call count), so call c's white
-    field at the run's step k is normals(key_c, k - K_c) with K_c its first step. Why 1e-10 and not
-    bits: the reference is a second implementation (its own operation order, FFT convolution
-    against the kernels' taps), as in tests/test_drive_noise.py."""
-    s = Settings(L=12, D=1.0, nc=0.6, alpha=0.2, f=0.9, seed=4, sigma=0.0, sigma_target=0.08, sigma_t0=0.5,
-                 sigma_ramp=4.5, ell_n=1.5, D_target=0.6, D_t0=2.0, D_ramp=4.0,
-                 release="uniform", release_t0=1.0, release_t1=7.0)
-    run = LiveRun(s, history=5)
-    calls = []  # (first step, key) of each call
-    for n in FRAMES:
-        run.update(run.settings.replace(steps_per_frame=n))
-        calls.append((run.step, run._noise_key()))
-        run.advance()
-    N = sum(FRAMES)
-    starts = np.array([c[0] for c in calls])
-
-    def white(k: int) -> np.ndarray:
-        c = int(np.searchsorted(starts, k, side="right")) - 1
-        return normals(int(calls[c][1]), STREAM_PROCESS, k - int(starts[c]), s.L)
-
-    cfg = s.replace(steps_per_frame=N).config()
-    tissue = tissues_for(cfg, [0])[0]
-    ref = reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control, D=s.D_schedule(),
-                              sigma=s.sigma_schedule(), increments=white, ell_n=s.ell_n)
-    for i in (0, 3):  # V and mu
-        np.testing.assert_allclose(run.state[i], ref[i], rtol=0, atol=1e-10)
-    # the noise is there, and it is the calls' own: one long run's white fields give another run
-    assert np.abs(run.state[0] - reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control,
-                                                     D=s.D_schedule(), sigma=0.0)[0]).max() > 1e-3
-    long_keys = reference.integrate(tissue, s.schedule(), N, s.dt, cfg.cell, cfg.control, D=s.D_schedule(),
-                                    sigma=s.sigma_schedule(), increments=lambda k: normals(int(calls[0][1]),
-                                                                                          STREAM_PROCESS, k, s.L),
-                                    ell_n=s.ell_n)
-    assert np.abs(run.state[0] - long_keys[0]).max() > 1e-3
-
-
-def test_closed_loop_carries_the_pathways():
-    """The sentinel's chain cuts frames at its decisions; the D(t) ramp and the release continue
-    across those cuts too: the chain gives the bits of one simulate(controller=...) call."""
-    s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, closed_loop=True, sentinel=SMALL,
-                 D_target=0.4, D_t0=2.0, D_ramp=20.0, release="front", release_t0=5.0, release_speed=0.5)
-    run = LiveRun(s, history=5)
-    for _ in range(40):
-        run.advance()
-    cfg = s.replace(steps_per_frame=280).config()
-    ds = simulate(cfg, schedules=[s.schedule()], member_ids=[0], controller=SentinelController(SMALL), backend="sweep")
-    for i, v in enumerate(("V", "g", "Vp", "mu")):
-        np.testing.assert_array_equal(run.state[i], ds[v].values[0])
-
-
 @pytest.mark.parametrize(("change", "message"), [
     ({"D_target": 0.5, "D_ramp": -5.0}, r"^D ramp duration must be > 0 \(time units\); got -5\.0$"),
     ({"sigma_target": 0.1, "sigma_ramp": 0.0}, r"^sigma ramp duration must be > 0 \(time units\); got 0\.0$"),
@@ -534,9 +669,9 @@ def test_closed_loop_carries_the_pathways():
     ({"release": "front", "release_speed": 0.0}, r"^release_speed must be in \(0, inf\]; got 0\.0$"),
     ({"release": "map"}, r"^release must be one of none, uniform, front; got 'map'$"),
     ({"ell_n": -1.0}, r"^ell_n must be in \[0, 1000\]; got -1\.0$"),
-    ({"tau_n": 2.0}, r"^tau_n must be 0 in the explorer \(its state is not carried across frames\); got 2\.0$"),
-    ({"refractory_t": 1.0},
-     r"^refractory_t must be 0 in the explorer \(its state is not carried across frames\); got 1\.0$"),
+    ({"tau_n": -2.0}, r"^tau_n must be in \[0, 1e\+06\]; got -2\.0$"),
+    ({"refractory_t": -1.0}, r"^refractory_t must be in \[0, inf\]; got -1\.0$"),
+    ({"refractory_V": math.nan}, r"^refractory_V must be finite; got nan$"),
 ])
 def test_bad_pathway_values_are_refused(change, message):
     """Each bad value raises ParameterError with its one-line message, in a new run and in a
@@ -605,6 +740,19 @@ def test_pathway_presets_and_widgets():
         g.load(s)
         assert g.read(Settings()).replace(alpha=s.alpha, steps_per_frame=s.steps_per_frame) == s
         LiveRun(s.replace(L=8), history=1)  # valid
+    # the refractory preset and tau_n: loaded, read back, and their bad values reach the params
+    r = p[REFRACTORY_PRESET]
+    g.load(r)
+    assert g.read(Settings()).replace(alpha=r.alpha, sigma=r.sigma) == r
+    g.widgets["tau_n"].value = 5
+    assert g.read(Settings()).tau_n == 5.0 and isinstance(g.read(Settings()).tau_n, float)
+    g.widgets["tau_n"].value = -1.0
+    with pytest.raises(ParameterError, match=r"tau_n must be in \[0, 1e\+06\]; got -1\.0"):
+        g.read(Settings()).config()
+    g.widgets["tau_n"].value, g.widgets["refractory_t"].value = 0.0, -3.0
+    with pytest.raises(ParameterError, match=r"refractory_t must be in \[0, inf\]; got -3\.0"):
+        g.read(Settings()).config()
+    g.load(Settings())
     g.widgets["release_t0"].value, g.widgets["release_t1"].value = 100.0, 50.0
     g.widgets["release"].value = "uniform"
     with pytest.raises(ParameterError, match=r"release_t1 must be in \[100, inf\]; got 50\.0"):

@@ -30,7 +30,7 @@ from ..errors import MyometriumError, ParameterError
 from ..model.stability import V_RANGE
 from .session import LiveRun, Settings
 
-__all__ = ["PATHWAY_PRESETS", "WidgetGroup", "check_host", "closed_loop_group", "make_document", "pathways_group",
+__all__ = ["PATHWAY_PRESETS", "REFRACTORY_PRESET", "WidgetGroup", "check_host", "closed_loop_group", "make_document", "pathways_group",
            "presets", "serve"]
 
 L_CHOICES = ("16", "32", "48", "64", "96", "128")
@@ -40,6 +40,8 @@ SENTINEL_PRESET = "Near the boundary, sentinel on"
 #: the pathway presets (names in :func:`presets`)
 PATHWAY_PRESETS = ("Pathway: coupling falls", "Pathway: control released uniformly",
                    "Pathway: control released as a front", "Pathway: noise grows")
+#: the refractory controller near the boundary with noise (a name in :func:`presets`)
+REFRACTORY_PRESET = "Controller fails to re-engage (refractory, noise)"
 
 
 def presets() -> dict[str, Settings]:
@@ -67,6 +69,11 @@ def presets() -> dict[str, Settings]:
     0.01, 0.60, 0.89 as D falls; 0.01, 0.41, 0.69 for the uniform release; 0.01, 0.51, 0.88
     for the front; 0.01, 0.77, 0.97 as the noise grows (its f_o counts the noise-driven
     fluctuations of V above the power threshold).
+
+    :data:`REFRACTORY_PRESET`: the noisy lattice near the boundary (alpha_c + 0.01, sigma = 0.05)
+    with the refractory controller, refractory_t = 100 at the level refractory_V = 0.5: a site
+    whose V crosses 0.5 upward loses its control for 100 time units, longer than a cell's
+    period, so an excursion that the noise starts is not braked when it comes round again.
     """
     base = Settings(L=64, D=1.0, nc=0.7, f=0.7)
     ac = alpha_c_two_cell(base.D, base.nc, base.f)
@@ -83,6 +90,8 @@ def presets() -> dict[str, Settings]:
         PATHWAY_PRESETS[1]: path.replace(release="uniform", release_t0=500.0, release_t1=700.0),
         PATHWAY_PRESETS[2]: path.replace(release="front", release_t0=500.0, release_speed=0.5),
         PATHWAY_PRESETS[3]: path.replace(sigma_target=0.1, sigma_t0=500.0, sigma_ramp=200.0, ell_n=2.0),
+        REFRACTORY_PRESET: base.replace(alpha=round(ac + 0.01, 4), sigma=0.05, refractory_t=100.0,
+                                        refractory_V=0.5),
     }
 
 
@@ -203,17 +212,21 @@ _PATHWAY_FIELDS = {
     "sigma_t0": "sigma ramp starts at t",
     "sigma_ramp": "sigma ramp duration (time units, > 0)",
     "ell_n": "noise correlation length ell_n (sites, >= 0)",
+    "tau_n": "noise correlation time tau_n (time units, >= 0; 0: white)",
+    "refractory_t": "refractory controller: off for t after a crossing (>= 0; 0: never)",
+    "refractory_V": "refractory controller: crossing level V",
 }
 
 
 def pathways_group(s0: Settings) -> WidgetGroup:
     """The pathways' controls: the coupling D(t) as a ramp (target, start, duration), the release
     of the control (none, uniform in [t0, t1], a front from the fundal edge at t0 with a speed),
-    the noise sigma(t) as a ramp and its correlation length ell_n. Free number fields, so that a
-    bad value reaches :class:`~myometrium.app.session.Settings` (or the
+    the noise sigma(t) as a ramp, its correlation length ell_n and its correlation time tau_n
+    (an Ornstein-Uhlenbeck forcing, normalised by intensity: tau_n -> 0 is the white noise of the
+    same sigma), and the refractory controller (refractory_t, refractory_V). Free number fields,
+    so that a bad value reaches :class:`~myometrium.app.session.Settings` (or the
     :class:`~myometrium.params.ControlMapParams` and :class:`~myometrium.params.NoiseParams` it
-    builds) and its one-line message reaches the page. The noise's correlation time tau_n and the
-    refractory controller are not offered: a chain of ``simulate`` calls cannot carry their state.
+    builds) and its one-line message reaches the page.
     """
     from bokeh.models import NumericInput, Select
 
@@ -224,13 +237,14 @@ def pathways_group(s0: Settings) -> WidgetGroup:
     w["release"] = Select(title="control released", value=s0.release, options=["none", "uniform", "front"],
                           name="release", css_classes=["w-release"], width=280)
     order = ["D_target", "D_t0", "D_ramp", "release", "release_t0", "release_t1", "release_speed",
-             "sigma_target", "sigma_t0", "sigma_ramp", "ell_n"]
+             "sigma_target", "sigma_t0", "sigma_ramp", "ell_n", "tau_n", "refractory_t", "refractory_V"]
     w = {k: w[k] for k in order}
 
     def read(s: Settings) -> Settings:
         # a number field sends an integer for a whole number: read every one as float
         kw = {k: (w[k].value if k == "release" or w[k].value is None else float(w[k].value)) for k in order}
-        for k in ("D_t0", "D_ramp", "release_t0", "release_t1", "release_speed", "sigma_t0", "sigma_ramp", "ell_n"):
+        for k in ("D_t0", "D_ramp", "release_t0", "release_t1", "release_speed", "sigma_t0", "sigma_ramp", "ell_n",
+                  "tau_n", "refractory_t", "refractory_V"):
             if kw[k] is None:
                 raise ParameterError(_PATHWAY_FIELDS[k].split(" (")[0], "a number", None)
         return s.replace(**kw)
@@ -239,7 +253,8 @@ def pathways_group(s0: Settings) -> WidgetGroup:
         for k in order:
             w[k].value = getattr(s, k)
 
-    return WidgetGroup("Pathways (D(t), release of the control, sigma(t))", w, read, load)
+    return WidgetGroup("Pathways (D(t), release of the control, sigma(t), noise in time, refractory control)",
+                       w, read, load)
 
 
 def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> None:
@@ -298,7 +313,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
 
     # ------------------------------------------------------------------ plots
     cmap = LinearColorMapper(palette="Viridis256", low=V_RANGE[0], high=V_RANGE[1])
-    img_src = ColumnDataSource({"image": [run.state[0].astype(np.float32)]}, name="lattice_source")
+    img_src = ColumnDataSource({"image": [run.V.astype(np.float32)]}, name="lattice_source")
     p_img = figure(width=560, height=520, x_range=(0, L), y_range=(0, L), tools="tap,reset",
                    title="V (click a site for its V(t))", match_aspect=True, name="lattice", css_classes=["w-lattice"])
     glyph = p_img.image(image="image", x=0, y=0, dw=L, dh=L, color_mapper=cmap, source=img_src)
@@ -375,7 +390,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
             glyph.glyph.dh = Lr
             p_img.x_range.end = Lr
             p_img.y_range.end = Lr
-        img_src.data = {"image": [run.state[0].astype(np.float32)]}
+        img_src.data = {"image": [run.V.astype(np.float32)]}
         tr_src.data = {k: [] for k in tr_src.data}
         tau_src.data = {"t": [], "tau": []}
         pulse_src.data = {"t": [], "alpha": []}
@@ -518,6 +533,8 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     doc.add_root(row(controls, column(p_img, status, msg, p_D, p_sig, p_nc),
                      column(p_fo, p_mu, p_pw, p_site, p_alpha, p_tau)))
     doc.title = "myometrium explorer"
+    # the run's producer thread ends with the page's session (a closed tab, a stopped server)
+    doc.on_session_destroyed(lambda ctx: run.close())
     status.text = (f"t = 0.0 (press Play or Step; L = {L}. The first frame after an install compiles the "
                    "simulation kernels: a few minutes, once)")
 
@@ -534,11 +551,11 @@ def serve(
 ) -> None:
     """Start the explorer and serve until interrupted; ``announce`` gets the page's URL.
 
-    ``threads``: Numba threads of this process (default 1). A frame is one short ``simulate``
-    call, and each call opens the kernels' parallel region once: with two threads on a loaded
-    two-core machine waiting for the second thread to be scheduled cost ~14 ms a call (a 10-step
-    call at L = 64: 16 ms with two threads, 2.0 ms with one; BENCHMARKS.md), more than the
-    lattice's ten steps themselves.
+    ``threads``: Numba threads of this process (default 1; the run's producer thread uses the
+    same number). A frame is one short kernel call (one chunk of the run), and each call opens
+    the kernels' parallel region once: with two threads on a loaded two-core machine waiting for
+    the second thread to be scheduled cost ~14 ms a call (BENCHMARKS.md), more than the lattice's
+    ten steps themselves.
 
     Raises :class:`myometrium.errors.ParameterError` for a non-loopback ``host`` without
     ``allow_remote``, before anything is bound.
@@ -557,7 +574,7 @@ def serve(
         raise ParameterError("--port", "an integer in [0, 65535] (0: any free port)", port)
     if initial is not None:
         initial.config()
-        LiveRun(initial, history=1)  # a bad initial setting fails here, not in the page
+        LiveRun(initial, history=1).close()  # a bad initial setting fails here, not in the page
     port = port or _free_port(host)
     origins = ["*"] if allow_remote else [f"127.0.0.1:{port}", f"localhost:{port}"]
     app = Application(FunctionHandler(lambda doc: make_document(doc, initial)))

@@ -1,61 +1,75 @@
-"""The explorer's run: the lattice advanced a few steps at a time through :func:`simulate`.
+"""The explorer's run: one long :func:`simulate` call per play session, its frames streamed.
 
-No physics here: each call of :meth:`LiveRun.advance` is one :func:`myometrium.engine.simulate`
-call on the current state (a :class:`myometrium.tissue.Tissue` whose initial state is the last
-final state), with the schedule shifted to the run's clock (:class:`Shifted`). Between calls the
-run keeps the state, the clock, running statistics (:class:`myometrium.live.RunningStats`: f_o,
-the rolling power and mu_bar, memory flat) and a ring of recent frames for the V(t) of a clicked
-site.
+No physics here. :class:`LiveRun` runs :func:`myometrium.engine.simulate` in a background thread
+(the producer) with a :class:`myometrium.live.FrameStream` observer that takes the state after
+every ``steps_per_frame`` steps, ``chunk=steps_per_frame`` (one kernel call a frame) and an
+``until`` observer that hands each frame over and stops the run when asked. The hand-over is
+bounded: the producer computes a frame only against a credit that :meth:`LiveRun.advance` gives
+(``ahead`` frames in advance, none by default), so a paused page costs nothing and memory stays flat (no
+recording but the frame). :meth:`LiveRun.advance` takes the next frame and updates, in the
+caller's thread, the running statistics (:class:`myometrium.live.RunningStats`: f_o, the rolling
+power and mu_bar) and a ring of recent frames for the V(t) of a clicked site.
 
-What chaining calls changes, and what it does not:
+What one run means:
 
-* Without noise and delay the chained run is the one long run, bit for bit (each step depends
-  on the state alone; tests/test_explorer.py checks it against a single call).
-* Noise: the engine's noise is a counter-based stream keyed by (member key, step) and every call
-  counts steps from 0, so each call gets its own key (stream 2 of ``SeedSequence(seed)``, counted
-  by call). The noise is as white and as strong as in one long run, not the same numbers.
-* Delay (tau > 0): a call starts its delay buffer from its initial V; the public API carries no
-  history between calls, so the explorer offers no tau (use ``simulate`` or ``animate``).
-* The pathways' time-dependent inputs are read on the run's clock, offset by the time already
-  played K dt: alpha(t), D(t) and sigma(t) through :class:`Shifted` on the step grid (the values
-  of one long call, bit for bit, on a ramp too), the release times as t_i' = (k_i - K) dt, with
-  k_i the step at which one long run releases site i (:func:`release_steps`) and 0 for a site
-  released already (the engine releases it at the call's first step, and its gain stays 0).
-  Without noise a chained run with a D(t) ramp or a release is the one long run, bit for bit;
-  with noise (a sigma(t) ramp, ell_n > 0) it is one run driven by the calls' white fields
-  (tests/test_explorer.py checks both).
-* The noise's correlation time tau_n and the refractory controller carry state inside one call
-  (the Ornstein-Uhlenbeck variable, the clock of the last crossing) that a new call starts
-  afresh, and ``simulate`` takes no initial value for it: :class:`Settings` refuses them.
+* Within a run the frames are those of one long ``simulate`` call of the same configuration, bit
+  for bit: the counter-based noise, the Ornstein-Uhlenbeck variable (``tau_n``), the correlated
+  field (``ell_n``), the refractory controller's crossing clock, D(t), sigma(t) and the release
+  (tests/test_explorer.py). The first run after a reset uses the member's own noise key, so it
+  is the run ``simulate(settings.config())`` gives.
+* A change of the settings (other than the exponential window of the statistics) ends the run at
+  the last frame computed (the last one handed out, unless ``ahead`` > 0: the frames computed
+  in advance are still handed out first), then a new run starts from the final state
+  (V, g, Vp, mu) that ``simulate`` returned. That is a
+  new ``simulate`` call: its noise stream is its own (stream 2 of ``SeedSequence(seed)``, counted
+  by run), and the OU variable and the refractory clock start afresh (OU at 0, no site
+  refractory), as in any call that starts from a given state.
+* A run has a bounded number of steps (``simulate`` needs one): :data:`HORIZON_FRAMES` frames,
+  at most :data:`HORIZON_STEPS` steps. When it ends the producer starts the next run from its
+  final state, as after a change.
+* Across runs the time-dependent inputs keep the clock of the play session: alpha(t), D(t) and
+  sigma(t) through :class:`Shifted` on the step grid (the values of one long call, bit for bit,
+  on a ramp too), the release times as t_i' = (k_i - K) dt, with k_i the step at which one long
+  run releases site i (:func:`release_steps`) and 0 for a site released already (released at
+  the run's first step: its gain stays 0).
+* Delay (tau > 0) is not offered: the public API carries no delay history into a run.
 
 The closed loop (``Settings.closed_loop``: the sentinel of Sec. 3.3 firing hormonal pulses,
-:class:`myometrium.analysis.sentinel.SentinelController`) needs state that outlives a call: the
-rolling windows' ring of the last N_win frames, the last W metric values and their Kendall pair
-count, the pulse times and the refractory clock. The run keeps one ``SentinelController`` alive
-and feeds it call by call (:class:`SentinelChain`), rather than copying its state out and back in
-at every call: the sentinel's own code is then the only code that updates that state, so the
-chained run cannot drift from what ``simulate(controller=SentinelController(...))`` does.
-:class:`SentinelChain` shows the sentinel the clock of one long run (step indices shifted by the
-steps already run), and :meth:`LiveRun.advance` ends a call at every multiple of the sentinel's
-decision stride (a frame that spans one is cut there), so the sentinel decides at the same steps
-as in one long call. Without noise the chained closed loop is the one long run, bit for bit: the
-V field, alpha(t), every window's tau_K and every pulse time (tests/test_explorer.py).
+:class:`myometrium.analysis.sentinel.SentinelController`) needs state that outlives a run when a
+setting changes (theta, the refractory time and the open-loop alpha(t) act on the running
+sentinel): the rolling windows' ring of the last N_win frames, the last W metric values and
+their Kendall pair count, the pulse times and the refractory clock. One ``SentinelController``
+lives for the whole play session inside :class:`SentinelChain`, the run's controller, which
+shows it the session's clock (each run's steps plus the step the run started at) and passes on
+the engine's decisions at the session's multiples of the sentinel's stride. The sentinel's own
+code is then the only code that updates that state, so the streamed closed loop is
+``simulate(controller=SentinelController(...))`` bit for bit: the V field, alpha(t), every
+window's tau_K and every pulse time (tests/test_explorer.py).
+
+Threads: the producer only computes (``simulate``, the frame's copies and a few scalars); every
+Bokeh model update stays in the caller's (the server's document) thread. :meth:`LiveRun.close`
+(and a reset, and the LiveRun's collection) stops the producer and joins it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import queue
+import threading
+import weakref
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 
 from ..analysis.sentinel import SentinelController, SentinelParams
 from ..controllers import AbstractController
 from ..engine import DEFAULT_P_TH, simulate, tissues_for
 from ..errors import ParameterError
-from ..live import RunningStats
+from ..live import FrameStream, RunningStats
 from ..model.stability import max_stable_dt
 from ..observers import AbstractObserver, RunInfo
 from ..params import (
@@ -73,8 +87,8 @@ from ..params import (
 )
 from ..tissue import Tissue, member_rng, realise_control_map
 
-__all__ = ["REALISATION_KEYS", "RELEASE_KEYS", "LiveRun", "SentinelChain", "Settings", "Shifted",
-           "release_steps"]
+__all__ = ["HORIZON_FRAMES", "HORIZON_STEPS", "REALISATION_KEYS", "RELEASE_KEYS", "LiveRun", "SentinelChain",
+           "Settings", "Shifted", "release_steps"]
 
 #: Settings that define the quenched realisation: changing one draws a new tissue and restarts.
 REALISATION_KEYS = ("L", "nc", "f", "seed")
@@ -86,8 +100,20 @@ RELEASE_KEYS = ("release", "release_t0", "release_t1", "release_speed")
 #: The explorer's release kinds (``"map"``, an array of times, has no control on the page).
 RELEASES = ("none", "uniform", "front")
 
-#: Allowed value of a parameter whose state a fresh ``simulate`` call re-initialises.
-NOT_CARRIED = "0 in the explorer (its state is not carried across frames)"
+#: Frames of one ``simulate`` run of the stream, at most (then the next run starts from its
+#: final state). 2^16 frames is over an hour of play at 15 frames a second; the bound keeps the
+#: engine's per-run set-up (its chunk boundaries, the check of D(t) and sigma(t) at every stage
+#: time of the run) small.
+HORIZON_FRAMES = 2**16
+
+#: Steps of one run, at most (a long frame makes fewer frames a run).
+HORIZON_STEPS = 10**7
+
+#: With the closed loop on, a run is also short enough that at most this many pulses can fire in
+#: it: the engine checks the RK4 step bound once a run, against the open-loop maximum plus one
+#: lift per possible pulse (:meth:`SentinelChain.maximum`), and a bound over an hour of pulses
+#: would be the gain of no run.
+PULSES_PER_RUN = 64
 
 #: Sentinel parameters that act on the running sentinel; a change of any other one (or of dt)
 #: starts a new sentinel (kappa and w would rewrite the lift of the pulses already fired, the
@@ -190,9 +216,12 @@ class Settings:
       the same way (``sigma_t0``, ``sigma_ramp``; ``SimulationConfig.sigma_schedule``), and a
       spatial correlation length ``ell_n`` (:class:`~myometrium.params.NoiseParams`).
 
-    ``tau_n`` (the noise's correlation time) and ``refractory_t`` (the refractory controller) must
-    be 0: their state (the Ornstein-Uhlenbeck variable, the crossing clock) lives inside one
-    ``simulate`` call, which a chain of calls would restart at every frame.
+    Noise in time and the refractory controller: ``tau_n`` the correlation time of an
+    Ornstein-Uhlenbeck forcing (0: white), normalised by ``ou_scale``
+    (:class:`~myometrium.params.NoiseParams`); ``refractory_t`` > 0 disables a site's control
+    for that time after V crosses ``refractory_V`` upward (:class:`~myometrium.params.ControlMapParams`).
+    Their state (the OU variable, the crossing clock) lives inside one ``simulate`` run: it runs
+    on through the frames of a play session and starts afresh when a change starts a new run.
     """
 
     L: int = 64
@@ -224,7 +253,9 @@ class Settings:
     sigma_ramp: float = 100.0
     ell_n: float = 0.0
     tau_n: float = 0.0
+    ou_scale: str = "intensity"
     refractory_t: float = 0.0
+    refractory_V: float = 0.5
 
     def replace(self, **kw) -> Settings:
         import dataclasses
@@ -233,9 +264,10 @@ class Settings:
 
     def config(self) -> SimulationConfig:
         """The :class:`SimulationConfig` of the run on its own clock: ``steps_per_frame`` steps,
-        window from 0, alpha(t), D(t) and sigma(t) from t = 0, the release map's parameters
-        (``simulate`` of ``replace(steps_per_frame=N).config()`` is the one long run of N steps,
-        noise aside: see :class:`LiveRun`).
+        window from 0, alpha(t), D(t) and sigma(t) from t = 0, the release map's and the
+        refractory controller's parameters, the noise's structure (``simulate`` of
+        ``replace(steps_per_frame=N).config()`` is the run of N steps that :class:`LiveRun`
+        plays after a reset, frame by frame).
 
         Raises :class:`myometrium.errors.ParameterError` for an invalid value."""
         n = self.steps_per_frame
@@ -243,15 +275,11 @@ class Settings:
             raise ParameterError("steps per frame", "an integer in [1, 10000]", n)
         if not isinstance(self.sentinel, SentinelParams):
             raise ParameterError("sentinel", "a SentinelParams instance", type(self.sentinel).__name__)
-        for name in ("tau_n", "refractory_t"):
-            v = getattr(self, name)
-            if v != 0:
-                raise ParameterError(name, NOT_CARRIED, v)
         return SimulationConfig(
             cell=CellParams(Cr=self.Cr),
             tissue=TissueParams(L=self.L, D=self.D, f=self.f, nc=self.nc),
             control=ControlParams(alpha=self.alpha, gamma=self.gamma, VT=self.VT),
-            noise=NoiseParams(sigma=self.sigma, ell_n=self.ell_n),
+            noise=NoiseParams(sigma=self.sigma, ell_n=self.ell_n, tau_n=self.tau_n, ou_scale=self.ou_scale),
             integration=IntegrationParams(dt=self.dt, steps=int(n), equilibration=0),
             schedule=self.schedule(),
             seed=self.seed,
@@ -292,15 +320,17 @@ class Settings:
         return self._ramp("sigma", self.sigma, self.sigma_target, self.sigma_t0, self.sigma_ramp, 100.0)
 
     def control_map(self) -> ControlMapParams:
-        """The release of the control (:class:`~myometrium.params.ControlMapParams`; its own
-        checks: ``release_t1 >= release_t0`` for the uniform draw, ``release_speed > 0``)."""
+        """The release of the control and the refractory controller
+        (:class:`~myometrium.params.ControlMapParams`; its own checks: ``release_t1 >= release_t0``
+        for the uniform draw, ``release_speed > 0``, ``refractory_t >= 0``)."""
         if self.release not in RELEASES:
             raise ParameterError("release", "one of " + ", ".join(RELEASES), self.release)
+        refr = {"refractory_t": self.refractory_t, "refractory_V": self.refractory_V}
         if self.release == "none":  # the times are not read
-            return ControlMapParams()
+            return ControlMapParams(**refr)
         return ControlMapParams(release=self.release, release_t0=self.release_t0,
                                 release_t1=self.release_t1 if self.release == "uniform" else 0.0,
-                                release_speed=self.release_speed)
+                                release_speed=self.release_speed, **refr)
 
 
 class _OpenLoop(AbstractSchedule):
@@ -320,8 +350,8 @@ class _OpenLoop(AbstractSchedule):
 
 
 class _Continued(AbstractObserver):
-    """The sentinel's rolling windows seen through a chain of calls: set up on the first call only,
-    step indices shifted to the chain's clock."""
+    """The sentinel's rolling windows seen through the runs of a play session: set up in the first
+    run only, step indices shifted to the session's clock (the run's steps plus its first step)."""
 
     def __init__(self, chain: SentinelChain, inner: AbstractObserver) -> None:
         self.chain = chain
@@ -336,34 +366,36 @@ class _Continued(AbstractObserver):
             self._set = True
 
     def update(self, first_step: int, data, active: np.ndarray) -> None:
-        self.inner.update(self.chain.k + first_step, data, active)
+        self.inner.update(self.chain.origin + first_step, data, active)
 
     def result(self):
         return self.inner.result()
 
 
 class SentinelChain(AbstractController):
-    """One :class:`~myometrium.analysis.sentinel.SentinelController` carried across many
-    :func:`simulate` calls.
+    """One :class:`~myometrium.analysis.sentinel.SentinelController` carried across the
+    :func:`simulate` runs of a play session.
 
-    The engine counts each call's steps from 0, and starts a call's controller and observers
-    afresh. This controller keeps one sentinel for all the calls: it starts the sentinel and its
-    rolling windows on the first call only, shows them the chain's clock (each call's step
-    indices plus :attr:`k`, the steps run before it; :meth:`advanced` moves it on), and asks the
-    engine for a single decision, at the end of each call, which it passes on when the chain's
-    step is a multiple of the sentinel's stride. A caller therefore ends its calls at those
-    multiples (:meth:`LiveRun.advance` does): then the sentinel reads the same frames, decides at
-    the same steps and sets the same gains as in one long call.
+    The engine counts each run's steps from 0 and starts a run's controller and observers afresh.
+    This controller keeps one sentinel for all the runs: it starts the sentinel and its rolling
+    windows in the first run only and shows them the session's clock, each run's step indices
+    plus :attr:`origin`, the session's step at which the run started (:meth:`begin` sets it). The
+    engine decides at the multiples of this controller's :attr:`stride` on the run's clock; the
+    stride is the greatest common divisor of the sentinel's stride S and ``origin mod S`` (S when
+    the run starts on a multiple of S), so the run's chunk boundaries include every step of the
+    session that is a multiple of S, and :meth:`decide` passes the engine's decision on exactly
+    there. The sentinel then reads the same frames, decides at the same steps and sets the same
+    gains as in one long call.
 
     Parameters
     ----------
     params : SentinelParams
     schedule : AbstractSchedule
-        The open-loop alpha(t) on the chain's clock (:attr:`open_loop`; replace
-        ``open_loop.schedule`` to change it while the sentinel runs).
+        The open-loop alpha(t) on the session's clock (:attr:`open_loop`; replace
+        ``open_loop.schedule`` between runs to change it while the sentinel lives on).
     k0 : int
-        The chain's step at the first call (the sentinel's clock starts there: its windows count
-        frames from it, its pulse times and the open-loop schedule are read on the chain's clock).
+        The session's step at the first run (the sentinel's clock starts there: its windows count
+        frames from it, its pulse times and the open-loop schedule are read on the session's clock).
 
     References
     ----------
@@ -373,15 +405,21 @@ class SentinelChain(AbstractController):
     def __init__(self, params: SentinelParams, schedule: AbstractSchedule, k0: int = 0) -> None:
         self.sentinel = SentinelController(params)
         self.open_loop = _OpenLoop(schedule)
-        self.k0 = self.k = int(k0)
-        self.stride = 0
+        self.k0 = self.origin = int(k0)
+        self.stride = self.sentinel.stride
         self._obs = tuple(_Continued(self, o) for o in self.sentinel.observers)
         self._started = False
-        self._cache: tuple[int, int, np.ndarray] | None = None
 
     @property
     def observers(self):
         return self._obs
+
+    def begin(self, origin: int) -> None:
+        """The next run starts at the session's step ``origin``."""
+        self.origin = int(origin)
+        S = int(self.sentinel.stride)
+        r = self.origin % S
+        self.stride = S if r == 0 else math.gcd(S, r)
 
     def start(self, schedules, dt: float, info: RunInfo) -> None:
         if not self._started:
@@ -389,56 +427,195 @@ class SentinelChain(AbstractController):
             self._started = True
         elif float(dt) != self.sentinel.dt:
             raise ParameterError("dt", f"the sentinel's dt ({self.sentinel.dt:g}; start a new sentinel)", dt)
-        self.stride = int(info.steps)  # one decision: at the call's end
-        self._cache = None
 
     def table(self, k0: int, n: int) -> np.ndarray:
-        c = self._cache
-        if c is not None and c[0] == k0 and c[1] == n:
-            return c[2]
-        return self.sentinel.table(self.k + k0, n)
+        return self.sentinel.table(self.origin + k0, n)
 
     def maximum(self, steps: int) -> float:
-        # No decision before a call's last step: the gains of the call are its table. The bound
-        # is that table's maximum rounded up to a multiple of 2^-6, so that the step bound the
-        # engine computes from it (cached on its value) is computed again only when alpha has
-        # moved by that much, not at every call of a ramp or a pulse.
-        tab = self.sentinel.table(self.k, steps)
-        self._cache = (0, steps, tab)
-        return math.ceil(float(np.max(tab)) * 64.0) / 64.0
+        """A bound of alpha over the run's ``steps``: the open-loop maximum over the run (sampled
+        at 2,049 times, as :meth:`myometrium.controllers.ScheduleGains.maximum`) plus one lift
+        (:attr:`SentinelParams.lift`) per pulse fired so far and per pulse that can fire in the run
+        (one per decision, at most one per refractory time), or the cap; rounded up to a multiple
+        of 2^-6 (the engine's step bound is cached on its value)."""
+        p, dt = self.sentinel.params, self.sentinel.dt
+        t = np.linspace(self.origin * dt, (self.origin + steps) * dt, 2049)
+        base = float(np.max(self.open_loop.alpha(t)))
+        n_dec = steps // p.stride + 1
+        n_run = n_dec if p.refractory <= 0 else min(n_dec, int(steps * dt // p.refractory) + 1)
+        fired = sum(len(x) for x in self.sentinel._pulses)
+        bound = base + (fired + n_run) * p.lift
+        if p.alpha_max is not None:
+            bound = min(bound, p.alpha_max)
+        return math.ceil(bound * 64.0) / 64.0
 
     def decide(self, k: int, active: np.ndarray) -> None:
-        K = self.k + k
+        K = self.origin + k
         if K % self.sentinel.stride == 0:
             self.sentinel.decide(K, active)
 
     def result(self):
         import xarray as xr
 
-        return xr.Dataset()  # the chain's records come out through drain(), call by call
+        return xr.Dataset()  # the chain's records come out through the sentinel's drain(), frame by frame
 
-    def advanced(self, n: int) -> None:
-        """A call of ``n`` steps has run: move the chain's clock on."""
-        self.k += int(n)
-
-    def alpha_now(self) -> float:
-        """alpha at the chain's current step (open loop plus every pulse so far)."""
-        return float(self.sentinel.table(self.k, 0)[0, 0])
+    def alpha_at(self, K: int) -> float:
+        """alpha at the session's step ``K`` (open loop plus every pulse so far)."""
+        return float(self.sentinel.table(int(K), 0)[0, 0])
 
     @property
     def first_tau_step(self) -> int:
-        """The chain's step of the sentinel's first tau_K (its W-th window's end)."""
+        """The session's step of the sentinel's first tau_K (its W-th window's end)."""
         p = self.sentinel.params
         return self.k0 + p.window + (p.W - 1) * p.ews_stride
 
-    def next_decision(self) -> int:
-        """Steps from the chain's current step to the sentinel's next decision (1 .. stride)."""
-        st = self.sentinel.stride
-        return st - self.k % st
+
+class _Stop(AbstractObserver):
+    """The stream's ``until`` observer and hand-over: after each chunk the engine calls
+    :meth:`finished`; at a frame's end (a frame the :class:`~myometrium.live.FrameStream` took in
+    the chunk) it puts the frame into the queue, then waits for the credit of the next frame; it
+    says "finished" when the stream is asked to stop, at a frame's end only, so that a run ends
+    on a frame."""
+
+    fields = ("V",)
+
+    def __init__(self, stream: _Stream, stride: int) -> None:
+        self.stream = stream
+        self.stride = int(stride)
+
+    def update(self, first_step, data, active) -> None:
+        pass  # the frames come through the FrameStream
+
+    def result(self):
+        import xarray as xr
+
+        return xr.Dataset()
+
+    def finished(self):
+        st = self.stream
+        if not st.taken:
+            return None  # inside a frame (a chunk cut at a sentinel decision): no stop here
+        for step, V, mu in st.taken:
+            st.emit(step, V, mu)
+        st.taken.clear()
+        return np.array([not st.credit()])
+
+
+class _Stream:
+    """One play session's producer thread and its hand-over queue.
+
+    The thread runs ``simulate`` runs back to back (:data:`HORIZON_FRAMES` frames each) from
+    ``state`` at the session's step ``K``; each frame goes into :attr:`frames` against one credit
+    (:meth:`give`), so at most ``ahead`` frames wait there unrequested. After a stop (or an
+    error) the queue ends with ``("end", state, K, runs)``: the final state, its step, and the
+    number of runs of the session so far."""
+
+    def __init__(self, owner: LiveRun, ahead: int) -> None:
+        s = owner.settings
+        self.settings = s
+        self.tissue = owner.tissue
+        self.k_release = owner._k_release
+        self.state = np.array(owner.state)
+        self.K = owner.run_step
+        self.runs = owner.runs
+        self.chain = owner.chain
+        self.backend = owner.backend
+        self.threads = numba.get_num_threads()
+        self.frames: queue.Queue = queue.Queue()
+        self.taken: list = []
+        self.stop = threading.Event()
+        self._credits = threading.Semaphore(int(ahead))
+        self.origin = self.K  # the step the current run started at
+        self.thread = threading.Thread(target=self._produce, name="myometrium-stream", daemon=True)
+        self.thread.start()
+
+    def give(self) -> None:
+        """One more frame may be computed."""
+        self._credits.release()
+
+    def credit(self) -> bool:
+        """Wait for a credit; False when the stream is asked to stop first."""
+        while not self.stop.is_set():
+            if self._credits.acquire(timeout=0.05):
+                return True
+        return False
+
+    def emit(self, k: int, V: np.ndarray, mu: np.ndarray) -> None:
+        """Put the frame after the run's step ``k`` into the queue, with what the page shows
+        beside it, evaluated for the run that computed it."""
+        s, K = self.settings, self.origin + int(k)
+        t = np.array([K * s.dt])
+        item = {"step": K, "V": V, "mu": mu, "n_ctrl": float((self.tissue.controlled & (self.k_release > K)).mean())}
+        d, g = s.D_schedule(), s.sigma_schedule()
+        item["D"] = s.D if d is None else float(d.alpha(t)[0])
+        item["sigma"] = s.sigma if g is None else float(g.alpha(t)[0])
+        if self.chain is None:
+            item["alpha"] = float(s.schedule().alpha(t)[0])
+        else:
+            item["alpha"] = self.chain.alpha_at(K)
+            item["records"] = self.chain.sentinel.drain()
+        self.frames.put(("frame", item))
+
+    def _take(self, step: int, frame) -> None:
+        self.taken.append((int(step), np.array(frame["V"]), np.array(frame["mu"])))
+
+    def _run(self) -> int:
+        """One ``simulate`` run from (``state``, ``K``); the steps it ran."""
+        s = self.settings
+        spf = s.steps_per_frame
+        n = max(1, min(HORIZON_FRAMES, HORIZON_STEPS // spf))
+        if self.chain is not None:  # at most PULSES_PER_RUN pulses in a run (see PULSES_PER_RUN)
+            p = self.chain.sentinel.params
+            per = max(int(p.stride), math.ceil(p.refractory / s.dt))
+            n = max(1, min(n, PULSES_PER_RUN * per // spf))
+        cfg = dataclasses.replace(_call_config(s), integration=dataclasses.replace(
+            _call_config(s).integration, steps=n * spf))
+        self.origin = K = self.K
+        t0 = K * s.dt
+        tissue = _run_tissue(self.tissue, self.k_release, self.state, K, s.dt)
+        keys = None if self.runs == 0 else [_noise_key(s.seed, self.runs)]
+        kw = {"controller": self.chain} if self.chain is not None else {}
+        if self.chain is not None:
+            self.chain.begin(K)
+            self.chain.open_loop.schedule = s.schedule()
+            sched = self.chain.open_loop
+        else:
+            sched = Shifted(s.schedule(), t0, s.dt)
+        ds = simulate(cfg, tissues=[tissue], schedules=[sched], member_ids=[0], noise_keys=keys,
+                      observers=[FrameStream(self._take, fields=("V", "mu"), stride=spf)],
+                      until=_Stop(self, spf), chunk=spf, backend=self.backend,
+                      **_drive_schedules(s, t0), **kw)
+        self.runs += 1
+        done = int(ds["steps_done"].values[0])
+        self.state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
+        self.K = K + done
+        return done
+
+    def _produce(self) -> None:
+        numba.set_num_threads(self.threads)  # Numba's thread count is the calling thread's
+        try:
+            if self.credit():
+                while not self.stop.is_set():
+                    self._run()
+        except Exception as exc:  # noqa: BLE001 -- handed to the page's thread, which raises it
+            self.frames.put(("error", exc))
+        finally:
+            self.frames.put(("end", self.state, self.K, self.runs))
+
+    def close(self) -> None:
+        self.stop.set()
+        if self.thread is not threading.current_thread():
+            self.thread.join()
+
+
+def _stop_holder(holder: list) -> None:
+    st = holder[0]
+    if st is not None:
+        st.stop.set()
 
 
 class LiveRun:
-    """A lattice advanced frame by frame.
+    """A lattice played frame by frame: one long :func:`simulate` run per play session, its
+    frames streamed from a producer thread (see the module's notes).
 
     Parameters
     ----------
@@ -446,8 +623,24 @@ class LiveRun:
     history : int
         Frames kept for the V(t) of a clicked site (a ring; memory does not grow with the run).
     backend : str
-        Passed to :func:`simulate`. ``"sweep"`` (one thread) by default: a call of ten steps at
-        L = 64 is too short to repay a parallel region's start per step on a loaded machine.
+        Passed to :func:`simulate`. ``"sweep"`` (one thread) by default: one frame's chunk of ten
+        steps at L = 64 is too short to repay a parallel region's start on a loaded machine.
+    ahead : int
+        Frames the producer may compute before they are asked for (>= 0). 0 (the default): a
+        frame is computed when :meth:`advance` asks for it, so a change acts from the next frame
+        and a paused page has no frame computed in advance. A frame at L = 64 (ten steps) takes
+        well under a millisecond and the page's own work tens of them (BENCHMARKS.md), so
+        computing ahead buys the page no frame rate; with ``ahead`` > 0 the frames computed
+        before a change are still handed out first (the change acts ``ahead`` frames later).
+
+    Attributes
+    ----------
+    step, t : the session's step and time of the last frame handed out.
+    V, mu : that frame's fields (L, L).
+    state : (4, L, L) the full state (V, g, Vp, mu) at :attr:`run_step`, where the next run
+        starts: the realisation's initial state, or the final state of the last run.
+    runs : the ``simulate`` runs of the session so far (the first one after a reset has the
+        member's own noise key; run r > 0 has its own key, :func:`_noise_key`).
 
     Examples
     --------
@@ -455,28 +648,66 @@ class LiveRun:
     >>> frame = run.advance()
     >>> frame["step"], frame["V"].shape
     (5, (8, 8))
+    >>> run.close()
     """
 
-    def __init__(self, settings: Settings, history: int = 600, backend: str = "sweep") -> None:
+    def __init__(self, settings: Settings, history: int = 600, backend: str = "sweep", ahead: int = 0) -> None:
+        if isinstance(ahead, bool) or not isinstance(ahead, (int, np.integer)) or ahead < 0:
+            raise ParameterError("ahead", "an integer >= 0", ahead)
         self.history = int(history)
         self.backend = backend
+        self.ahead = int(ahead)
         self.settings = settings
+        self._holder: list = [None]  # the running stream, stopped if this LiveRun is collected
+        weakref.finalize(self, _stop_holder, self._holder)
         self.reset(settings)
+
+    # ------------------------------------------------------------------ the stream
+    @property
+    def _stream(self) -> _Stream | None:
+        return self._holder[0]
+
+    def _end_stream(self, keep: bool) -> None:
+        """Stop the producer and join it; the frames it computed stay to be handed out (``keep``)
+        or are dropped; the next run starts from its final state."""
+        st = self._stream
+        if st is None:
+            return
+        st.close()
+        self._holder[0] = None
+        while True:  # the frames computed, an error (the run it ended is dropped), the end
+            item = st.frames.get_nowait()
+            if item[0] == "frame" and keep:
+                self._pending.append(item[1])
+            elif item[0] == "end":
+                _, self.state, self.run_step, self.runs = item
+                break
+
+    def close(self) -> None:
+        """Stop the producer thread (if any) and join it. The run can be played on afterwards."""
+        self._end_stream(keep=True)
+
+    @property
+    def streaming(self) -> bool:
+        """Whether a producer thread is running."""
+        return self._stream is not None
 
     # ------------------------------------------------------------------ state
     def reset(self, settings: Settings | None = None) -> None:
         """A new realisation (from ``settings``' L, n_c, f, seed) at t = 0."""
-        if settings is not None:
-            self.settings = settings
-        s = self.settings
+        s = settings if settings is not None else self.settings
         cfg = s.config()  # validates
+        self._end_stream(keep=False)
+        self.settings = s
         # member 0 of the run's config: the tissue (stream 0) and its release times (stream 2)
         self.tissue = tissues_for(cfg, [0])[0]
         self._set_release(self.tissue.release)
         _check_D_bound(s, self.tissue)
         self.state = np.array(self.tissue.init)
-        self.step = 0
-        self.calls = 0
+        self.V, self.mu = self.state[0].copy(), self.state[3].copy()
+        self.step = self.run_step = 0
+        self.runs = 0
+        self._pending: deque = deque()
         self.stats = RunningStats(s.L, s.t_window, DEFAULT_P_TH)
         self._ring = np.zeros((self.history, s.L, s.L), dtype=np.float32)
         self._ring_t = np.full(self.history, np.nan)
@@ -487,27 +718,11 @@ class LiveRun:
         self.tissue = self.tissue.with_control(release=release)
         self._k_release = release_steps(release, self.settings.dt)
 
-    def _call_tissue(self, state: np.ndarray) -> Tissue:
-        """The tissue of a call from the current step K, starting at ``state``: the release times
-        t_i' = (k_i - K) dt on the call's clock, 0 for a site released already (released again at
-        the call's first step: its gain stays 0), so that the call releases each site at the step
-        of one long run (k_i from :func:`release_steps`)."""
-        t = self.tissue
-        k = self._k_release
-        rel = np.where(np.isfinite(k), np.maximum(k - self.step, 0.0) * self.settings.dt, np.inf)
-        return Tissue(t.n_p, t.ctrl, state, t.gain, rel)
-
     def controlled_fraction(self) -> float:
         """n_c(t): the fraction of the lattice's sites that are in the controlled set C and not yet
         released at the current step K (k_i > K: a site with k_i = K is released at the start of
         the next step); n_c of the realisation before any release."""
         return float((self.tissue.controlled & (self._k_release > self.step)).mean())
-
-    def _drive_schedules(self, s: Settings, t0: float) -> dict:
-        """D(t) and sigma(t) of a call from time ``t0`` (:class:`Shifted` on the step grid)."""
-        d, g = s.D_schedule(), s.sigma_schedule()
-        return {"D_schedules": [Constant(s.D) if d is None else Shifted(d, t0, s.dt)],
-                "sigma_schedules": [Constant(s.sigma) if g is None else Shifted(g, t0, s.dt)]}
 
     def drive_now(self) -> tuple[float, float]:
         """(D, sigma) at the current time."""
@@ -516,12 +731,16 @@ class LiveRun:
         return (s.D if d is None else float(d.alpha(t)[0]), s.sigma if g is None else float(g.alpha(t)[0]))
 
     def _new_chain(self, s: Settings) -> SentinelChain | None:
-        """A new sentinel from the current step (None with the loop off)."""
+        """A new sentinel from the step the next run starts at (None with the loop off)."""
         self._tau_K = math.nan
-        return SentinelChain(s.sentinel, s.schedule(), self.step) if s.closed_loop else None
+        return SentinelChain(s.sentinel, s.schedule(), self.run_step) if s.closed_loop else None
 
     def update(self, settings: Settings) -> bool:
-        """Apply new settings; return True when they need (and got) a new realisation."""
+        """Apply new settings; return True when they need (and got) a new realisation.
+
+        Any change but the statistics' window ends the running ``simulate`` run: the frames it
+        has computed are still handed out, and the next run starts from its final state with the
+        new settings."""
         old = self.settings
         settings.config()  # validate before anything changes
         if any(getattr(old, k) != getattr(settings, k) for k in REALISATION_KEYS):
@@ -530,6 +749,10 @@ class LiveRun:
         _check_D_bound(settings, self.tissue)
         if settings.t_window != old.t_window:
             self.stats.t_window = float(settings.t_window)
+        if settings.replace(t_window=old.t_window) == old:
+            self.settings = settings
+            return False
+        self._end_stream(keep=True)
         if settings.dt != old.dt or any(getattr(old, k) != getattr(settings, k) for k in RELEASE_KEYS):
             cmap = settings.control_map()
             self.settings = settings  # the release steps are counted in the new dt
@@ -551,86 +774,57 @@ class LiveRun:
     def t(self) -> float:
         return self.step * self.settings.dt
 
-    def _noise_key(self) -> np.uint64:
-        ss = np.random.SeedSequence(int(self.settings.seed), spawn_key=(0, 2, self.calls))
-        return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
-
     # ------------------------------------------------------------------ stepping
     def advance(self) -> dict:
-        """Run ``steps_per_frame`` steps; return the new frame and the running statistics.
+        """The next frame (``steps_per_frame`` steps on) and the running statistics.
 
         Raises the engine's errors (:class:`myometrium.errors.UnstableTimeStepError` for a step
-        above the RK4 bound, :class:`myometrium.errors.SimulationDiverged`) with the state left
-        as it was (with the closed loop on, as it was after the frame's calls that ran: the
-        sentinel has seen those)."""
-        s = self.settings
-        if self.chain is not None:
-            return self._advance_closed()
-        cfg = _call_config(s)
-        t0 = self.t
-        ds = simulate(cfg, tissues=[self._call_tissue(self.state)], schedules=[Shifted(s.schedule(), t0, s.dt)],
-                      member_ids=[0], noise_keys=[self._noise_key()], backend=self.backend,
-                      **self._drive_schedules(s, t0))
-        self.state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
-        self.step += cfg.integration.steps
-        self.calls += 1
-        return self._frame(cfg.integration.steps, float(s.schedule().alpha(np.array([self.t]))[0]))
+        above the RK4 bound, :class:`myometrium.errors.SimulationDiverged`) in this thread; the
+        run then starts again, at the next call, from the state where the failed ``simulate`` run
+        started (:attr:`state`, :attr:`run_step`; the clock goes back there)."""
+        if not self._pending:
+            st = self._stream
+            if st is None:
+                st = _Stream(self, self.ahead)
+                self._holder[0] = st
+            st.give()
+            item = st.frames.get()
+            if item[0] == "error":
+                st.close()
+                self._holder[0] = None
+                end = st.frames.get()
+                _, self.state, self.run_step, self.runs = end
+                self.step = min(self.step, self.run_step)
+                raise item[1]
+            self._pending.append(item[1])
+        return self._frame(self._pending.popleft())
 
-    def _frame(self, n: int, alpha: float) -> dict:
-        """Push a frame of ``n`` steps (the state now) to the statistics and the ring."""
-        V, mu = self.state[0], self.state[3]
-        self.stats.push(V, mu, dt_frame=n * self.settings.dt)
+    def _frame(self, item: dict) -> dict:
+        """Hand out a frame: the statistics, the ring and what the page shows."""
+        s = self.settings
+        n = item["step"] - self.step
+        self.step = item["step"]
+        self.V, self.mu = item["V"], item["mu"]
+        self.stats.push(self.V, self.mu, dt_frame=n * s.dt)
         i = self._n % self.history
-        self._ring[i] = V
+        self._ring[i] = self.V
         self._ring_t[i] = self.t
         self._n += 1
-        D, sigma = self.drive_now()
-        return {
-            "step": self.step, "t": self.t, "V": V, "mu": mu, "alpha": alpha,
-            "f_o": self.stats.f_o, "mu_bar": self.stats.mu_bar, "power": self.stats.power_mean,
-            "D": D, "sigma": sigma, "n_ctrl": self.controlled_fraction(),
-        }
-
-    def _advance_closed(self) -> dict:
-        """A frame with the sentinel on: one call per stretch between its decisions.
-
-        The frame's dict adds the sentinel's records since the last frame (``tau_t``, ``tau``: each
-        new window's end time and tau_K, NaN before W windows; ``pulses``: the new pulse times) and
-        ``tau_K``, the latest tau_K (NaN before W windows), and ``tau_first_t``, the time of the
-        sentinel's first tau_K."""
-        s, chain = self.settings, self.chain
-        n_frame = s.steps_per_frame
-        s.config()  # validates
-        sched = s.schedule()
-        chain.open_loop.schedule = sched
-        state, done = self.state, 0
-        tau_t, tau, pulses = [], [], []
-        try:
-            while done < n_frame:
-                n = min(n_frame - done, chain.next_decision())
-                cfg = _call_config(s.replace(steps_per_frame=n))
-                tissue = self._call_tissue(state)
-                # chunk=n: the observers' frame buffer holds this call's n frames, not 1,024
-                ds = simulate(cfg, tissues=[tissue], schedules=[chain.open_loop], member_ids=[0],
-                              noise_keys=[self._noise_key()], backend=self.backend, controller=chain, chunk=n,
-                              **self._drive_schedules(s, self.t))
-                state = np.stack([ds[v].values[0] for v in ("V", "g", "Vp", "mu")])
-                chain.advanced(n)
-                self.calls += 1
-                done += n
-                self.step += n
-                rec = chain.sentinel.drain()
-                tau_t.extend((rec["window_end_step"] * s.dt).tolist())
-                tau.extend(rec["tau"][0].tolist())
-                pulses.extend((rec["pulse_step"] * s.dt).tolist())
-        finally:
-            # a call that raised left the state of the calls before it (the sentinel has seen them)
-            self.state = state
-        fr = self._frame(done, chain.alpha_now())
-        if tau:
-            self._tau_K = tau[-1]
-        fr.update(tau_t=tau_t, tau=tau, pulses=pulses, tau_K=self._tau_K,
-                  tau_first_t=chain.first_tau_step * s.dt)
+        fr = {"step": self.step, "t": self.t, "V": self.V, "mu": self.mu, "alpha": item["alpha"],
+              "f_o": self.stats.f_o, "mu_bar": self.stats.mu_bar, "power": self.stats.power_mean,
+              "D": item["D"], "sigma": item["sigma"], "n_ctrl": item["n_ctrl"]}
+        rec = item.get("records")
+        if rec is not None:
+            # the sentinel's records since the last frame (tau_t, tau: each new window's end time
+            # and tau_K, NaN before W windows; pulses: the new pulse times), the latest tau_K and
+            # the time of the sentinel's first tau_K
+            tau = rec["tau"][0].tolist()
+            if tau:
+                self._tau_K = tau[-1]
+            chain = self.chain
+            first = chain.first_tau_step if chain is not None else self.step
+            fr.update(tau_t=(rec["window_end_step"] * s.dt).tolist(), tau=tau,
+                      pulses=(rec["pulse_step"] * s.dt).tolist(), tau_K=self._tau_K, tau_first_t=first * s.dt)
         return fr
 
     def site_trace(self, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
@@ -643,10 +837,35 @@ class LiveRun:
         return self._ring_t[order].copy(), self._ring[order, y, x].astype(float)
 
 
+def _noise_key(seed: int, run: int) -> np.uint64:
+    """The noise key of run ``run`` > 0 of a play session (stream 2 of ``SeedSequence(seed)``,
+    counted by run): each run's increments are its own, repeatable from the seed."""
+    ss = np.random.SeedSequence(int(seed), spawn_key=(0, 2, int(run)))
+    return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
+
+
+def _run_tissue(tissue: Tissue, k_release: np.ndarray, state: np.ndarray, K: int, dt: float) -> Tissue:
+    """The tissue of a run from the session's step K, starting at ``state``: the release times
+    t_i' = (k_i - K) dt on the run's clock, 0 for a site released already (released again at the
+    run's first step: its gain stays 0), so that the run releases each site at the step of one
+    long run (k_i from :func:`release_steps`)."""
+    rel = np.where(np.isfinite(k_release), np.maximum(k_release - K, 0.0) * dt, np.inf)
+    return Tissue(tissue.n_p, tissue.ctrl, state, tissue.gain, rel)
+
+
+def _drive_schedules(s: Settings, t0: float) -> dict:
+    """D(t) and sigma(t) of a run from time ``t0`` (:class:`Shifted` on the step grid)."""
+    d, g = s.D_schedule(), s.sigma_schedule()
+    return {"D_schedules": [Constant(s.D) if d is None else Shifted(d, t0, s.dt)],
+            "sigma_schedules": [Constant(s.sigma) if g is None else Shifted(g, t0, s.dt)]}
+
+
 def _call_config(s: Settings) -> SimulationConfig:
-    """The config of one call: the run's, with the release times on the call's tissue (the engine
-    takes them from there when tissues are given) and D(t), sigma(t) passed shifted."""
-    return dataclasses.replace(s.config(), control_map=ControlMapParams(), D_schedule=None, sigma_schedule=None)
+    """The config of one run: the session's, with the release times on the run's tissue (the
+    engine takes them from there when tissues are given; the refractory controller stays in the
+    control map) and D(t), sigma(t) passed shifted."""
+    cm = ControlMapParams(refractory_t=s.refractory_t, refractory_V=s.refractory_V)
+    return dataclasses.replace(s.config(), control_map=cm, D_schedule=None, sigma_schedule=None)
 
 
 def _check_D_bound(s: Settings, tissue: Tissue) -> None:
