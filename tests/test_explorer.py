@@ -831,6 +831,59 @@ def test_pathways_in_chromium(server, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's Chromium (/usr/bin/chromium) is not installed; "
+                    ".ci/run installs it (apt-get install chromium)")
+def test_refractory_preset_in_chromium(server, tmp_path):
+    """The preset with the refractory controller (and tau_n set on the page) plays without
+    console errors: the picture and the traces update, the fields show the preset's values, and
+    a negative tau_n shows its one-line message."""
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    n_pts = "() => Bokeh.documents[0].get_model_by_name('traces').data.t.length"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 1400})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(server)
+            _wait_text(page, ".w-status", r"t = 0\.0", 120)
+            page.locator(".w-preset select").first.select_option(REFRACTORY_PRESET)
+            _wait_text(page, ".w-status", r"new realisation: L = 64, n_c = 0\.7,", 60)
+            assert float(page.locator(".w-refractory_t input").first.input_value()) == 100.0
+            tau = page.locator(".w-tau_n input").first
+            tau.fill("2")
+            tau.press("Enter")
+            page.wait_for_timeout(500)
+            canvas = page.locator(".w-lattice").first
+            before = canvas.screenshot()
+            page.locator(".w-play button").click()
+            page.wait_for_function(f"() => ({n_pts})() >= 15", timeout=600_000)
+            page.locator(".w-play button").click()
+            page.wait_for_timeout(500)
+            assert canvas.screenshot() != before
+            n = page.evaluate(n_pts)
+            d = page.evaluate("() => Bokeh.documents[0].get_model_by_name('traces').data")
+            assert d["t"][-1] == pytest.approx(n * 1.0)  # 10 steps a frame, one continuous clock
+            assert all(x == 0.05 for x in d["sigma"])
+            tau.fill("-1")
+            tau.press("Enter")
+            txt = _wait_text(page, ".w-message", r"tau_n must be in \[0, 1e\+06\]; got -1\.0", 60)
+            assert "\n" not in txt.strip()
+            tau.fill("2")
+            tau.press("Enter")
+            page.wait_for_timeout(500)
+            page.locator(".w-step button").click()
+            page.wait_for_function(f"() => ({n_pts})() == {n + 1}", timeout=60_000)
+            assert _shadow_text(page, ".w-message").strip() == ""
+            page.screenshot(path=str(tmp_path / "refractory.png"))
+        finally:
+            browser.close()
+    assert errors == []
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PATHWAY_PRESETS)
 def test_pathway_presets_cross_within_the_ramp(name):
     """Each pathway preset as played (L = 64, 20 steps a frame): quiescent when its pathway starts
