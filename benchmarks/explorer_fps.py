@@ -2,8 +2,9 @@
 
 Two numbers:
 
-* ``sim_only_1_thread`` / ``sim_only_2_threads``: :meth:`myometrium.app.session.LiveRun.advance` in a loop (one ``simulate`` call of
-  ``steps_per_frame`` steps plus the running statistics), no server;
+* ``sim_only_1_thread`` / ``sim_only_2_threads``: :meth:`myometrium.app.session.LiveRun.advance` in a loop (the
+  next frame of the play session's one long ``simulate`` run, computed in its producer thread, plus
+  the running statistics), no server;
 * ``browser``: ``myometrium explore`` served to Debian's Chromium (headless, through Playwright),
   Play pressed, and the image updates that reach the page counted in the page for ``--seconds``
   (a listener on the image's data source in BokehJS).
@@ -45,6 +46,7 @@ def sim_only(L: int, spf: int, seconds: float, threads: int, closed_loop: bool =
         per.append(time.perf_counter() - a)
         n += 1
         windows += len(fr.get("tau", ()))
+    run.close()
     per.sort()
     out = {"fps": n / (time.perf_counter() - t0), "advance_ms_median": 1e3 * per[len(per) // 2],
            "advance_ms_p90": 1e3 * per[int(0.9 * len(per))], "advance_ms_max": 1e3 * per[-1], "frames": n}
