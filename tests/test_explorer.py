@@ -367,6 +367,10 @@ def test_closed_loop_settings_act_on_or_restart_the_sentinel():
     run.close()
     with pytest.raises(ParameterError, match=r"theta must be <= 1; got 1\.5"):
         SentinelParams(theta=1.5)
+    # a frame is one chunk of the engine's, whose buffer holds 128 MiB of one field
+    with pytest.raises(ParameterError, match=r"steps per frame must be <= 1024 with the closed loop on at L = 128"):
+        s.replace(L=128, steps_per_frame=1025).config()
+    s.replace(L=128, steps_per_frame=1024).config()
 
 
 @pytest.mark.parametrize(("name", "value", "message"), [

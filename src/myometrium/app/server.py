@@ -554,7 +554,7 @@ def serve(
     ``threads``: Numba threads of this process (default 1; the run's producer thread uses the
     same number). A frame is one short kernel call (one chunk of the run), and each call opens
     the kernels' parallel region once: with two threads on a loaded two-core machine waiting for
-    the second thread to be scheduled cost ~14 ms a call (BENCHMARKS.md), more than the lattice's
+    the second thread to be scheduled cost ~8 ms a frame (BENCHMARKS.md), more than the lattice's
     ten steps themselves.
 
     Raises :class:`myometrium.errors.ParameterError` for a non-loopback ``host`` without

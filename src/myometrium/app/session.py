@@ -67,7 +67,7 @@ import numpy as np
 
 from ..analysis.sentinel import SentinelController, SentinelParams
 from ..controllers import AbstractController
-from ..engine import DEFAULT_P_TH, simulate, tissues_for
+from ..engine import DEFAULT_P_TH, RECORD_BUDGET, simulate, tissues_for
 from ..errors import ParameterError
 from ..live import FrameStream, RunningStats
 from ..model.stability import max_stable_dt
@@ -128,7 +128,7 @@ class Shifted(AbstractSchedule):
     With ``dt`` > 0, ``t0`` is read as a whole number of steps K = round(t0 / dt), and a time on
     the half-step grid of a call, t = (j / 2) dt, is read as ((j / 2) + K) dt: the very number the
     engine stamps on that stage in one long call (``(k0 + j / 2) dt``, :class:`myometrium.controllers.ScheduleGains`),
-    where t + t0 would differ from it at round-off. A chain of calls then sees the schedule's values
+    where t + t0 would differ from it at round-off. A sequence of runs then sees the schedule's values
     of one long call bit for bit, on a ramp too. Other times are read as t + t0.
 
     Parameters
@@ -203,7 +203,7 @@ class Settings:
     ``closed_loop``: the sentinel (``sentinel``, :class:`~myometrium.analysis.sentinel.SentinelParams`,
     its defaults those of the paper's closed loop) adds hormonal pulses to that alpha(t).
 
-    Pathways (each on the run's clock, continued across the chained calls by :class:`LiveRun`):
+    Pathways (each on the session's clock, continued across runs by :class:`LiveRun`):
 
     * coupling that changes: ``D_target`` (``None``: D constant) reached from ``D`` by a linear
       ramp of ``D_ramp`` time units starting at ``D_t0`` (:class:`~myometrium.params.BurnInRamp`
@@ -275,6 +275,12 @@ class Settings:
             raise ParameterError("steps per frame", "an integer in [1, 10000]", n)
         if not isinstance(self.sentinel, SentinelParams):
             raise ParameterError("sentinel", "a SentinelParams instance", type(self.sentinel).__name__)
+        if self.closed_loop and isinstance(self.L, (int, np.integer)) and self.L >= 1:
+            # the sentinel records every step: a frame is one chunk only if the engine's chunk
+            # buffer (RECORD_BUDGET bytes of one field) holds its steps
+            most = max(1, RECORD_BUDGET // (8 * int(self.L) ** 2))
+            if n > most:
+                raise ParameterError("steps per frame", f"<= {most} with the closed loop on at L = {self.L}", n)
         return SimulationConfig(
             cell=CellParams(Cr=self.Cr),
             tissue=TissueParams(L=self.L, D=self.D, f=self.f, nc=self.nc),
@@ -535,8 +541,8 @@ class _Stream:
     def credit(self) -> bool:
         """Wait for a credit; False when the stream is asked to stop first."""
         while not self.stop.is_set():
-            if self._credits.acquire(timeout=0.05):
-                return True
+            if self._credits.acquire(timeout=0.5):
+                return not self.stop.is_set()  # close() releases one to wake the thread
         return False
 
     def emit(self, k: int, V: np.ndarray, mu: np.ndarray) -> None:
@@ -603,6 +609,7 @@ class _Stream:
 
     def close(self) -> None:
         self.stop.set()
+        self._credits.release()
         if self.thread is not threading.current_thread():
             self.thread.join()
 
@@ -611,6 +618,7 @@ def _stop_holder(holder: list) -> None:
     st = holder[0]
     if st is not None:
         st.stop.set()
+        st.give()
 
 
 class LiveRun:
@@ -789,6 +797,10 @@ class LiveRun:
                 self._holder[0] = st
             st.give()
             item = st.frames.get()
+            if item[0] == "end":  # the stream stopped on its own (its LiveRun was being collected)
+                self._holder[0] = None
+                _, self.state, self.run_step, self.runs = item
+                return self.advance()
             if item[0] == "error":
                 st.close()
                 self._holder[0] = None
@@ -870,7 +882,7 @@ def _call_config(s: Settings) -> SimulationConfig:
 
 def _check_D_bound(s: Settings, tissue: Tissue) -> None:
     """Refuse a D(t) ramp whose larger end is above the RK4 step bound at ``s.dt`` (the engine
-    checks each call's steps only, so a ramp towards an unstable D would stop the run when it got
+    checks each run's steps only, so a ramp towards an unstable D would stop the run when it got
     there): a ParameterError naming the D target, with the largest stable D (by bisection on
     :func:`myometrium.model.stability.max_stable_dt`, as the engine finds it) in the message."""
     if s.D_target is None:
