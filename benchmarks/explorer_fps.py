@@ -3,7 +3,7 @@
 Two numbers:
 
 * ``sim_only_1_thread`` / ``sim_only_2_threads``: :meth:`myometrium.app.session.LiveRun.advance` in a loop (the
-  next frame of the play session's one long ``simulate`` run, computed in its producer thread, plus
+  next frame of the one long ``simulate`` run, computed in its producer thread, plus
   the running statistics), no server;
 * ``browser``: ``myometrium explore`` served to Debian's Chromium (headless, through Playwright),
   Play pressed, and the image updates that reach the page counted in the page for ``--seconds``

@@ -120,7 +120,7 @@ def test_a_change_restarts_from_the_current_state(ahead):
     """A change of alpha after 5 frames ends the run at the last frame computed (frame 5, or 6
     with one frame computed ahead, which is still handed out); the frames before are those of one
     call of the old settings, and the run after starts from that call's final state (V, g, Vp,
-    mu), on the session's clock (the ramps and the release times read at K dt on), with its own
+    mu), on the lattice's clock (the ramps and the release times read at K dt on), with its own
     noise key and the OU variable and the refractory clock afresh: the frames of simulate from
     that state."""
     from myometrium.app.session import _noise_key
@@ -183,7 +183,7 @@ def test_a_run_that_reaches_its_horizon_goes_on(monkeypatch):
 
 
 def test_the_producer_thread_ends():
-    """close(), a reset, the LiveRun's collection and the page's session end each stop and join
+    """close(), a reset, the LiveRun's collection and the page's Bokeh session end each stop and join
     the producer thread: no thread is left behind."""
     import gc
 
@@ -205,7 +205,7 @@ def test_the_producer_thread_ends():
     gc.collect()
     th[0].join(timeout=10)
     assert streams() == []
-    # the page: its session's end closes its run
+    # the page: its Bokeh session's end closes its run
     from bokeh.document import Document
     from bokeh.events import ButtonClick
 
@@ -330,7 +330,7 @@ def test_streamed_closed_loop_is_the_one_long_run(ahead):
 
 def test_closed_loop_across_restarts_is_the_one_long_run():
     """The sentinel lives on through runs that start off its decision grid (a restart after 9
-    frames of 7 steps; a D(t) ramp and a front release on the session's clock): the frames are one
+    frames of 7 steps; a D(t) ramp and a front release on the lattice's clock): the frames are one
     simulate(controller=...) call's."""
     s = Settings(L=12, D=0.8, nc=0.6, alpha=0.3, f=0.9, seed=4, steps_per_frame=7, closed_loop=True, sentinel=SMALL,
                  D_target=0.4, D_t0=2.0, D_ramp=20.0, release="front", release_t0=5.0, release_speed=0.5)

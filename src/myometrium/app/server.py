@@ -533,7 +533,7 @@ def make_document(doc, initial: Settings | None = None, period_ms: int = 33) -> 
     doc.add_root(row(controls, column(p_img, status, msg, p_D, p_sig, p_nc),
                      column(p_fo, p_mu, p_pw, p_site, p_alpha, p_tau)))
     doc.title = "myometrium explorer"
-    # the run's producer thread ends with the page's session (a closed tab, a stopped server)
+    # the run's producer thread ends with the page's Bokeh session (a closed tab, a stopped server)
     doc.on_session_destroyed(lambda ctx: run.close())
     status.text = (f"t = 0.0 (press Play or Step; L = {L}. The first frame after an install compiles the "
                    "simulation kernels: a few minutes, once)")

@@ -1,12 +1,12 @@
-"""The explorer's run: one long :func:`simulate` call per play session, its frames streamed.
+"""The explorer's run: one long :func:`simulate` call while it plays, its frames streamed.
 
 No physics here. :class:`LiveRun` runs :func:`myometrium.engine.simulate` in a background thread
 (the producer) with a :class:`myometrium.live.FrameStream` observer that takes the state after
 every ``steps_per_frame`` steps, ``chunk=steps_per_frame`` (one kernel call a frame) and an
 ``until`` observer that hands each frame over and stops the run when asked. The hand-over is
 bounded: the producer computes a frame only against a credit that :meth:`LiveRun.advance` gives
-(``ahead`` frames in advance, none by default), so a paused page costs nothing and memory stays flat (no
-recording but the frame). :meth:`LiveRun.advance` takes the next frame and updates, in the
+(``ahead`` frames in advance, none by default), so a paused page costs nothing and memory stays
+flat (no recording but the frame). :meth:`LiveRun.advance` takes the next frame and updates, in the
 caller's thread, the running statistics (:class:`myometrium.live.RunningStats`: f_o, the rolling
 power and mu_bar) and a ring of recent frames for the V(t) of a clicked site.
 
@@ -20,15 +20,14 @@ What one run means:
 * A change of the settings (other than the exponential window of the statistics) ends the run at
   the last frame computed (the last one handed out, unless ``ahead`` > 0: the frames computed
   in advance are still handed out first), then a new run starts from the final state
-  (V, g, Vp, mu) that ``simulate`` returned. That is a
-  new ``simulate`` call: its noise stream is its own (stream 2 of ``SeedSequence(seed)``, counted
+  (V, g, Vp, mu) that ``simulate`` returned. That is a new ``simulate`` call: its noise stream is its own (stream 2 of ``SeedSequence(seed)``, counted
   by run), and the OU variable and the refractory clock start afresh (OU at 0, no site
   refractory), as in any call that starts from a given state.
 * A run has a bounded number of steps (``simulate`` needs one): :data:`HORIZON_FRAMES` frames,
   at most :data:`HORIZON_STEPS` steps. When it ends the producer starts the next run from its
   final state, as after a change.
-* Across runs the time-dependent inputs keep the clock of the play session: alpha(t), D(t) and
-  sigma(t) through :class:`Shifted` on the step grid (the values of one long call, bit for bit,
+* Across runs the time-dependent inputs keep the lattice's clock (steps since the last reset):
+  alpha(t), D(t) and sigma(t) through :class:`Shifted` on the step grid (the values of one long call, bit for bit,
   on a ramp too), the release times as t_i' = (k_i - K) dt, with k_i the step at which one long
   run releases site i (:func:`release_steps`) and 0 for a site released already (released at
   the run's first step: its gain stays 0).
@@ -39,9 +38,10 @@ The closed loop (``Settings.closed_loop``: the sentinel of Sec. 3.3 firing hormo
 setting changes (theta, the refractory time and the open-loop alpha(t) act on the running
 sentinel): the rolling windows' ring of the last N_win frames, the last W metric values and
 their Kendall pair count, the pulse times and the refractory clock. One ``SentinelController``
-lives for the whole play session inside :class:`SentinelChain`, the run's controller, which
-shows it the session's clock (each run's steps plus the step the run started at) and passes on
-the engine's decisions at the session's multiples of the sentinel's stride. The sentinel's own
+lives on across the runs inside :class:`SentinelChain`, the runs' controller (a new one only
+where a change of kappa, w, the metric, the subset or dt asks for it), which shows it the
+lattice's clock (each run's steps plus the step the run started at) and passes on
+the engine's decisions at the lattice's multiples of the sentinel's stride. The sentinel's own
 code is then the only code that updates that state, so the streamed closed loop is
 ``simulate(controller=SentinelController(...))`` bit for bit: the V field, alpha(t), every
 window's tau_K and every pulse time (tests/test_explorer.py).
@@ -203,7 +203,7 @@ class Settings:
     ``closed_loop``: the sentinel (``sentinel``, :class:`~myometrium.analysis.sentinel.SentinelParams`,
     its defaults those of the paper's closed loop) adds hormonal pulses to that alpha(t).
 
-    Pathways (each on the session's clock, continued across runs by :class:`LiveRun`):
+    Pathways (each on the lattice's clock, continued across runs by :class:`LiveRun`):
 
     * coupling that changes: ``D_target`` (``None``: D constant) reached from ``D`` by a linear
       ramp of ``D_ramp`` time units starting at ``D_t0`` (:class:`~myometrium.params.BurnInRamp`
@@ -221,7 +221,7 @@ class Settings:
     (:class:`~myometrium.params.NoiseParams`); ``refractory_t`` > 0 disables a site's control
     for that time after V crosses ``refractory_V`` upward (:class:`~myometrium.params.ControlMapParams`).
     Their state (the OU variable, the crossing clock) lives inside one ``simulate`` run: it runs
-    on through the frames of a play session and starts afresh when a change starts a new run.
+    on through the frames of a run and starts afresh when a change starts a new run.
     """
 
     L: int = 64
@@ -356,8 +356,8 @@ class _OpenLoop(AbstractSchedule):
 
 
 class _Continued(AbstractObserver):
-    """The sentinel's rolling windows seen through the runs of a play session: set up in the first
-    run only, step indices shifted to the session's clock (the run's steps plus its first step)."""
+    """The sentinel's rolling windows seen through the runs of a lattice: set up in the first
+    run only, step indices shifted to the lattice's clock (the run's steps plus its first step)."""
 
     def __init__(self, chain: SentinelChain, inner: AbstractObserver) -> None:
         self.chain = chain
@@ -380,16 +380,16 @@ class _Continued(AbstractObserver):
 
 class SentinelChain(AbstractController):
     """One :class:`~myometrium.analysis.sentinel.SentinelController` carried across the
-    :func:`simulate` runs of a play session.
+    :func:`simulate` runs of a lattice (from a reset on).
 
     The engine counts each run's steps from 0 and starts a run's controller and observers afresh.
     This controller keeps one sentinel for all the runs: it starts the sentinel and its rolling
-    windows in the first run only and shows them the session's clock, each run's step indices
-    plus :attr:`origin`, the session's step at which the run started (:meth:`begin` sets it). The
+    windows in the first run only and shows them the lattice's clock, each run's step indices
+    plus :attr:`origin`, the lattice's step at which the run started (:meth:`begin` sets it). The
     engine decides at the multiples of this controller's :attr:`stride` on the run's clock; the
     stride is the greatest common divisor of the sentinel's stride S and ``origin mod S`` (S when
     the run starts on a multiple of S), so the run's chunk boundaries include every step of the
-    session that is a multiple of S, and :meth:`decide` passes the engine's decision on exactly
+    lattice's clock that is a multiple of S, and :meth:`decide` passes the engine's decision on exactly
     there. The sentinel then reads the same frames, decides at the same steps and sets the same
     gains as in one long call.
 
@@ -397,11 +397,11 @@ class SentinelChain(AbstractController):
     ----------
     params : SentinelParams
     schedule : AbstractSchedule
-        The open-loop alpha(t) on the session's clock (:attr:`open_loop`; replace
+        The open-loop alpha(t) on the lattice's clock (:attr:`open_loop`; replace
         ``open_loop.schedule`` between runs to change it while the sentinel lives on).
     k0 : int
-        The session's step at the first run (the sentinel's clock starts there: its windows count
-        frames from it, its pulse times and the open-loop schedule are read on the session's clock).
+        The lattice's step at the first run (the sentinel's clock starts there: its windows count
+        frames from it, its pulse times and the open-loop schedule are read on the lattice's clock).
 
     References
     ----------
@@ -421,7 +421,7 @@ class SentinelChain(AbstractController):
         return self._obs
 
     def begin(self, origin: int) -> None:
-        """The next run starts at the session's step ``origin``."""
+        """The next run starts at the lattice's step ``origin``."""
         self.origin = int(origin)
         S = int(self.sentinel.stride)
         r = self.origin % S
@@ -465,12 +465,12 @@ class SentinelChain(AbstractController):
         return xr.Dataset()  # the chain's records come out through the sentinel's drain(), frame by frame
 
     def alpha_at(self, K: int) -> float:
-        """alpha at the session's step ``K`` (open loop plus every pulse so far)."""
+        """alpha at the lattice's step ``K`` (open loop plus every pulse so far)."""
         return float(self.sentinel.table(int(K), 0)[0, 0])
 
     @property
     def first_tau_step(self) -> int:
-        """The session's step of the sentinel's first tau_K (its W-th window's end)."""
+        """The lattice's step of the sentinel's first tau_K (its W-th window's end)."""
         p = self.sentinel.params
         return self.k0 + p.window + (p.W - 1) * p.ews_stride
 
@@ -507,13 +507,13 @@ class _Stop(AbstractObserver):
 
 
 class _Stream:
-    """One play session's producer thread and its hand-over queue.
+    """The producer thread and its hand-over queue.
 
     The thread runs ``simulate`` runs back to back (:data:`HORIZON_FRAMES` frames each) from
-    ``state`` at the session's step ``K``; each frame goes into :attr:`frames` against one credit
+    ``state`` at the lattice's step ``K``; each frame goes into :attr:`frames` against one credit
     (:meth:`give`), so at most ``ahead`` frames wait there unrequested. After a stop (or an
     error) the queue ends with ``("end", state, K, runs)``: the final state, its step, and the
-    number of runs of the session so far."""
+    number of runs of the lattice so far."""
 
     def __init__(self, owner: LiveRun, ahead: int) -> None:
         s = owner.settings
@@ -622,7 +622,7 @@ def _stop_holder(holder: list) -> None:
 
 
 class LiveRun:
-    """A lattice played frame by frame: one long :func:`simulate` run per play session, its
+    """A lattice played frame by frame: one long :func:`simulate` run while it plays, its
     frames streamed from a producer thread (see the module's notes).
 
     Parameters
@@ -643,11 +643,11 @@ class LiveRun:
 
     Attributes
     ----------
-    step, t : the session's step and time of the last frame handed out.
+    step, t : the lattice's step and time of the last frame handed out.
     V, mu : that frame's fields (L, L).
     state : (4, L, L) the full state (V, g, Vp, mu) at :attr:`run_step`, where the next run
         starts: the realisation's initial state, or the final state of the last run.
-    runs : the ``simulate`` runs of the session so far (the first one after a reset has the
+    runs : the ``simulate`` runs of the lattice so far (the first one after a reset has the
         member's own noise key; run r > 0 has its own key, :func:`_noise_key`).
 
     Examples
@@ -850,14 +850,14 @@ class LiveRun:
 
 
 def _noise_key(seed: int, run: int) -> np.uint64:
-    """The noise key of run ``run`` > 0 of a play session (stream 2 of ``SeedSequence(seed)``,
+    """The noise key of run ``run`` > 0 of a lattice (counted from its reset) (stream 2 of ``SeedSequence(seed)``,
     counted by run): each run's increments are its own, repeatable from the seed."""
     ss = np.random.SeedSequence(int(seed), spawn_key=(0, 2, int(run)))
     return np.uint64(ss.generate_state(1, dtype=np.uint64)[0])
 
 
 def _run_tissue(tissue: Tissue, k_release: np.ndarray, state: np.ndarray, K: int, dt: float) -> Tissue:
-    """The tissue of a run from the session's step K, starting at ``state``: the release times
+    """The tissue of a run from the lattice's step K, starting at ``state``: the release times
     t_i' = (k_i - K) dt on the run's clock, 0 for a site released already (released again at the
     run's first step: its gain stays 0), so that the run releases each site at the step of one
     long run (k_i from :func:`release_steps`)."""
@@ -873,7 +873,7 @@ def _drive_schedules(s: Settings, t0: float) -> dict:
 
 
 def _call_config(s: Settings) -> SimulationConfig:
-    """The config of one run: the session's, with the release times on the run's tissue (the
+    """The config of one run: the lattice's, with the release times on the run's tissue (the
     engine takes them from there when tissues are given; the refractory controller stays in the
     control map) and D(t), sigma(t) passed shifted."""
     cm = ControlMapParams(refractory_t=s.refractory_t, refractory_V=s.refractory_V)
