@@ -161,7 +161,8 @@ def claims_PW2(ds: xr.Dataset) -> list[dict[str, str]]:
     best = ds["auc"].max(dim=("metric", "subset"))
     det = [str(p) for p in ds["pathway"].values if float(auc.sel(pathway=p, subset="all")) >= DETECTED]
     meas = "; ".join(f"{p}: {float(auc.sel(pathway=p, subset='all')):.2f} (best metric/subset "
-                     f"{float(best.sel(pathway=p)):.2f}, FNR {float(ds['fnr_at_fpr'].sel(pathway=p, metric='avgpower', subset='all')):.2f})"
+                     f"{float(best.sel(pathway=p)):.2f}, FNR {float(ds['fnr_at_fpr'].sel(pathway=p, metric='avgpower', subset='all')):.2f}, "
+                     f"null onsets {_frac(ds['t_on'].sel(pathway=p, cls='null').values)})"
                      for p in ds["pathway"].values)
     rows.append(row(f"the paper's sentinel (avgpower, all sites) detects every pathway to loss of quiescence "
                     f"(AUC >= {DETECTED})", meas, len(det) == ds.sizes["pathway"]))
