@@ -203,3 +203,28 @@ def test_pathway_cli_json_and_outputs(tmp_path, capsys):
     assert rc == 0 and res["kind"] == "nc" and res["coordinate"] == "n_c"
     assert len(res["onset_time_noise_on"]) == 2 and set(res["auc"]) == {"avgpower", "maxpower", "avgpeak", "maxpeak"}
     assert (out / "pathway.nc").exists() and (out / "fig-PW1.png").exists() and (out / "fig-PW2.png").exists()
+
+
+@pytest.mark.parametrize("args, name", [
+    (["--ell-n", "-1"], "ell_n"),
+    (["--tau-n", "-0.5"], "tau_n"),
+    (["--D-schedule", "0:1,10:-0.5"], "D"),
+    (["--sigma-schedule", "0:0.05,10:-0.01"], "sigma"),
+])
+def test_simulate_refuses_the_pathways_bad_model_input(args, name, tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    rc = main(["simulate", "--L", "8", "--steps", "200", *args, "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and name in err[0], err
+    assert not out.exists()
+
+
+def test_simulate_refuses_a_release_map_of_the_wrong_shape(tmp_path, capsys):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('[tissue]\nL = 8\n[integration]\nsteps = 50\n[control_map]\nrelease = "map"\n'
+                   'release_map = [[1.0, 2.0], [3.0, 4.0]]\n')
+    out = tmp_path / "run.nc"
+    rc = main(["simulate", "--config", str(cfg), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and ("release_map" in err[0] or "control_map" in err[0]), err
+    assert not out.exists()
