@@ -1,7 +1,7 @@
 """Pathways to loss of quiescence (analysis.pathways, experiments.pathways, `myometrium pathway`):
 tissue onset and the released fraction against brute-force counts, the crossing search against
-analytic boundaries and against alpha_lin evaluated beside it, the lattice-mean onset against the
-recorded-series detector, the runs' determinism, and the CLI's bad input."""
+analytic boundaries and against alpha_lin evaluated beside it, the runs' determinism, and the CLI's
+bad input."""
 
 from __future__ import annotations
 
@@ -11,15 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from myometrium.analysis.onset import OnsetCriterion, detect_onset
 from myometrium.analysis.pathways import (
-    MeanFieldOnset,
     crossing_along,
     released_fraction,
     tissue_onset,
 )
 from myometrium.cli import main
-from myometrium.observers import RunInfo
 
 
 def _brute_onset(on, off, f_on):
@@ -80,30 +77,6 @@ def test_crossing_along_integer_path_is_the_first_unstable_index():
     alpha = float(vals[137]) - 1e-9
     cr = crossing_along(lambda j: _B(float(vals[int(j)])), lambda j: alpha, 0, 199, tol=1, integer=True)
     assert cr.position == 137 and cr.evaluations <= 12
-
-
-def _feed(obs, V, chunk):
-    B, n = V.shape[0], V.shape[1]
-    L = V.shape[2]
-    obs.setup(RunInfo(n_members=B, L=L, dt=0.1, steps=n, t_eq=n // 2, controlled=np.zeros((B, L, L), bool),
-                      n_p=np.zeros((B, L, L), int)))
-    for k in range(0, n, chunk):
-        obs.update(k + 1, {"V": V[:, k:k + chunk]}, np.ones(B, bool))
-    return obs.result()
-
-
-def test_mean_field_onset_equals_the_series_detector_on_the_mean():
-    rng = np.random.default_rng(5)
-    n, L = 6000, 8
-    t = 0.1 * np.arange(1, n + 1)
-    amp = 0.2 / (1 + np.exp(-(t - 300) / 20))  # grows through the threshold around t = 300
-    V = amp[None, :, None, None] * np.sin(0.22 * t)[None, :, None, None] + 0.1 * rng.standard_normal((2, n, L, L))
-    crit = OnsetCriterion(window=30.0, threshold=0.05, k=3)
-    res = _feed(MeanFieldOnset(crit), V, 777)
-    for b in range(2):
-        ref = detect_onset(V[b].mean(axis=(1, 2)), 0.1, crit, t0=0.1)
-        np.testing.assert_allclose(float(res["mf_onset_time"][b]), float(ref.onset_time), rtol=0, atol=1e-9)
-    assert 250 < float(res["mf_onset_time"][0]) < 350
 
 
 # ----------------------------------------------------------------------------- the experiment

@@ -19,17 +19,15 @@ Two questions are answered here without simulation or from a simulation's per-si
   type of alpha_lin's critical eigenvalue there. Noise and the refractory switch do not move the
   quiescent state or its spectrum (the refractory switch acts only after V has crossed its level),
   so for those pathways the crossing is that of alpha(t) alone.
-* **Tissue onset and offset** (:class:`MeanFieldOnset`): the criterion of
-  :mod:`myometrium.analysis.onset` (block amplitude about a linear trend, ``k`` consecutive blocks)
-  applied to the lattice mean of V. The mean is what a synchronised tissue -- labour -- moves, and
-  what noise does not: independent site noise of standard deviation s leaves s / L in the mean,
-  while an oscillation of amplitude A on a fraction f of the sites, in phase, gives f A. A
-  threshold of 0.05 (the pathway figures' default) is a tenth of the lattice oscillating in phase
-  at the developed amplitude ~0.5, and ten times the mean's noise at L = 16 with sigma = 0.5
-  (site standard deviation ~0.24, measured). A per-site criterion
-  cannot make that separation when the pathway itself raises the noise: its floor rises with
-  sigma(t) past any fixed threshold. :func:`tissue_onset` gives the per-site alternative (a
-  fraction ``f_on`` of the sites in a sustained oscillation at once) for per-site onset times.
+* **Tissue onset and offset** (:func:`tissue_onset`): from the per-site onset and offset times of
+  :class:`~myometrium.analysis.onset.OnsetObserver`, the tissue oscillates at time t when at
+  least a fraction ``f_on`` of its sites is in a sustained oscillation (onset <= t < offset); its
+  onset is the first such time and its offset the first later time when the fraction falls below
+  ``f_on`` again. ``f_on`` (the pathway figures' 0.1) asks a local wave to hold a tenth of the
+  lattice before it counts, which keeps a noise-triggered wave that dies out (few sites, short)
+  apart from a pathway's loss of quiescence. A criterion on the lattice mean of V instead would
+  miss the oscillation that follows a crossing on a large lattice, which runs in patches out of
+  phase.
 
 References
 ----------
@@ -44,13 +42,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import xarray as xr
 
 from ..errors import ParameterError
-from ..observers import AbstractObserver, RunInfo
-from .onset import BlockAmplitude, OnsetCriterion, SustainedRun
 
-__all__ = ["Crossing", "MeanFieldOnset", "crossing_along", "released_fraction", "tissue_onset"]
+__all__ = ["Crossing", "crossing_along", "released_fraction", "tissue_onset"]
 
 
 def tissue_onset(onset: np.ndarray, offset: np.ndarray, f_on: float = 0.1) -> tuple[float, float]:
@@ -166,68 +161,3 @@ def crossing_along(boundary_at: Callable[[float], object], alpha_at: Callable[[f
     _, b = margin(hi)
     return Crossing(hi, str(b.crossing), float(b.omega), float(b.alpha_lin), count[0])
 
-
-class MeanFieldOnset(AbstractObserver):
-    """Streaming onset and offset of the lattice mean of V (module docstring), per member.
-
-    Parameters
-    ----------
-    criterion : OnsetCriterion
-        Block length, threshold (on the mean's block amplitude), k, baseline (default: the
-        pathway figures' 30 time units, 0.05, 3 blocks, no baseline).
-    keep_series : keep every block's amplitude (member, block) and centre time; memory grows with
-        the run (one number per block and member), so only for short runs.
-
-    Result: ``mf_onset_time``, ``mf_offset_time`` (member; NaN: never), ``mf_last_quiet`` (member:
-    1 if the last ``k`` complete blocks are all below the threshold), with ``keep_series``
-    ``mf_amplitude`` (member, mf_block) and ``mf_block_time``.
-    """
-
-    fields = ("V",)
-    stride = 1
-
-    def __init__(self, criterion: OnsetCriterion | None = None, keep_series: bool = False):
-        self.crit = criterion or OnsetCriterion(window=30.0, threshold=0.05, k=3)
-        self.keep_series = bool(keep_series)
-
-    def setup(self, info: RunInfo) -> None:
-        super().setup(info)
-        self.n = self.crit.block_steps(info.dt, 1)
-        B = info.n_members
-        self._acc = BlockAmplitude(self.n, B)
-        self._sm = SustainedRun(self.crit, B)
-        self._first: int | None = None
-        self._quiet = np.zeros(B, dtype=np.int64)
-        self._series: list[np.ndarray] = []
-        self._tc: list[float] = []
-
-    def update(self, first_step: int, data, active: np.ndarray) -> None:
-        x = data["V"]  # (B, m, L, L)
-        if self._first is None:
-            self._first = int(first_step)
-        flat = np.ascontiguousarray(x.mean(axis=(2, 3)).T)  # (m, B)
-        h = self.info.dt
-        half = 0.5 * self.n * h
-        live = np.asarray(active, dtype=bool)
-        for jb, a in self._acc.push(flat):
-            tc = h * self._first + h * (jb * self.n + 0.5 * (self.n - 1))
-            self._quiet = np.where(live, np.where(a < self.crit.threshold, self._quiet + 1, 0), self._quiet)
-            if self.keep_series:
-                self._series.append(np.where(live, a, np.nan))
-                self._tc.append(tc)
-            if tc + half < self.crit.t_start:
-                continue
-            self._sm.step(a, tc, live)
-
-    def result(self) -> xr.Dataset:
-        out = {
-            "mf_onset_time": (("member",), self._sm.onset.copy(), {"long_name": "onset of the lattice-mean oscillation"}),
-            "mf_offset_time": (("member",), self._sm.offset.copy(), {"long_name": "its offset"}),
-            "mf_last_quiet": (("member",), (self._quiet >= self.crit.k).astype(np.int8)),
-        }
-        coords = {}
-        if self.keep_series:
-            arr = np.stack(self._series, axis=1) if self._series else np.zeros((self.info.n_members, 0))
-            out["mf_amplitude"] = (("member", "mf_block"), arr)
-            coords["mf_block_time"] = ("mf_block", np.array(self._tc))
-        return xr.Dataset(out, coords=coords)

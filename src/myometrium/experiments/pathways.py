@@ -39,8 +39,9 @@ Per pathway and member (members of the SI's transition class, ``members`` of the
   its score is -1, a miss), because an alarm raised by the oscillation itself is not a warning;
   null member k sees the same windows as transition member k (or fewer, if it oscillates first),
   so that both classes' trends are taken over the same stretch of the pathway;
-* the tissue's onset time with noise (:class:`~myometrium.analysis.pathways.MeanFieldOnset`: the
-  onset criterion of Fig. 3 on the lattice mean of V, amplitude ``onset_amplitude``);
+* the tissue's onset time with noise (:func:`~myometrium.analysis.pathways.tissue_onset` of the
+  per-site onsets of :class:`~myometrium.analysis.onset.OnsetObserver`: a fraction ``f_on`` of the
+  sites at once in a sustained oscillation of block amplitude above ``onset_amplitude``);
 * for ``members_det`` of them, the linear crossing along the path (position, time, Hopf or fold,
   :func:`~myometrium.analysis.pathways.crossing_along`), and the pathway run forward and then back
   to its start (noise off, except for the noise pathways, whose change is the noise): the onset on
@@ -54,12 +55,16 @@ Choices the paper leaves open (parameters of :class:`PathwaySetup` / :class:`Pat
 -----------------------------------------------------------------------------------
 margin 0.02 (as close as the sentinel's ramp end), null_offset 0.4, release_fraction 0.5, D_end 2 (the RK4 bound at dt = 0.1 is D <= 2.39)
 (up) and 0.2 (down; alpha_lin(0.2) is above alpha_lin(1) + margin and below the null's gain),
-sigma_end 0.2 (four times the lattice value: the lattice mean starts to oscillate near
-sigma = 0.13 at L = 16, half way up the ramp), tau_n = 10 and ell_n = 2 for the correlated noise,
+sigma_end 0.2 (four times the lattice value, and below the per-site noise amplitude that the onset
+threshold would mistake for an oscillation), tau_n = 10 and ell_n = 2 for the correlated noise,
 refractory_t = 100 and refractory_V = 0.5 (the FHN spike crosses it, the noise floor does not),
-onset_amplitude = 0.05 on the lattice mean (a tenth of the sites in phase at the developed
-amplitude; see :mod:`myometrium.analysis.pathways` for why the mean and not the sites), and every
-run starts at the member's quiescent fixed point (:func:`_quiescent`).
+onset_amplitude = 0.25 per site and f_on = 0.1. The threshold is absolute, not a multiple of a
+baseline floor, because the noise pathways raise the floor themselves: a site's block amplitude is
+~0.035 at sigma = 0.05 and ~0.13 at sigma = 0.2 (measured, L = 16), a developed oscillation's
+0.4-0.6. The lattice mean (a synchronised tissue) would not do: at L = 64 the oscillation that
+follows a crossing runs in patches out of phase (site power 0.026 while the mean's block amplitude
+stays below 0.03, measured on the n_c pathway). Every run starts at the member's quiescent fixed
+point (:func:`_quiescent`).
 
 References
 ----------
@@ -86,8 +91,8 @@ from ..analysis.ews import (
     kendall_tau,
     n_windows,
 )
-from ..analysis.onset import OnsetCriterion
-from ..analysis.pathways import MeanFieldOnset, crossing_along, released_fraction
+from ..analysis.onset import OnsetCriterion, OnsetObserver
+from ..analysis.pathways import crossing_along, released_fraction, tissue_onset
 from ..errors import ParameterError
 from ..params import (
     ControlMapParams,
@@ -106,8 +111,8 @@ KINDS = ("D", "nc", "noise", "reengage")
 CLASSES = ("transition", "null")
 #: base of the per-(pathway, class) master seeds
 SEED = 9_000
-#: the tissue's onset criterion, on the lattice mean of V (:class:`~myometrium.analysis.pathways.MeanFieldOnset`):
-#: blocks of 30 time units (about one period), amplitude 0.05, sustained over 3 blocks
+#: the sites' onset criterion (:class:`~myometrium.analysis.onset.OnsetCriterion`): blocks of 30 time
+#: units (about one period), sustained over 3 blocks; the amplitude is ``PathwaySetup.onset_amplitude``
 CRITERION = {"window": 30.0, "threshold": 0.05, "k": 3}
 #: the coordinate each kind is drawn in
 COORDINATE = {"D": "D", "nc": "n_c", "noise": "sigma", "reengage": "alpha"}
@@ -175,7 +180,8 @@ class PathwaySetup:
     dt, n_burn, n_ramp, window, stride, sigma, sigma_obs, prep : the EWS time axis and noise.
     null_offset : the null class's gain above the transition's (SI: 0.4).
     back_segments : quasi-static steps of the n_c pathway's way back.
-    onset_amplitude : the lattice-mean block amplitude that counts as oscillating.
+    onset_amplitude : a site's block amplitude that counts as oscillating.
+    f_on : the fraction of sites oscillating at once that makes the tissue's onset.
     tol_lin : tolerance of the crossing search in the path's coordinate (D; n_c is exact).
     pathways : the :class:`Pathway` rows.
     boundary_ncs, boundary_Ds, boundary_M : the grids and realisations of the drawn boundaries
@@ -196,7 +202,8 @@ class PathwaySetup:
     sigma_obs: float = 0.1
     null_offset: float = 0.4
     back_segments: int = 8
-    onset_amplitude: float = 0.05
+    onset_amplitude: float = 0.25
+    f_on: float = 0.1
     tol_lin: float = 1e-3
     prep: Preprocessing = field(default_factory=Preprocessing)
     pathways: tuple[Pathway, ...] = field(default_factory=pathways_for)
@@ -242,6 +249,7 @@ class PathwayArgs:
     prep: Preprocessing
     null_offset: float
     onset_amplitude: float
+    f_on: float
     seed: int
     member: int
     cls: str = "transition"
@@ -344,7 +352,7 @@ def pathway_task(a: PathwayArgs) -> xr.Dataset:
     Returns
     -------
     xarray.Dataset
-        ``t_on``, ``p_on`` (time and coordinate of the tissue's onset, :class:`MeanFieldOnset`),
+        ``t_on``, ``p_on`` (time and coordinate of the tissue's onset, ``tissue_onset``),
         ``t_off``, ``p_off`` (of its offset; reverse runs), ``alpha_lin`` (the member's own);
         sentinel runs add ``ews`` (window, metric, subset) and ``window_end_step``. NaN: never.
     """
@@ -358,7 +366,7 @@ def pathway_task(a: PathwayArgs) -> xr.Dataset:
                              a.nc)
     cfg = _config(a, steps, a_lin)
     tis = _quiescent(a, tis, float(cfg.alpha_schedule.alpha(0.0)))
-    onset = MeanFieldOnset(_criterion(a))
+    onset = OnsetObserver(_criterion(a), stride=1)
     obs = [onset]
     ews = None
     if not a.reverse:
@@ -370,7 +378,7 @@ def pathway_task(a: PathwayArgs) -> xr.Dataset:
                                                         refractory_t=cfg.control_map.refractory_t))
     ds = simulate(run_cfg, tissues=tis, member_ids=[a.member], observers=obs)
     site_steps = int(ds.attrs["site_steps"])
-    t_on, t_off = float(ds["mf_onset_time"].values[0]), float(ds["mf_offset_time"].values[0])
+    t_on, t_off = tissue_onset(ds["onset_time"].values[0], ds["offset_time"].values[0], a.f_on)
     p_off = _coordinate(a, cfg, tis, t_off)
     if a.reverse and a.pathway.kind == "nc":
         t_off, p_off, extra = _restore(a, cfg, tis, ds) if math.isfinite(t_on) else (math.nan, math.nan, 0)
@@ -395,8 +403,10 @@ def _restore(a: PathwayArgs, cfg: SimulationConfig, tis, ds) -> tuple[float, flo
     """The ``nc`` pathway's way back: ``back_segments`` quasi-static steps from the forward run's
     final state, step j keeping released the sites the forward run had released by
     t_end - j t_ramp / K, each run for t_ramp / K (noise key of step j: the member's + j); the
-    offset is the first step whose last k blocks are all quiet by the onset criterion
-    (:class:`MeanFieldOnset`). Returns (offset time: the end of that step, n_c there, site-steps)."""
+    offset is the first step in which fewer than ``f_on`` of the sites oscillate, a site oscillating
+    when sqrt(2 power) over the step's second half (a sinusoid's amplitude from its variance)
+    exceeds ``onset_amplitude``. Returns (offset time: the end of that step, n_c there,
+    site-steps)."""
     from ..engine import simulate
     from ..tissue import Tissue, noise_key
 
@@ -414,11 +424,11 @@ def _restore(a: PathwayArgs, cfg: SimulationConfig, tis, ds) -> tuple[float, flo
         t_j = t_end - j * t_r / K
         rel = np.where(tis.release <= t_j, 0.0, np.inf)
         step_tis = Tissue(tis.n_p, tis.ctrl, state, tis.gain, rel)
-        r = simulate(scfg, tissues=step_tis, member_ids=[a.member], noise_keys=[(key + j) % 2**64],
-                     observers=[MeanFieldOnset(_criterion(a))])
+        r = simulate(scfg, tissues=step_tis, member_ids=[a.member], noise_keys=[(key + j) % 2**64])
         site_steps += int(r.attrs["site_steps"])
         state = np.stack([r[v].values[0] for v in ("V", "g", "Vp", "mu")])
-        if int(r["mf_last_quiet"].values[0]):
+        amp = np.sqrt(2.0 * r["power"].values[0])  # a sinusoid's amplitude from its variance
+        if float((amp > a.onset_amplitude).mean()) < a.f_on:
             return t_end + j * t_r / K, float(released_fraction(tis.controlled, tis.release, np.array([t_j]))[0]), site_steps
     return math.nan, math.nan, site_steps
 
@@ -495,7 +505,7 @@ def _args(setup: PathwaySetup, i: int, p: Pathway, cls: str, m: int, reverse: bo
         pathway=p, L=setup.L, D=setup.D, nc=setup.nc, dt=setup.dt,
         n_burn=setup.n_burn, n_ramp=setup.n_ramp, window=setup.window, stride=setup.stride,
         sigma=setup.sigma, sigma_obs=setup.sigma_obs, prep=setup.prep, null_offset=setup.null_offset,
-        onset_amplitude=setup.onset_amplitude, seed=_seed(p, "transition" if reverse else cls), member=m, cls=cls, reverse=reverse, noisy=noisy,
+        onset_amplitude=setup.onset_amplitude, f_on=setup.f_on, seed=_seed(p, "transition" if reverse else cls), member=m, cls=cls, reverse=reverse, noisy=noisy,
         back_segments=setup.back_segments, tol_lin=setup.tol_lin,
     )
 
@@ -604,7 +614,7 @@ def compute(profile: Profile, ctx: RunContext, setup: PathwaySetup | None = None
                 "b_D": list(s.boundary_Ds), "window_end_step": ("window", ends)},
         attrs={"profile": profile.name, "L": s.L, "D": s.D, "nc": s.nc, "members": M,
                "members_det": Md, "dt": s.dt, "n_burn": s.n_burn, "n_ramp": s.n_ramp, "sigma": s.sigma,
-               "sigma_obs": s.sigma_obs, "null_offset": s.null_offset, "onset_amplitude": s.onset_amplitude,
+               "sigma_obs": s.sigma_obs, "null_offset": s.null_offset, "onset_amplitude": s.onset_amplitude, "f_on": s.f_on,
                "window_steps": s.window, "stride_steps": s.stride, "site_steps_total": site_steps,
                "t_ramp_end": (s.n_burn + s.n_ramp) * s.dt, "t_burn": s.n_burn * s.dt,
                "onset_window": CRITERION["window"], "onset_k": CRITERION["k"], "back_segments": s.back_segments},
