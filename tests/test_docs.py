@@ -22,6 +22,7 @@ DOCTEST_MODULES = (
     "myometrium.tissue",
     "myometrium.live",
     "myometrium.plotting.animate",
+    "myometrium.app.settings",
     "myometrium.app.session",
     "myometrium.app.server",
     "myometrium.analysis.meanfield",

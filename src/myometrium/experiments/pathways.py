@@ -102,6 +102,7 @@ from ..params import (
     Tabulated,
     TissueParams,
 )
+from ..validate import finite_real
 from .base import FigureSpec, Profile, RunContext, lazy
 
 __all__ = ["FIGURES", "KINDS", "Pathway", "PathwayArgs", "PathwaySetup", "compute", "linear_path_task",
@@ -137,22 +138,15 @@ class Pathway:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ParameterError("kind", "one of " + ", ".join(KINDS), self.kind)
-        if not (0.0 <= self.margin <= 1.0):
-            raise ParameterError("margin", "in [0, 1]", self.margin)
-        if not (math.isfinite(self.D_end) and self.D_end >= 0.0):
-            raise ParameterError("D_end", ">= 0 (a coupling)", self.D_end)
         if self.release not in ("uniform", "front"):
             raise ParameterError("release", "'uniform' or 'front'", self.release)
-        if not (0.0 < self.release_fraction <= 1.0):
-            raise ParameterError("release_fraction", "in (0, 1]", self.release_fraction)
-        if not (math.isfinite(self.sigma_end) and 0.0 <= self.sigma_end <= 100.0):
-            raise ParameterError("sigma_end", "in [0, 100]", self.sigma_end)
+        finite_real("margin", self.margin, lo=0.0, hi=1.0, allowed="in [0, 1]")
+        finite_real("D_end", self.D_end, lo=0.0, allowed=">= 0 (a coupling)")
+        finite_real("release_fraction", self.release_fraction, lo=0.0, hi=1.0, strict=True, allowed="in (0, 1]")
+        finite_real("sigma_end", self.sigma_end, lo=0.0, hi=100.0, allowed="in [0, 100]")
         for name in ("tau_n", "ell_n", "refractory_t"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ParameterError(name, ">= 0", v)
-        if not math.isfinite(self.refractory_V):
-            raise ParameterError("refractory_V", "finite", self.refractory_V)
+            finite_real(name, getattr(self, name), lo=0.0, allowed=">= 0")
+        finite_real("refractory_V", self.refractory_V, allowed="finite")
 
 
 def pathways_for() -> tuple[Pathway, ...]:
@@ -318,14 +312,20 @@ def _coordinate(a: PathwayArgs, cfg: SimulationConfig, tissue, t: float) -> floa
     return float(cfg.alpha_schedule.alpha(t))
 
 
-def _own_alpha_lin(a: PathwayArgs, tis) -> float:
-    """The member's alpha_lin at the path's start (D0, all of C controlled): the gain a controller
-    that identifies its boundary correctly sits ``margin`` above."""
+def _alpha_lin(a: PathwayArgs, tis, D: float, tol: float = 1e-4):
+    """alpha_lin (:class:`~myometrium.analysis.linear_stability.LinearBoundary`) of the tissue's
+    controlled set at coupling D, its release times and sensitivities left aside (a released site
+    is an uncontrolled one: the caller removes it from ``ctrl``)."""
     from ..analysis.linear_stability import linear_critical_gain
     from ..tissue import Tissue
 
-    return float(linear_critical_gain(Tissue(tis.n_p, tis.ctrl, tis.init), a.D, alpha_max=a.alpha_max,
-                                      tol=1e-4).alpha_lin)
+    return linear_critical_gain(Tissue(tis.n_p, tis.ctrl, tis.init), D, alpha_max=a.alpha_max, tol=tol)
+
+
+def _own_alpha_lin(a: PathwayArgs, tis) -> float:
+    """The member's alpha_lin at the path's start (D0, all of C controlled): the gain a controller
+    that identifies its boundary correctly sits ``margin`` above."""
+    return float(_alpha_lin(a, tis, a.D).alpha_lin)
 
 
 def _criterion(a: PathwayArgs) -> OnsetCriterion:
@@ -437,7 +437,6 @@ def linear_path_task(a: PathwayArgs) -> xr.Dataset:
     """The member's linear crossing along its path (noise off): position in the pathway's
     coordinate, time, kind (hopf / fold / none / start), Hopf frequency, alpha_lin there and at
     the start (:func:`~myometrium.analysis.pathways.crossing_along`)."""
-    from ..analysis.linear_stability import linear_critical_gain
     from ..engine import tissues_for
     from ..tissue import Tissue
 
@@ -449,8 +448,7 @@ def linear_path_task(a: PathwayArgs) -> xr.Dataset:
     t0 = time.perf_counter()
 
     def alin(tissue, D):
-        return linear_critical_gain(Tissue(tissue.n_p, tissue.ctrl, tissue.init), D, alpha_max=a.alpha_max,
-                                    tol=a.tol_lin / 10)
+        return _alpha_lin(a, tissue, D, tol=a.tol_lin / 10)
 
     if p.kind == "D":
         cr = crossing_along(lambda D: alin(tis, D), lambda D: a1, a.D, p.D_end, tol=a.tol_lin)
