@@ -9,16 +9,19 @@ from myometrium.cli import main
 from myometrium.report import compare_scales, load_notes
 
 
-def _rec(fid, claims, wall):
-    return {"id": fid, "status": "ok", "wall_s": wall, "commit": "abc", "profile": "x",
-            "claims": [{"claim": c, "measured": m, "verdict": v} for c, m, v in claims]}
+def _rec(fid, claims, wall, task_s=None):
+    r = {"id": fid, "status": "ok", "wall_s": wall, "commit": "abc", "profile": "x",
+         "claims": [{"claim": c, "measured": m, "verdict": v} for c, m, v in claims]}
+    if task_s is not None:
+        r["tasks"] = {"computed": 0, "cached": 3, "task_s": task_s}
+    return r
 
 
 A = [_rec("2a", [("alpha_c falls with n_c", "0.9 -> 0.1", "holds"),
                  ("CV rises as n_c falls", "4 realisations", "not measurable at this scale")], 70.0),
      _rec("3b", [("delay margin", "tau* = 2", "holds")], 5.0)]
 B = [_rec("2a", [("alpha_c falls with n_c", "0.8 -> 0.1", "holds"),
-                 ("CV rises as n_c falls", "slope -0.4", "does not hold (flat)")], 7200.0),
+                 ("CV rises as n_c falls", "slope -0.4", "does not hold (flat)")], 7200.0, 36000.0),
      _rec("5", [("AUC above 0.5", "0.8", "holds")], 600.0)]
 
 
@@ -33,7 +36,8 @@ def test_changed_verdicts_are_counted_and_annotated(tmp_path):
     assert same.rstrip().endswith("|  |")  # unchanged verdict: no note needed
     assert "| 3b | delay margin | tau* = 2 | holds | - | - |" in text  # only at the first scale
     assert "1 of 4 claims change verdict" in text
-    assert "| 2a | 1.2 min (70 s) | 120.0 min (7200 s) |" in text
+    # wall time of the reporting run beside the tasks' compute time (here: resumed from a store)
+    assert "| 2a | 1.2 min (70 s) | - | 2.00 h (7200 s) | 10.00 h (36000 s) |" in text
 
 
 def test_a_changed_verdict_without_a_note_says_so():

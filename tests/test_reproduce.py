@@ -133,8 +133,11 @@ def test_reproduce_fake_registry_end_to_end(tmp_path, fake, capsys):
         assert _is_pdf(out / "figures" / f"fig-{fid}.pdf")
         assert (out / "data" / f"fig-{fid}.nc").is_file()
     recs = {r["id"]: r for r in load_records(out)}
-    assert recs["FREE"]["tasks"] == {"computed": 3, "cached": 0}
-    assert recs["CTRL"]["tasks"] == {"computed": 3, "cached": 3}  # FREE's tasks from the store
+    counts = {fid: {k: recs[fid]["tasks"][k] for k in ("computed", "cached")} for fid in recs}
+    assert counts["FREE"] == {"computed": 3, "cached": 0}
+    assert counts["CTRL"] == {"computed": 3, "cached": 3}  # FREE's tasks from the store
+    task_s = {fid: recs[fid]["tasks"]["task_s"] for fid in recs}
+    assert task_s["FREE"] > 0 and task_s["CTRL"] > task_s["FREE"]  # CTRL counts FREE's tasks too
     assert recs["FREE"]["parameters"]["note"] == {"what": "uncontrolled"}
     assert recs["FREE"]["profile"] == "tiny" and recs["FREE"]["wall_s"] > 0
     # the stored figure data are the engine's numbers (independent reference: one batched call)
@@ -162,8 +165,12 @@ def test_reproduce_fake_registry_end_to_end(tmp_path, fake, capsys):
     CALLS.clear()
     assert main(["reproduce", "--profile", "tiny", "--out", str(out), "--workers", "1", "--no-progress"]) == 0
     recs2 = {r["id"]: r for r in load_records(out)}
-    assert recs2["FREE"]["tasks"] == {"computed": 0, "cached": 3}
-    assert recs2["CTRL"]["tasks"] == {"computed": 0, "cached": 6}
+    assert {k: recs2["FREE"]["tasks"][k] for k in ("computed", "cached")} == {"computed": 0, "cached": 3}
+    assert {k: recs2["CTRL"]["tasks"][k] for k in ("computed", "cached")} == {"computed": 0, "cached": 6}
+    # the resumed run reports the tasks' compute time from the store's sidecars: what the first
+    # run measured, not the milliseconds of reading them back
+    assert {fid: recs2[fid]["tasks"]["task_s"] for fid in recs2} == task_s
+    assert "Task compute time:" in (out / "report.md").read_text()
     xr.testing.assert_equal(read_netcdf(out / "data" / "fig-CTRL.nc"), first)
 
     # figure --from redraws without computing, into another directory

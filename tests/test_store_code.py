@@ -100,7 +100,7 @@ _DRIVER = textwrap.dedent(
         experiments.all_figures = lambda: {"T": FigureSpec("T", "one tail fit", compute, plot)}
         ctx = RunContext(out=Path(sys.argv[1]), executor="serial", progress=False)
         (rec,) = reproduce(["T"], Profile("tiny"), ctx, echo=lambda m: print(m, file=sys.stderr))
-        print(json.dumps({"key": Task(noise.tail_fit_task, ARGS).key, "tasks": rec["tasks"],
+        print(json.dumps({"key": Task(noise.tail_fit_task, ARGS).key, "tasks": {k: v for k, v in rec["tasks"].items() if k != "task_s"},
                           "package": myometrium.__file__}))
     """
 )

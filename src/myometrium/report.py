@@ -122,7 +122,9 @@ def _fmt_s(s: Any) -> str:
     s = float(s)
     if s < 60:
         return f"{s:.1f} s"
-    return f"{s / 60:.1f} min ({s:.0f} s)"
+    if s < 3600:
+        return f"{s / 60:.1f} min ({s:.0f} s)"
+    return f"{s / 3600:.2f} h ({s:.0f} s)"
 
 
 def _short(v: Any, n: int = 240) -> str:
@@ -138,6 +140,7 @@ def _md_cell(t: Any) -> str:
 def _header(recs: Sequence[dict]) -> dict[str, str]:
     profiles = sorted({str(r.get("profile", "?")) for r in recs})
     total = sum(float(r.get("wall_s") or 0.0) for r in recs)
+    task_s = [float((r.get("tasks") or {})["task_s"]) for r in recs if "task_s" in (r.get("tasks") or {})]
     n_ok = sum(1 for r in recs if r.get("status") == "ok")
     return {
         "generated": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -145,6 +148,7 @@ def _header(recs: Sequence[dict]) -> dict[str, str]:
         "profiles": ", ".join(profiles) or "-",
         "figures": f"{len(recs)} ({n_ok} ok, {len(recs) - n_ok} failed)",
         "wall": _fmt_s(total),
+        "task": _fmt_s(sum(task_s)) if task_s else "not recorded",
         "commit": ", ".join(sorted({str(r["commit"]) for r in recs if r.get("commit")})) or "not recorded",
         "machine": ", ".join(sorted({str(r["machine"]) for r in recs if r.get("machine")}))
         or f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
@@ -164,6 +168,8 @@ def render_markdown(recs: Sequence[dict]) -> str:
         f"- Profile(s): {h['profiles']}",
         f"- Figures: {h['figures']}",
         f"- Compute wall time (sum over figures): {h['wall']}",
+        f"- Task compute time (worker seconds of the figures' tasks, whichever run made them; "
+        f"a task shared by figures counts in each): {h['task']}",
         f"- Code: commit {h['commit']}",
         f"- Machine: {h['machine']}",
         f"- Claims: {c['holds']} hold, {c['does not hold']} do not hold, "
@@ -195,6 +201,8 @@ def render_markdown(recs: Sequence[dict]) -> str:
             f"- Profile: `{r.get('profile', '?')}`",
             f"- Wall time: {_fmt_s(r.get('wall_s'))}"
             + (f" (tasks: {t.get('computed', 0)} computed, {t.get('cached', 0)} read from the store)" if t else ""),
+            *([f"- Task compute time: {_fmt_s(t['task_s'])} (worker seconds, whichever run made them)"]
+              if "task_s" in t else []),
             f"- Computed: {r.get('finished', '-')} with executor `{r.get('executor', '-')}`"
             + (f", {r['workers']} workers" if r.get("workers") else ""),
         ]
@@ -281,11 +289,22 @@ def compare_scales(a: Sequence[dict], b: Sequence[dict], notes: dict[tuple[str, 
             k[0], k[1], x["measured"] if x else "-", _verdict_text(x) if x else "-",
             y["measured"] if y else "-", _verdict_text(y) if y else "-", why)) + " |")
     L += ["", f"{n_changed} of {len(keys)} claims change verdict between the scales.", "",
-          "## Wall time per figure", "", f"| Fig. | {names[0]} | {names[1]} |", "| --- | --- | --- |"]
-    wa = {str(r["id"]): r.get("wall_s") for r in a}
-    wb = {str(r["id"]): r.get("wall_s") for r in b}
+          "## Wall time per figure", "",
+          "Wall time of the run that wrote the report, and the compute time of the figure's tasks in "
+          "worker seconds, whichever run made them (a run resumed from its store has a short wall "
+          "time and the whole task time).", "",
+          f"| Fig. | {names[0]} wall | {names[0]} tasks | {names[1]} wall | {names[1]} tasks |",
+          "| --- | --- | --- | --- | --- |"]
+    wa = {str(r["id"]): r for r in a}
+    wb = {str(r["id"]): r for r in b}
+
+    def cells(r):
+        if r is None:
+            return _fmt_s(None), _fmt_s(None)
+        return _fmt_s(r.get("wall_s")), _fmt_s((r.get("tasks") or {}).get("task_s"))
+
     for fid in sorted(set(wa) | set(wb), key=figure_sort_key):
-        L.append(f"| {fid} | {_fmt_s(wa.get(fid))} | {_fmt_s(wb.get(fid))} |")
+        L.append("| " + " | ".join((fid, *cells(wa.get(fid)), *cells(wb.get(fid)))) + " |")
     return "\n".join(L) + "\n"
 
 
@@ -324,6 +343,8 @@ def render_html(recs: Sequence[dict]) -> str:
         f"<li>Profile(s): {e(h['profiles'])}</li>",
         f"<li>Figures: {e(h['figures'])}</li>",
         f"<li>Compute wall time (sum over figures): {e(h['wall'])}</li>",
+        f"<li>Task compute time (worker seconds of the figures' tasks, whichever run made them; "
+        f"a task shared by figures counts in each): {e(h['task'])}</li>",
         f"<li>Code: commit {e(h['commit'])}</li>",
         f"<li>Machine: {e(h['machine'])}</li>",
         f"<li>Claims: {c['holds']} hold, {c['does not hold']} do not hold, "
@@ -358,6 +379,8 @@ def render_html(recs: Sequence[dict]) -> str:
         P.append(f"<li>Wall time: {e(_fmt_s(r.get('wall_s')))}"
                  + (f" (tasks: {t.get('computed', 0)} computed, {t.get('cached', 0)} read from the store)" if t else "")
                  + "</li>")
+        if "task_s" in t:
+            P.append(f"<li>Task compute time: {e(_fmt_s(t['task_s']))} (worker seconds, whichever run made them)</li>")
         P.append(f"<li>Computed: {e(str(r.get('finished', '-')))} with executor "
                  f"<code>{e(str(r.get('executor', '-')))}</code>"
                  + (f", {e(str(r['workers']))} workers" if r.get("workers") else "") + "</li>")

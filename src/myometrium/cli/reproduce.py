@@ -239,10 +239,13 @@ def run_figure(spec, profile, ctx) -> dict[str, Any]:
     return rec
 
 
-def _task_counts(stats: dict, before: dict) -> dict[str, int]:
+def _task_counts(stats: dict, before: dict) -> dict[str, Any]:
     """Tasks computed and read from the store during one figure; ``stale`` (when any): stored
-    results made by other code, computed again (counted among ``computed``)."""
-    out = {k: stats.get(k, 0) - before.get(k, 0) for k in ("computed", "cached")}
+    results made by other code, computed again (counted among ``computed``); ``task_s``: the
+    compute time of those tasks, in worker seconds, whichever run made them."""
+    out: dict[str, Any] = {k: stats.get(k, 0) - before.get(k, 0) for k in ("computed", "cached")}
+    # CPU time of the figure's tasks: computed now plus read from the store (its sidecars' wall_s)
+    out["task_s"] = round(sum(stats.get(k, 0.0) - before.get(k, 0.0) for k in ("task_wall_s", "stored_wall_s")), 3)
     stale = stats.get("stale", 0) - before.get("stale", 0)
     if stale:
         out["stale"] = stale

@@ -371,6 +371,10 @@ def run_tasks(tasks: Sequence[Task], ctx, label: str = "") -> list[xr.Dataset]:
     n_stale = sum(1 for k in missing if store.stale(k))
     stats = ctx.extra.setdefault("task_stats", {"computed": 0, "cached": 0, "task_wall_s": 0.0})
     stats["cached"] += n_cached
+    # the compute time of the results read from the store, as their sidecars recorded it: a run
+    # resumed many times reports what its figures cost in all, not only what this run computed
+    stats["stored_wall_s"] = stats.get("stored_wall_s", 0.0) + sum(
+        float(store.meta(k).get("wall_s") or 0.0) for k in set(keys) if k not in missing)
     stats["stale"] = stats.get("stale", 0) + n_stale
     if n_stale:
         msg = f"{label or 'tasks'}: {n_stale} stored results are stale (made by other code); recomputing"
