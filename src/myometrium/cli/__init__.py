@@ -71,6 +71,9 @@ def _register() -> None:
     from . import pathway as _pathway
 
     _pathway.register(app)
+    from . import store as _store
+
+    _store.register(app)
 
 
 _register()
