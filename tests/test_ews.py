@@ -374,6 +374,43 @@ def test_experiment_end_to_end_small(tmp_path):
     np.testing.assert_array_equal(ens2["ews"].values, ens["ews"].values)
 
 
+def _fake_boundary(values):
+    """A phase boundary alpha_c_mean(n_c) with the given values (NaN: no gain suppresses there)."""
+    ncs = sorted(values)
+    return xr.Dataset({"alpha_c_mean": ("nc", [values[n] for n in ncs])}, coords={"nc": ncs})
+
+
+def test_ensembles_run_only_where_alpha_c_exists(tmp_path, monkeypatch):
+    """At paper scale the smallest n_c has no alpha_c (Fig. 2a's curves end there): Fig. 5 runs its
+    ensembles at the other n_c and reports the one left out, instead of failing."""
+    import dataclasses
+
+    from myometrium.claims.ews import claim_auc_grows
+    from myometrium.errors import MyometriumError
+    from myometrium.experiments import phase_boundary
+    from myometrium.experiments.base import Profile, RunContext
+    from myometrium.experiments.ews import compute, defined_setup, resolve_alpha_c
+    from myometrium.runtime.store import read_netcdf, write_netcdf
+
+    vals = {0.1: np.nan, 0.4: 0.30, 0.7: 0.12}
+    monkeypatch.setattr(phase_boundary, "boundary", lambda profile, ctx, D=1.0: _fake_boundary(vals))
+    ctx = RunContext(out=tmp_path, workers=1, executor="serial", progress=False)
+    setup = dataclasses.replace(_small_setup(), ncs=(0.1, 0.55, 0.7))
+    got, ac, missing = defined_setup(Profile("tiny"), ctx, setup)
+    assert got.ncs == (0.55, 0.7) and missing == [0.1]
+    assert ac == {0.55: pytest.approx(0.21, abs=1e-12), 0.7: 0.12}  # linear in n_c between 0.4 and 0.7
+    with pytest.raises(MyometriumError, match="n_c = 0.1"):  # asked for explicitly: refused
+        resolve_alpha_c(Profile("tiny"), ctx, (0.1,))
+    ds = compute(Profile("tiny"), ctx, setup=dataclasses.replace(setup, ncs=(0.1, 0.7)))
+    assert list(ds["nc"].values) == [0.7] and ds.attrs["nc_without_alpha_c"] == [0.1]
+    assert "n_c without alpha_c at this scale, not run: 0.1" in claim_auc_grows(ds)["measured"]
+    write_netcdf(ds, tmp_path / "fig5.nc")  # as a redraw reads it back (one value: a scalar attribute)
+    assert "not run: 0.1" in claim_auc_grows(read_netcdf(tmp_path / "fig5.nc"))["measured"]
+    monkeypatch.setattr(phase_boundary, "boundary", lambda profile, ctx, D=1.0: _fake_boundary({0.1: np.nan}))
+    with pytest.raises(MyometriumError, match="exists at none"):
+        defined_setup(Profile("tiny"), ctx, setup)
+
+
 def test_cli_ews_json(tmp_path, capsys):
     import json
 

@@ -48,6 +48,14 @@ def _auc_table(ds, metric, s) -> tuple[np.ndarray, np.ndarray]:
     return a, se
 
 
+def _left_out(ds: xr.Dataset) -> str:
+    """The n_c of the grid that have no alpha_c at this scale (no ensemble run there), as text."""
+    miss = np.atleast_1d(np.asarray(ds.attrs.get("nc_without_alpha_c", []), dtype=float))  # NetCDF: 1 value -> scalar
+    if not miss.size:
+        return ""
+    return "; n_c without alpha_c at this scale, not run: " + ", ".join(f"{x:g}" for x in miss)
+
+
 def claim_auc_grows(ds: xr.Dataset, metric: str = "avgpower") -> dict[str, str]:
     """"Performance increases with n_c": AUC(n_c) rises for every subset.
 
@@ -58,7 +66,7 @@ def claim_auc_grows(ds: xr.Dataset, metric: str = "avgpower") -> dict[str, str]:
     ncs = np.asarray(ds["nc"].values, float)
     claim = f"AUC of the {metric} sentinel grows with n_c (Sec. 3.3 (i))"
     if ncs.size < 2:
-        return {"claim": claim, "measured": "one n_c only", "verdict": "not measurable at this scale"}
+        return {"claim": claim, "measured": "one n_c only" + _left_out(ds), "verdict": "not measurable at this scale"}
     from ..analysis.ews import kendall_tau
 
     parts, ok_all, n_tested = [], True, 0
@@ -77,9 +85,10 @@ def claim_auc_grows(ds: xr.Dataset, metric: str = "avgpower") -> dict[str, str]:
         ok_all &= ok
         parts.append(f"{s}: " + ", ".join(f"{x:g}->{_fmt(v)}" for x, v in zip(xx, aa))
                      + f" (rise {rise:+.3f} +- {err:.3f}, tau {tau:+.2f})")
+    measured = "; ".join(parts) + _left_out(ds)
     if n_tested == 0:
-        return {"claim": claim, "measured": "; ".join(parts), "verdict": "not measurable at this scale"}
-    return {"claim": claim, "measured": "; ".join(parts), "verdict": "holds" if ok_all else "does not hold"}
+        return {"claim": claim, "measured": measured, "verdict": "not measurable at this scale"}
+    return {"claim": claim, "measured": measured, "verdict": "holds" if ok_all else "does not hold"}
 
 
 def claim_uncontrolled_more_informative(ds: xr.Dataset, metric: str = "avgpower") -> dict[str, str]:
@@ -137,9 +146,10 @@ def claim_maxpeak_interior_max(ds: xr.Dataset, target: float = 0.8, tol: float =
         ok_all &= ok
         parts.append(f"{s}: max AUC {_fmt(aa[i])} at n_c={xx[i]:g} ("
                      + ", ".join(f"{x:g}->{_fmt(v)}" for x, v in zip(xx, aa)) + ")")
+    measured = "; ".join(parts) + _left_out(ds)
     if n_tested == 0:
-        return {"claim": claim, "measured": "; ".join(parts), "verdict": "not measurable at this scale"}
-    return {"claim": claim, "measured": "; ".join(parts), "verdict": "holds" if ok_all else "does not hold"}
+        return {"claim": claim, "measured": measured, "verdict": "not measurable at this scale"}
+    return {"claim": claim, "measured": measured, "verdict": "holds" if ok_all else "does not hold"}
 
 
 def claims_5(ds: xr.Dataset) -> list[dict[str, str]]:

@@ -29,7 +29,7 @@ from ..analysis.combined import combined_sentinel
 from ..analysis.ews import METRICS, SUBSETS, sentinel_tau
 from ..analysis.spatial import SPATIAL
 from .base import FigureSpec, Profile, RunContext, lazy, run
-from .ews import CLASSES, EwsSetup, TrajectoryArgs, resolve_alpha_c, setup_for, trajectory_tasks
+from .ews import CLASSES, EwsSetup, TrajectoryArgs, defined_setup, setup_for, trajectory_tasks
 
 __all__ = ["FIGURES", "compute", "evaluate", "run_spatial_trajectory", "spatial_ensemble"]
 
@@ -122,9 +122,10 @@ def evaluate(ens: xr.Dataset, W: int | None = None, folds: int = 5, max_fpr: flo
 def compute(profile: Profile, ctx: RunContext, setup: EwsSetup | None = None) -> xr.Dataset:
     """Fig. CL3 data at ``profile`` (the Fig. 5 setup of that profile)."""
     setup = setup if setup is not None else setup_for(profile)
-    ac = resolve_alpha_c(profile, ctx, setup.ncs, D=setup.D)
+    setup, ac, missing = defined_setup(profile, ctx, setup)
     out = evaluate(spatial_ensemble(setup, ac, ctx, label=f"combined sentinel ({profile.name})"))
     out.attrs["profile"] = profile.name
+    out.attrs["nc_without_alpha_c"] = missing
     return out
 
 

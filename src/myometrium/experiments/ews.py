@@ -34,7 +34,10 @@ Choices the paper leaves open (parameters of :class:`EwsSetup`)
   shorter W (a sentinel with a shorter memory) is a parameter (``W``) of :func:`evaluate`.
 * alpha_c(n_c; D = 1) is the phase boundary of
   :func:`myometrium.experiments.phase_boundary.boundary` (``alpha_c_mean``), interpolated in n_c;
-  ``ctx.extra["ews_alpha_c"]`` (a number or ``{n_c: alpha_c}``) overrides it.
+  ``ctx.extra["ews_alpha_c"]`` (a number or ``{n_c: alpha_c}``) overrides it. Where the boundary
+  has no alpha_c (no gain up to alpha_max suppresses any realisation: n_c = 0.1 at L = 64) the
+  ramp is undefined; the figure runs the other n_c and lists those left out
+  (``nc_without_alpha_c``, :func:`defined_setup`).
 
 Cost (on a 2-core machine, load average ~9)
 -------------------------------------------
@@ -53,6 +56,7 @@ Ferro, Somazzi & Sornette, Sec. 3.3, Fig. 5; SI "Early-warning signals", Fig. A8
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -85,6 +89,7 @@ __all__ = [
     "compute",
     "ensemble",
     "evaluate",
+    "defined_setup",
     "linear_alpha_c",
     "resolve_alpha_c",
     "run_trajectory",
@@ -300,6 +305,15 @@ def resolve_alpha_c(profile: Profile, ctx: RunContext, ncs, D: float = 1.0) -> d
                 raise ParameterError("ews_alpha_c", f"a value for every n_c in {list(ncs)}", sorted(given))
             return {nc: float(given[nc]) for nc in ncs}
         return {nc: float(given) for nc in ncs}
+    out, outside, covered = _boundary_alpha_c(profile, ctx, ncs, D)
+    if outside:
+        raise MyometriumError(f"alpha_c is not available at n_c = {outside[0]} (boundary covers {covered})")
+    return out
+
+
+def _boundary_alpha_c(profile: Profile, ctx: RunContext, ncs, D: float):
+    """alpha_c_mean of the phase boundary interpolated (linearly in n_c) at those of ``ncs`` inside
+    the n_c range where it is finite; the n_c outside; that range as text."""
     try:
         from .phase_boundary import boundary
     except ImportError as exc:  # pragma: no cover - depends on the phase-boundary module
@@ -312,13 +326,34 @@ def resolve_alpha_c(profile: Profile, ctx: RunContext, ncs, D: float = 1.0) -> d
     grid = np.asarray(ac["nc"].values, dtype=float)
     vals = np.asarray(ac.values, dtype=float)
     ok = np.isfinite(vals)
-    out = {}
+    if not ok.any():
+        return {}, [float(nc) for nc in ncs], "no n_c"
+    lo, hi = grid[ok].min(), grid[ok].max()
+    out: dict[float, float] = {}
+    outside: list[float] = []
     for nc in ncs:
-        if not (grid[ok].min() - 1e-9 <= nc <= grid[ok].max() + 1e-9):
-            raise MyometriumError(f"alpha_c is not available at n_c = {nc} (boundary covers "
-                                  f"{grid[ok].min():g}..{grid[ok].max():g})")
-        out[nc] = float(np.interp(nc, grid[ok], vals[ok]))
-    return out
+        if lo - 1e-9 <= nc <= hi + 1e-9:
+            out[nc] = float(np.interp(nc, grid[ok], vals[ok]))
+        else:
+            outside.append(float(nc))
+    return out, outside, f"{lo:g}..{hi:g}"
+
+
+def defined_setup(profile: Profile, ctx: RunContext, setup: EwsSetup) -> tuple[EwsSetup, dict[float, float], list[float]]:
+    """The ensembles' setup restricted to the n_c where alpha_c(n_c; D) exists, their alpha_c, and
+    the n_c left out.
+
+    At paper scale (L = 64) no gain up to the bisection's alpha_max suppresses the oscillation of
+    any realisation at the smallest n_c (their alpha_c is NaN, Fig. 2a's curves end there), so a
+    ramp "down to alpha_c" is not defined; the SI's ensembles are run at every other n_c of the
+    grid, and the n_c left out are reported (``nc_without_alpha_c``) rather than failing the figure.
+    """
+    if ctx.extra.get("ews_alpha_c") is not None:  # given by the caller: every n_c must have one
+        return setup, resolve_alpha_c(profile, ctx, setup.ncs, D=setup.D), []
+    ac, missing, _ = _boundary_alpha_c(profile, ctx, setup.ncs, setup.D)
+    if not ac:
+        raise MyometriumError(f"alpha_c(n_c; D = {setup.D:g}) exists at none of n_c = {list(setup.ncs)}")
+    return dataclasses.replace(setup, ncs=tuple(nc for nc in setup.ncs if nc in ac)), ac, missing
 
 
 def linear_alpha_c(ctx: RunContext, ncs, L: int, D: float = 1.0, M: int = 10, tol_lin: float = 1e-4
@@ -357,8 +392,6 @@ def ensemble(setup: EwsSetup, alpha_c: dict[float, float], ctx: RunContext, labe
         ``ews`` (nc, cls, member, window, metric, subset), ``alpha_end`` (nc, cls, member, window),
         ``alpha_c`` (nc), timing totals in attrs.
     """
-    import dataclasses
-
     from ..runtime import run_tasks
 
     M = setup.members
@@ -450,10 +483,11 @@ def compute(profile: Profile, ctx: RunContext, setup: EwsSetup | None = None, W:
             ) -> xr.Dataset:
     """Fig. 5 / Fig. A8 data: the ensembles of ``profile`` and their evaluation."""
     setup = setup if setup is not None else setup_for(profile)
-    ac = resolve_alpha_c(profile, ctx, setup.ncs, D=setup.D)
+    setup, ac, missing = defined_setup(profile, ctx, setup)
     ens = ensemble(setup, ac, ctx, label=f"EWS ({profile.name})")
     out = evaluate(ens, W=W)
     out.attrs["profile"] = profile.name
+    out.attrs["nc_without_alpha_c"] = missing
     return out
 
 
