@@ -124,6 +124,13 @@ def test_cl3_experiment_on_a_small_ensemble(tmp_path):
     assert t.args.cls == "null" and t.args.member == 1
     np.testing.assert_array_equal(ens["ews"].sel(cls="null").isel(nc=0, member=1).values,
                                   run_trajectory(t.args)["ews"].isel(member=0).values)
+    # ... and the same stored results: Fig. 5's ensemble computes nothing after CL3's
+    from myometrium.experiments.ews import ensemble
+
+    done = ctx.extra["task_stats"]["computed"]
+    fig5 = ensemble(setup, {0.7: 0.125}, ctx)
+    assert ctx.extra["task_stats"]["computed"] == done == 2 * setup.members
+    np.testing.assert_array_equal(fig5["ews"].values, ens["ews"].values)
     ds = evaluate(ens)
     # W: the windows [64 w, 64 w + 256) that start inside the ramp (step >= 500)
     assert ds.sizes["feature"] == 14 and ds.attrs["W"] == sum(64 * w >= 500 for w in range((2000 - 256) // 64 + 1))

@@ -368,7 +368,7 @@ def test_experiment_end_to_end_small(tmp_path):
 
     store = ResultStore(ctx.store_dir)
     for t in trajectory_tasks(setup, {0.7: 0.12}):
-        assert set(store.load(t.key).data_vars) == {"ews", "alpha_end"}
+        assert set(store.load(t.key).data_vars) == {"ews", "spatial_ews", "alpha_end"}
     # resuming: a second call finds every task in the store (same numbers)
     ens2 = ensemble(setup, {0.7: 0.12}, ctx)
     np.testing.assert_array_equal(ens2["ews"].values, ens["ews"].values)

@@ -529,9 +529,14 @@ class RollingEWS(AbstractObserver):
                 # read straight from the ring: oldest sample at column p
                 power[c0:c1], peak[c0:c1] = self._ker.stats(self._buf[b, c0:c1], self.workers, start=p)
             res[b] = _reduce_subsets(power, peak, self._ctrl[b])
+            self._member_window(b, power)
         self._out.append(res)
         self._ends.append(int(end_step))
         self._wall += time.perf_counter() - t0
+
+    def _member_window(self, b: int, power: np.ndarray) -> None:
+        """Called with each active member's per-cell power map of the window being emitted: the
+        hook where a subclass adds statistics of its own (nothing here)."""
 
     def result(self) -> xr.Dataset:
         B = self.info.n_members

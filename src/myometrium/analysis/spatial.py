@@ -29,8 +29,6 @@ and preprocessing", "Time-domain power metrics". Moran, Biometrika 37 (1950) 17;
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import xarray as xr
 
@@ -40,12 +38,9 @@ from .ews import (
     DEFAULT_BLOCK,
     DEFAULT_STRIDE,
     DEFAULT_WINDOW,
-    METRICS,
-    SUBSETS,
     Preprocessing,
     RollingEWS,
     _check_window,
-    _reduce_subsets,
     n_windows,
     window_cell_stats,
 )
@@ -117,26 +112,13 @@ class RollingSpatialEWS(RollingEWS):
         self._spatial: list[np.ndarray] = []
 
     def _emit(self, end_step: int, active: np.ndarray) -> None:
-        t0 = time.perf_counter()
-        B = self._buf.shape[0]
+        self._window = np.full((self._buf.shape[0], len(SPATIAL)), np.nan)
+        super()._emit(end_step, active)
+        self._spatial.append(self._window)
+
+    def _member_window(self, b: int, power: np.ndarray) -> None:
         L = self.info.L
-        res = np.full((B, len(METRICS), len(SUBSETS)), np.nan)
-        sp = np.full((B, len(SPATIAL)), np.nan)
-        p = self._pos  # oldest sample sits at column p
-        for b in range(B):
-            if not active[b]:
-                continue
-            power = np.empty(self._cells)
-            peak = np.empty(self._cells)
-            for c0 in range(0, self._cells, self.block):
-                c1 = min(c0 + self.block, self._cells)
-                power[c0:c1], peak[c0:c1] = self._ker.stats(self._buf[b, c0:c1], self.workers, start=p)
-            res[b] = _reduce_subsets(power, peak, self._ctrl[b])
-            sp[b] = spatial_stats(power.reshape(L, L))
-        self._out.append(res)
-        self._spatial.append(sp)
-        self._ends.append(int(end_step))
-        self._wall += time.perf_counter() - t0
+        self._window[b] = spatial_stats(power.reshape(L, L))
 
     def result(self) -> xr.Dataset:
         ds = super().result()

@@ -1,8 +1,8 @@
 """Fig. CL3: the combined sentinel -- 12 metric trends and 2 spatial trends joined by a classifier.
 
-The Fig. 5 ensembles (:mod:`.ews`: the same setups, seeds and hence the same trajectories) are run
-again with :class:`myometrium.analysis.spatial.RollingSpatialEWS`, which adds to every window's 12
-metrics Moran's I and the spatial variance of its per-cell power map. Each trajectory becomes 14
+The Fig. 5 ensembles (:mod:`.ews`: the same tasks, so the same stored results) carry, beside every
+window's 12 metrics, Moran's I and the spatial variance of its per-cell power map
+(:class:`myometrium.analysis.spatial.RollingSpatialEWS`). Each trajectory becomes 14
 features, Kendall's tau_K over the last W windows of each curve (W: the windows inside the ramp, as
 Fig. 5), and :func:`myometrium.analysis.combined.combined_sentinel` scores them out of fold (folds
 over members). Reported per n_c: AUC and FNR at FPR < 0.1 of the combined score (14 features, and
@@ -10,7 +10,7 @@ the 12 of Fig. 5 alone) beside the best single feature.
 
 Profiles: those of Fig. 5 (:func:`.ews.setup_for`). ``quick``: L = 16, 16 members per class,
 n_c in {0.5, 0.7, 0.9}; ``paper``: the SI's L = 64, 100 members per class, n_c = 0.1 .. 0.9 (defined
-here; at ~49 s per trajectory on two cores, ~12 h).
+here); the trajectories are Fig. 5's, so CL3 costs only its evaluation once Fig. 5 has run.
 
 References
 ----------
@@ -20,8 +20,6 @@ aggregated metric ... might be overly simple").
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import xarray as xr
 
@@ -29,35 +27,9 @@ from ..analysis.combined import combined_sentinel
 from ..analysis.ews import METRICS, SUBSETS, sentinel_tau
 from ..analysis.spatial import SPATIAL
 from .base import FigureSpec, Profile, RunContext, lazy, run
-from .ews import CLASSES, EwsSetup, TrajectoryArgs, defined_setup, setup_for, trajectory_tasks
+from .ews import CLASSES, EwsSetup, defined_setup, setup_for, trajectory_tasks
 
-__all__ = ["FIGURES", "compute", "evaluate", "run_spatial_trajectory", "spatial_ensemble"]
-
-
-def run_spatial_trajectory(args: TrajectoryArgs) -> xr.Dataset:
-    """One Fig. 5 trajectory with the spatial statistics streamed beside the 12 metrics.
-
-    Returns ``ews`` (member, window, metric, subset), ``spatial_ews`` (member, window, spatial) and
-    ``alpha_end`` (member, window); timing in attrs."""
-    from ..analysis.spatial import RollingSpatialEWS
-    from ..engine import simulate
-    from ..params import BurnInRamp, IntegrationParams, NoiseParams, SimulationConfig, TissueParams
-
-    sched = BurnInRamp(alpha_start=args.alpha_start, alpha_stop=args.alpha_stop,
-                       t_burn=args.n_burn * args.dt, t_ramp=args.n_ramp * args.dt)
-    cfg = SimulationConfig(
-        tissue=TissueParams(L=args.L, D=args.D, nc=args.nc),
-        noise=NoiseParams(sigma=args.sigma, sigma_obs=args.sigma_obs),
-        integration=IntegrationParams(dt=args.dt, steps=args.n_burn + args.n_ramp),
-        schedule=sched, seed=args.seed, members=1,
-    )
-    obs = RollingSpatialEWS(window=args.window, stride=args.stride, prep=args.prep, schedules=sched)
-    t0 = time.perf_counter()
-    ds = simulate(cfg, member_ids=[args.member], observers=[obs])
-    out = ds[["ews", "spatial_ews", "alpha_end"]]
-    out.attrs = {"sim_wall_s": time.perf_counter() - t0, "ews_metric_wall_s": obs.metric_wall_s,
-                 "site_steps": int(ds.attrs["site_steps"]), "cls": args.cls, "nc": args.nc}
-    return out
+__all__ = ["FIGURES", "compute", "evaluate", "spatial_ensemble"]
 
 
 def spatial_ensemble(setup: EwsSetup, alpha_c: dict[float, float], ctx: RunContext,
@@ -66,10 +38,7 @@ def spatial_ensemble(setup: EwsSetup, alpha_c: dict[float, float], ctx: RunConte
 
     Returns ``ews`` (nc, cls, member, window, metric, subset), ``spatial_ews`` (nc, cls, member,
     window, spatial), ``alpha_c`` (nc)."""
-    from ..runtime import Task
-
-    tasks = [Task(run_spatial_trajectory, t.args, name=f"spatial {t.name}") for t in trajectory_tasks(setup, alpha_c)]
-    res = run(tasks, ctx, label)
+    res = run(trajectory_tasks(setup, alpha_c), ctx, label)  # Fig. 5's tasks: one stored ensemble for both
     nc, M, nw = len(setup.ncs), setup.members, setup.n_windows
     ews = np.full((nc, 2, M, nw, len(METRICS), len(SUBSETS)), np.nan)
     sp = np.full((nc, 2, M, nw, len(SPATIAL)), np.nan)

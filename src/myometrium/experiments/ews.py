@@ -188,11 +188,16 @@ class TrajectoryArgs:
 def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
     """Simulate one ramped trajectory and stream its rolling EWS metrics (the task function).
 
+    The observer is :class:`~myometrium.analysis.spatial.RollingSpatialEWS` (L >= 3): the 12
+    metrics of Fig. 5, the same bits as :class:`~myometrium.analysis.ews.RollingEWS` gives, plus
+    Moran's I and the spatial variance of each window's power map, which Fig. CL3 reads from the
+    same stored results (one ensemble for both figures; the two spatial reductions are O(cells)).
+
     Returns
     -------
     xarray.Dataset
-        ``ews`` (member, window, metric, subset), ``alpha_end`` (member, window), window end
-        steps/times, and timing attributes
+        ``ews`` (member, window, metric, subset), ``spatial_ews`` (member, window, spatial; L >= 3),
+        ``alpha_end`` (member, window), window end steps/times, and timing attributes
         (``sim_wall_s`` total, ``ews_metric_wall_s`` of which spent on the window metrics).
     """
     sched = BurnInRamp(alpha_start=args.alpha_start, alpha_stop=args.alpha_stop,
@@ -205,13 +210,15 @@ def run_trajectory(args: TrajectoryArgs) -> xr.Dataset:
         seed=args.seed,
         members=1,
     )
+    from ..analysis.spatial import RollingSpatialEWS
     from ..engine import simulate
 
-    obs = RollingEWS(window=args.window, stride=args.stride, prep=args.prep, schedules=sched)
+    kind = RollingSpatialEWS if args.L >= 3 else RollingEWS
+    obs = kind(window=args.window, stride=args.stride, prep=args.prep, schedules=sched)
     t0 = time.perf_counter()
     ds = simulate(cfg, member_ids=[args.member], observers=[obs])
     wall = time.perf_counter() - t0
-    out = ds[["ews", "alpha_end"]]
+    out = ds[[v for v in ("ews", "spatial_ews", "alpha_end") if v in ds]]
     out.attrs = {
         "sim_wall_s": wall,
         "ews_metric_wall_s": obs.metric_wall_s,
