@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.stats
@@ -73,6 +75,23 @@ def test_online_statistics_equal_the_offline_analysis(closed):
         got = closed["pulse_step"].values[closed["pulse_member"].values == b]
         assert got.tolist() == expected
     assert int(closed["n_pulses"].sum()) > 0  # the test exercises pulses
+    # the avgpower trigger skips the FFT: every time-domain curve is the offline (FFT-computing)
+    # analysis's bits, the periodogram curves are NaN
+    ce = closed["ctrl_ews"]
+    for metric in ("avgpower", "maxpower"):
+        ref = off["ews"].sel(metric=metric).transpose("member", "window", "subset")
+        np.testing.assert_array_equal(ce.sel(metric=metric).transpose("member", "ctrl_window", "subset").values,
+                                      ref.values)
+    assert np.isnan(ce.sel(metric=["avgpeak", "maxpeak"]).values).all()
+
+
+def test_a_periodogram_trigger_computes_the_periodogram():
+    cfg = _cfg(members=1, steps=1500)
+    p = dataclasses.replace(P, metric="maxpeak", subset="all")
+    ds = simulate(cfg, controller=SentinelController(p), observers=[MemoryRecorder(("V_obs",))])
+    off = rolling_metrics_from_recording(ds, "rec_V_obs", window=p.window, stride=p.ews_stride)
+    np.testing.assert_array_equal(ds["ctrl_metric"].values, off["ews"].sel(metric="maxpeak", subset="all").values)
+    assert np.isfinite(ds["ctrl_metric"].values).all()
 
 
 def test_incremental_kendall_equals_scipy():

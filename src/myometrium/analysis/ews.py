@@ -48,6 +48,7 @@ __all__ = [
     "DEFAULT_STRIDE",
     "DEFAULT_WINDOW",
     "METRICS",
+    "SPECTRAL_METRICS",
     "SUBSETS",
     "Preprocessing",
     "RollingEWS",
@@ -73,6 +74,8 @@ __all__ = [
 
 #: The metric kinds of the SI (each over the three subsets: 12 curves in all).
 METRICS = ("avgpower", "maxpower", "avgpeak", "maxpeak")
+#: The metrics read from the periodogram (the others from the time-domain power).
+SPECTRAL_METRICS = ("avgpeak", "maxpeak")
 #: Cell subsets S of Sec. 3.3: controlled (C), uncontrolled (U), all (L).
 SUBSETS = ("controlled", "uncontrolled", "all")
 #: SI: N_win = 4096 steps per window.
@@ -140,10 +143,12 @@ class _WindowKernel:
         self.Ew = float(np.mean(self.w**2)) if prep.taper else 1.0
         self.tc = np.arange(N, dtype=float) - 0.5 * (N - 1)
 
-    def stats(self, x: np.ndarray, workers: int | None = None, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def stats(self, x: np.ndarray, workers: int | None = None, start: int = 0, spectral: bool = True
+              ) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell time-domain power P_i and spectral peak p_i^max of a (cells, N) block.
 
         ``x`` may be a ring buffer whose oldest sample sits at column ``start``; it is not modified.
+        ``spectral=False`` skips the FFT: the peaks are NaN, the powers the same bits.
         """
         from ..kernels.ews import peak_rows, prep_rows
 
@@ -159,6 +164,8 @@ class _WindowKernel:
         sq /= N
         # SI, time-domain power: P_i = (1/E_w) (1/N) sum_t (w_t x_t)^2 -- never standardised
         power = sq / self.Ew
+        if not spectral:
+            return power, np.full(C, np.nan)
         X = scipy.fft.rfft(y, axis=1, workers=workers, overwrite_x=True)
         pk = np.empty(C)
         dc = np.empty(C)
@@ -419,6 +426,11 @@ class RollingEWS(AbstractObserver):
     field : {"V_obs", "V"}
         The recorded field (``"V_obs"``: the SI's noisy observation; ``"V"``: noise-free).
     block, workers : FFT batching (see :func:`window_cell_stats`).
+    spectral : bool
+        Compute the periodogram peaks (avgpeak, maxpeak). ``False`` skips the FFT, about 60 % of a
+        window's cost at N_win = 4,096; those two metrics are then NaN and the time-domain ones
+        (avgpower, maxpower) are the same bits. For a consumer that reads only the latter, such as
+        the closed-loop sentinel on avgpower.
 
     Notes
     -----
@@ -446,8 +458,10 @@ class RollingEWS(AbstractObserver):
         field: str = "V_obs",
         block: int = DEFAULT_BLOCK,
         workers: int | None = None,
+        spectral: bool = True,
     ):
         self.window, self.every = _check_window(window, stride)
+        self.spectral = bool(spectral)
         if field not in ("V", "V_obs"):
             raise ParameterError("field", "'V' or 'V_obs'", field)
         if not isinstance(prep, Preprocessing):
@@ -527,7 +541,8 @@ class RollingEWS(AbstractObserver):
             for c0 in range(0, self._cells, self.block):
                 c1 = min(c0 + self.block, self._cells)
                 # read straight from the ring: oldest sample at column p
-                power[c0:c1], peak[c0:c1] = self._ker.stats(self._buf[b, c0:c1], self.workers, start=p)
+                power[c0:c1], peak[c0:c1] = self._ker.stats(self._buf[b, c0:c1], self.workers, start=p,
+                                                            spectral=self.spectral)
             res[b] = _reduce_subsets(power, peak, self._ctrl[b])
             self._member_window(b, power)
         self._out.append(res)

@@ -55,7 +55,7 @@ from ..controllers import AbstractController, ScheduleGains
 from ..errors import ParameterError
 from ..observers import RunInfo
 from ..params import AbstractSchedule
-from .ews import DEFAULT_STRIDE, DEFAULT_WINDOW, METRICS, SUBSETS, Preprocessing, RollingEWS
+from .ews import DEFAULT_STRIDE, DEFAULT_WINDOW, METRICS, SPECTRAL_METRICS, SUBSETS, Preprocessing, RollingEWS
 
 __all__ = ["LAWS", "SentinelController", "SentinelParams", "pulse_offset"]
 
@@ -172,7 +172,8 @@ class SentinelController(AbstractController):
     Notes
     -----
     :meth:`result` gives ``ctrl_ews`` (member, ctrl_window, metric, subset: every rolling metric
-    the observer computed), ``ctrl_metric`` and ``ctrl_tau`` (member, ctrl_window: the online metric
+    the observer computed; the periodogram metrics are NaN unless the trigger's metric is one of
+    them, since the FFT is skipped otherwise), ``ctrl_metric`` and ``ctrl_tau`` (member, ctrl_window: the online metric
     and tau_K at each window end, NaN before W windows), ``ctrl_alpha`` (member, decision: alpha
     at each decision step, the pulse fired there included), ``n_pulses`` (member) and every pulse
     as ``pulse_member`` (global member id), ``pulse_step``, ``pulse_time`` (pulse). All of it is a function of one
@@ -184,8 +185,9 @@ class SentinelController(AbstractController):
         if not isinstance(self.params, SentinelParams):
             raise ParameterError("params", "a SentinelParams instance", type(self.params).__name__)
         self.stride = self.params.stride
+        # the periodogram only where the trigger reads it (avgpower, the default, needs no FFT)
         self._ews = RollingEWS(window=self.params.window, stride=self.params.ews_stride, prep=prep,
-                               field=self.params.field)
+                               field=self.params.field, spectral=self.params.metric in SPECTRAL_METRICS)
 
     @property
     def observers(self):
